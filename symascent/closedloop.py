@@ -1,0 +1,264 @@
+"""The closed-loop assembly: one discrete-time step map z_{k+1} = Φ(z_k, w_k, t_k, h; mode, d).
+
+This is the only module that sees both the plant (:mod:`symascent.plant`) and the flight software
+(:mod:`symascent.fsw`).  They meet here through IMU measurements and ACS commands.  The map is built
+once as CasADi SX expressions over a named :class:`~symascent.layout.Layout`:
+
+* ``step_<mode>(z, w, t, h, d)`` for mode ∈ {vr, po, peg, fc}: the flight software computes its
+  commands at t from its navigation state and memory (zero-order hold over the step), then truth and
+  navigation are integrated together with RK4 over [t, t+h] (the continuous IMU measurements of the
+  truth drive the navigation equations at every RK stage), and the Gauss–Markov error parameters take
+  their exact discrete step.  ``h`` may be shorter than ``dt`` (the partial steps of the events).
+* ``peg_init(z, t)``: PEG engagement (cold start + frozen-state passes).
+* ``peg_update(z, t)``: one guidance call (v_go −= sensed Δv, one pass).
+* ``fc_event(z, t)``: the fine-count event: hold the attitude command of that instant.
+* ``psi(z, t)``: the fine-count trigger function Ψ = t_go(t) − t_fc (PEG memory only).
+
+The white-noise input w = (η_gyro, η_acc, w_thr, w_acs, then one driver per error parameter) is held
+over a step; η ~ N(0, S/dt) for white noise of PSD S and the Gauss–Markov drivers ~ N(0, σ²(1−e^{−2dt/τ})).
+The map itself never contains an error level (σ), so LinCov's A, B do not depend on it.
+
+The design vector d = (ω_acs, ζ_acs) enters as an input so that its derivatives are available.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from . import quaternion as qt
+from . import smath as sm
+from .config import Scenario
+from .layout import Block, Layout
+from .scenario import (ERROR_SIZES, NAV_MODELED, NOISE_SIZES, error_states, geometry)
+from .plant import models as plant
+from .fsw import control, guidance, navigation, peg
+from .fsw.params import fsw_params
+
+MODES = ("vr", "po", "peg", "fc")
+DESIGN = ("omega_acs_radps", "zeta_acs")
+
+TRUTH_BLOCKS = [Block("r_i", 3, doc="inertial position, m"), Block("v_i", 3, doc="inertial velocity, m/s"),
+                Block("q_ib", 4, "quat", "inertial-to-body attitude"),
+                Block("omega_b", 3, doc="body angular velocity wrt inertial, body axes, rad/s"),
+                Block("m", 1, doc="wet mass, kg")] + [
+                Block(n, s, doc="error parameter (Gauss-Markov)") for n, s in ERROR_SIZES.items()]
+NAV_BLOCKS = [Block("rh_i", 3, doc="navigated inertial position, m"),
+              Block("vh_i", 3, doc="navigated inertial velocity, m/s"),
+              Block("qh_ib", 4, "quat", "navigated attitude")] + [
+              Block("h_" + n, ERROR_SIZES[n], doc="filter estimate of " + n) for n in NAV_MODELED]
+MEM_BLOCKS = [Block("dv_i", 3, doc="sensed thrust Δv since the last PEG call, inertial, m/s"),
+              Block("vgo_i", 3, doc="PEG velocity-to-be-gained, m/s"),
+              Block("rd_i", 3, doc="PEG desired cutoff position, m"),
+              Block("rbias_i", 3, doc="PEG position bias, m"),
+              Block("rgrav_i", 3, doc="PEG gravity position integral, m"),
+              Block("tgo_prev", 1, doc="PEG t_go of the last pass (not decremented), s"),
+              Block("lam_i", 3, doc="PEG reference thrust direction λ"),
+              Block("lamdot_i", 3, doc="PEG turning rate λ̇, 1/s"),
+              Block("t_lam", 1, doc="PEG reference time t_λ, s"),
+              Block("t_call", 1, doc="time of the last PEG call, s"),
+              Block("tgo_call", 1, doc="t_go computed at the last PEG call, s"),
+              Block("qhold_ib", 4, "quat", "attitude command held in fine count")]
+
+STATE = Layout(TRUTH_BLOCKS + NAV_BLOCKS + MEM_BLOCKS)
+NOISE = Layout([Block(n, s) for n, s in NOISE_SIZES.items()] + [Block("xi_" + n, s) for n, s in ERROR_SIZES.items()])
+TRUTH = [b.name for b in TRUTH_BLOCKS]
+NAV = [b.name for b in NAV_BLOCKS]
+MEM = [b.name for b in MEM_BLOCKS]
+#: initial-uncertainty sources (design note §3), in order
+SOURCES = Layout([Block("dr_ned", 3), Block("er_ned", 3), Block("dth_b", 3), Block("eth_b", 3),
+                  Block("dm", 1)] + [Block("p_" + n, s) for n, s in ERROR_SIZES.items()])
+
+_ODE = Layout([Block("r_i", 3), Block("v_i", 3), Block("q_ib", 4), Block("omega_b", 3), Block("m", 1),
+               Block("rh_i", 3), Block("vh_i", 3), Block("qh_ib", 4), Block("dv_i", 3)])
+
+
+@dataclass(frozen=True)
+class ClosedLoop:
+    """Symbolic closed-loop model of one scenario.  Construction stores; properties build lazily."""
+    scenario: Scenario
+
+    @cached_property
+    def pp(self):
+        return plant.plant_params(self.scenario)
+
+    @cached_property
+    def fp(self):
+        return fsw_params(self.scenario)
+
+    @cached_property
+    def taus(self) -> dict:
+        return {e.name: np.full(e.size, e.tau_s) for e in error_states(self.scenario)}
+
+    @property
+    def dt(self) -> float:
+        return self.scenario.sim.dt_s
+
+    def design0(self) -> np.ndarray:
+        c = self.scenario.control
+        return np.array([c.natural_freq_radps, c.damping])
+
+    # ---------------------------------------------------------------------------------------------
+    # pieces of the map (symbolic or numeric; pure functions of their inputs)
+
+    def _measure(self, x, z, eta_acc, eta_gyro, a_ng_b):
+        acc = plant.imu_measure(a_ng_b, z["acc_sf"], z["acc_nonortho"], z["acc_ortho"], z["acc_bias"], eta_acc)
+        gyr = plant.imu_measure(x["omega_b"], z["gyro_sf"], z["gyro_nonortho"], z["gyro_ortho"], z["gyro_bias"], eta_gyro)
+        return acc, gyr
+
+    def _compensate(self, z, acc, gyr):
+        a = navigation.compensate(acc, z["h_acc_sf"], z["h_acc_nonortho"], z["h_acc_ortho"], z["h_acc_bias"])
+        w = navigation.compensate(gyr, z["h_gyro_sf"], z["h_gyro_nonortho"], z["h_gyro_ortho"], z["h_gyro_bias"])
+        return a, w
+
+    def _rates(self, X, t, z, wn, m_cmd):
+        """Joint truth + navigation derivatives over one step (commands and parameters held)."""
+        x = _ODE.unpack(X)
+        pp = self.pp
+        f_b = plant.thrust_force(z["thr_sf"], z["thr_ma"], z["thr_bias"], wn["w_thr"], pp)
+        a_d = plant.slosh(t, z["slosh_c1"], z["slosh_c2"], pp.slosh_freq_radps)
+        al_d = plant.slosh(t, z["slosh_d1"], z["slosh_d2"], pp.slosh_freq_radps)
+        m_b = plant.acs_moment(m_cmd, z["acs_sf"], z["acs_ma"], z["acs_bias"], wn["w_acs"])
+        rd, vd, qd, wd, md, a_ng_b = plant.rigid_body_rates(
+            x["r_i"], x["v_i"], x["q_ib"], x["omega_b"], x["m"], f_b, m_b, a_d, al_d, pp)
+        acc, gyr = self._measure(x, z, wn["eta_acc"], wn["eta_gyro"], a_ng_b)
+        a_hat, w_hat = self._compensate(z, acc, gyr)
+        rhd, vhd, qhd, dvd = navigation.nav_rates(x["rh_i"], x["vh_i"], x["qh_ib"], a_hat, w_hat, self.fp.mu_m3ps2)
+        return sm.vec(rd, vd, qd, wd, md, rhd, vhd, qhd, dvd)
+
+    def command(self, z: dict, t, mode: str):
+        """Guidance attitude and rate commands of a mode (flight software only)."""
+        fp = self.fp
+        if mode == "vr":
+            return guidance.vertical_rise_command(t, fp)
+        if mode == "po":
+            return guidance.pitchover_command(t, fp)
+        if mode == "peg":
+            return guidance.peg_command(z["lam_i"], z["lamdot_i"], z["t_lam"], t, z["rh_i"])
+        if mode == "fc":
+            return z["qhold_ib"], 0 * z["lam_i"]
+        raise ValueError(f"mode: unknown guidance mode '{mode}' (known: {', '.join(MODES)})")
+
+    def acs_command(self, z: dict, wn: dict, t, mode: str, d):
+        """ACS moment command at t from navigation, the gyro measurement at t, and guidance."""
+        q_c, w_c = self.command(z, t, mode)
+        _, gyr = self._measure(z, z, 0 * z["r_i"], wn["eta_gyro"], 0 * z["r_i"])
+        w_hat = navigation.compensate(gyr, z["h_gyro_sf"], z["h_gyro_nonortho"], z["h_gyro_ortho"], z["h_gyro_bias"])
+        return control.acs_command(q_c, w_c, z["qh_ib"], w_hat, t, z["h_acs_sf"], z["h_acs_ma"],
+                                   z["h_acs_bias"], d[0], d[1], self.fp)
+
+    def step_expr(self, zv, wv, t, h, d, mode: str):
+        """Expression of the step map of one mode."""
+        z = STATE.unpack(zv)
+        wn = NOISE.unpack(wv)
+        m_cmd = self.acs_command(z, wn, t, mode, d)
+        X = sm.vec(*[z[b.name] for b in _ODE.blocks])
+        f = lambda X_, t_: self._rates(X_, t_, z, wn, m_cmd)
+        k1 = f(X, t)
+        k2 = f(X + 0.5 * h * k1, t + 0.5 * h)
+        k3 = f(X + 0.5 * h * k2, t + 0.5 * h)
+        k4 = f(X + h * k3, t + h)
+        Xn = _ODE.unpack(X + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4))
+        Xn["q_ib"] = qt.qnormalize(Xn["q_ib"])
+        Xn["qh_ib"] = qt.qnormalize(Xn["qh_ib"])
+        out = dict(z)
+        out.update(Xn)
+        for n in ERROR_SIZES:
+            out[n] = plant.gauss_markov_step(z[n], wn["xi_" + n], h, self.dt, self.taus[n])
+        for n in NAV_MODELED:
+            out["h_" + n] = sm.exp(-h / self.taus[n]) * z["h_" + n]
+        return STATE.pack(out)
+
+    def _peg_outputs(self, z: dict, mem: peg.PegMemory, out, t):
+        lam, ldot, K, T = out
+        z = dict(z)
+        z.update(vgo_i=mem.vgo_i, rd_i=mem.rd_i, rbias_i=mem.rbias_i, rgrav_i=mem.rgrav_i,
+                 tgo_prev=mem.tgo_prev, lam_i=lam, lamdot_i=ldot, t_lam=t + K, t_call=t + 0 * K,
+                 tgo_call=T, dv_i=0 * z["dv_i"])
+        return STATE.pack(z)
+
+    def peg_init_expr(self, zv, t):
+        z = STATE.unpack(zv)
+        m = peg.onboard_mass(t, self.fp)
+        mem, out = peg.cold_start(z["rh_i"], z["vh_i"], m, self.fp)
+        return self._peg_outputs(z, mem, out, t)
+
+    def peg_update_expr(self, zv, t):
+        z = STATE.unpack(zv)
+        m = peg.onboard_mass(t, self.fp)
+        mem = peg.PegMemory(z["vgo_i"] - z["dv_i"], z["rd_i"], z["rbias_i"], z["rgrav_i"], z["tgo_prev"])
+        mem, out = peg.peg_pass(z["rh_i"], z["vh_i"], m, mem, self.fp)
+        return self._peg_outputs(z, mem, out, t)
+
+    def fc_event_expr(self, zv, t):
+        z = STATE.unpack(zv)
+        q_c, _ = self.command(z, t, "peg")
+        z = dict(z)
+        z["qhold_ib"] = qt.qalign(q_c, z["qh_ib"])
+        return STATE.pack(z)
+
+    def psi_expr(self, zv, t):
+        z = STATE.unpack(zv)
+        return z["tgo_call"] - (t - z["t_call"]) - self.fp.t_fc_s
+
+    def initial_expr(self, s):
+        """Initialiser: independent sources (design note §3) → initial state.
+
+        Truth: r = r̄ + T_g2i δr_NED, v = ω_p × r, q = qexp(δθ) ⊗ q̄, ω_b = T(q) ω_p, m = m̄ + δm,
+        p = p0.  Navigation: r̂ = r + T_g2i e_NED, v̂ = ω_p × r̂, q̂ = qexp(e_θ) ⊗ q, p̂ = 0."""
+        g = geometry(self.scenario)
+        S = SOURCES.unpack(s)
+        om = g.omega_p_i
+        r = g.r0_i + sm.mtimes(g.T_g2i, S["dr_ned"])
+        q = qt.qmul(qt.qexp(S["dth_b"]), g.q0_ib)
+        rh = r + sm.mtimes(g.T_g2i, S["er_ned"])
+        qh = qt.qmul(qt.qexp(S["eth_b"]), q)
+        z = {"r_i": r, "v_i": sm.cross(om, r), "q_ib": q, "omega_b": sm.mtimes(qt.qdcm(q), om),
+             "m": self.pp.wet_mass_kg + S["dm"],
+             "rh_i": rh, "vh_i": sm.cross(om, rh), "qh_ib": qh}
+        for n in ERROR_SIZES:
+            z[n] = S["p_" + n]
+        for n in NAV_MODELED:
+            z["h_" + n] = 0 * S["p_" + n]
+        zero3 = 0 * S["dr_ned"]
+        z.update(dv_i=zero3, vgo_i=zero3, rd_i=zero3, rbias_i=zero3, rgrav_i=zero3, tgo_prev=1 + 0 * S["dm"],
+                 lam_i=zero3, lamdot_i=zero3, t_lam=0 * S["dm"], t_call=0 * S["dm"], tgo_call=0 * S["dm"],
+                 qhold_ib=g.q0_ib + 0 * q)
+        return STATE.pack(z)
+
+    # ---------------------------------------------------------------------------------------------
+    # named CasADi Functions (built once per model, lazily)
+
+    @cached_property
+    def _sym(self):
+        return dict(z=ca.SX.sym("z", STATE.n), w=ca.SX.sym("w", NOISE.n), t=ca.SX.sym("t"),
+                    h=ca.SX.sym("h"), d=ca.SX.sym("d", len(DESIGN)), s=ca.SX.sym("s", SOURCES.n))
+
+    def step_function(self, mode: str) -> ca.Function:
+        return self._steps[mode]
+
+    @cached_property
+    def _steps(self) -> dict:
+        S = self._sym
+        return {m: ca.Function(f"step_{m}", [S["z"], S["w"], S["t"], S["h"], S["d"]],
+                               [self.step_expr(S["z"], S["w"], S["t"], S["h"], S["d"], m)],
+                               ["z", "w", "t", "h", "d"], ["z_next"]) for m in MODES}
+
+    @cached_property
+    def events(self) -> dict:
+        """Discrete maps at guidance events: peg_init, peg_update, fc_event; and psi."""
+        S = self._sym
+        z, t = S["z"], S["t"]
+        return {
+            "peg_init": ca.Function("peg_init", [z, t], [self.peg_init_expr(z, t)], ["z", "t"], ["z_next"]),
+            "peg_update": ca.Function("peg_update", [z, t], [self.peg_update_expr(z, t)], ["z", "t"], ["z_next"]),
+            "fc_event": ca.Function("fc_event", [z, t], [self.fc_event_expr(z, t)], ["z", "t"], ["z_next"]),
+            "psi": ca.Function("psi", [z, t], [self.psi_expr(z, t)], ["z", "t"], ["psi"]),
+        }
+
+    @cached_property
+    def initial(self) -> ca.Function:
+        s = self._sym["s"]
+        return ca.Function("initial", [s], [self.initial_expr(s)], ["s"], ["z0"])

@@ -1,0 +1,404 @@
+"""Scenario configuration: TOML files read into validated, frozen dataclasses.
+
+A scenario file may ``extends = "baseline"`` (a built-in name or a path) and then override any key.
+``overrides`` given as ``{"dotted.key": value}`` (the CLI's ``--set``) are applied last.  Every
+error names the offending key.  Units are in the key names (SI inside, degrees etc. only here, at the
+edge; :mod:`symascent.scenario` converts).
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import tomllib
+from dataclasses import dataclass, fields
+from importlib import resources
+from pathlib import Path
+from typing import Any, get_type_hints
+
+BUILTIN = ("baseline", "high_cost", "low_cost")
+
+
+class ConfigError(ValueError):
+    """Bad scenario input; the message names the key at fault."""
+
+
+def _vec3(x):  # marker type for 3-vectors
+    return x
+
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Meta:
+    name: str = "custom"
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class Planet:
+    radius_m: float = 1738090.18          # spherical radius
+    rate_dps: float = 1.52504146e-4       # rotation rate about inertial z, deg/s
+    mu_m3ps2: float = 4.902777969e12      # gravitational parameter
+
+
+@dataclass(frozen=True)
+class Site:
+    latitude_deg: float = 26.0
+    longitude_deg: float = 311.0
+    altitude_m: float = 0.0
+    rotation_angle_deg: float = 0.0       # planet rotation angle Ξ at lift-off (inertial = fixed at t0)
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    wet_mass_kg: float = 6100.0
+    dry_mass_kg: float = 3100.0
+    inertia_wet_kgm2: Vec3 = (4540.0, 7491.6, 8491.6)   # principal, body x, y, z at lift-off
+    inertia_dry_kgm2: Vec3 = (3000.0, 4400.0, 5400.0)   # principal at burnout (chosen; docs/models.md)
+    thrust_n: float = 25600.0
+    isp_s: float = 320.0
+    g0_mps2: float = 9.80665
+
+
+@dataclass(frozen=True)
+class Target:
+    altitude_m: float = 15240.0
+    speed_mps: float = 1686.156
+    fpa_deg: float = 0.0
+    inclination_deg: float = 145.765
+    raan_deg: float = 356.786
+
+
+@dataclass(frozen=True)
+class Profile:
+    vertical_rise_s: float = 3.0          # end of vertical rise
+    peg_start_s: float = 13.0             # end of pitch-over, PEG engaged
+    pitch_angle_deg: float = 50.0         # pitch-over eigenaxis slew angle from the vertical
+    azimuth_deg: float = 293.1            # heading of the pitch plane, from north through east
+    slew_ramp_s: float = 2.0              # accel/decel time of the trapezoidal rate profile
+    fine_count_s: float = 4.0             # t_fc: PEG → fine count when t_go reaches this
+
+
+@dataclass(frozen=True)
+class Guidance:
+    period_s: float = 1.0                 # PEG call period
+    cold_start_passes: int = 12           # passes on the frozen state at engagement
+    limiter_passes: int = 4               # of those, how many with the smooth λ̇ limiter
+    limiter_deg: float = 45.0             # limit on K|λ̇| in the limited passes
+    kepler_iterations: int = 8            # unrolled Newton steps of the coast-arc Kepler solve
+    cold_start_angle_deg: float = 20.0    # prograde guess of the cutoff position
+
+
+@dataclass(frozen=True)
+class Control:
+    natural_freq_radps: float = 3.2       # ω_acs, Eqs. (3.114)–(3.115)
+    damping: float = 0.7                  # ζ_acs
+
+
+@dataclass(frozen=True)
+class Sim:
+    dt_s: float = 0.1                     # step of the discrete map (control/navigation rate)
+    t_max_s: float = 600.0                # give up if MECO has not happened by then
+
+
+@dataclass(frozen=True)
+class InitialErrors:
+    """3σ of the initial true-state dispersions (Table 7.1) or navigation knowledge errors (7.2)."""
+    position_north_m: float = 100.0
+    position_east_m: float = 100.0
+    position_down_m: float = 10.0
+    attitude_deg: Vec3 = (1.0, 1.0, 1.0)
+    mass_kg: float = 60.0
+
+
+@dataclass(frozen=True)
+class KnowledgeErrors:
+    position_north_m: float = 100.0
+    position_east_m: float = 100.0
+    position_down_m: float = 10.0
+    attitude_deg: Vec3 = (0.1, 0.1, 0.1)
+
+
+@dataclass(frozen=True)
+class Gyro:
+    scale_factor_ppm: float = 4.8
+    misalignment_arcsec: float = 60.0     # both orthogonal ε and non-orthogonal γ, per axis
+    bias_dph: float = 0.06
+    noise_deg_rtsec: float = 1.5e-4       # angle random walk
+    tau_s: float = 1e8
+
+
+@dataclass(frozen=True)
+class Accelerometer:
+    scale_factor_ppm: float = 198.0
+    misalignment_arcsec: float = 60.0
+    bias_ug: float = 90.0
+    noise_mps_rtsec: float = 5.1e-4       # velocity random walk
+    tau_s: float = 1e8
+
+
+@dataclass(frozen=True)
+class Thruster:
+    scale_factor_ppm: float = 1e4
+    misalignment_rad: float = 0.01
+    misalignment_tau_s: float = 10.0
+    bias_n: Vec3 = (256.0, 0.0, 0.0)
+    noise_n_rtsec: float = 256.0
+    tau_s: float = 1e8
+
+
+@dataclass(frozen=True)
+class ACS:
+    scale_factor_ppm: float = 1e4
+    misalignment_rad: float = 0.01
+    bias_nm: float = 4.45
+    noise_nm_rtsec: float = 4.45
+    tau_s: float = 1e8
+
+
+@dataclass(frozen=True)
+class Slosh:
+    frequency_radps: float = 2.33
+    translational_mps2: float = 0.03      # amplitudes c1, c2 per axis
+    rotational_radps2: float = 0.015      # amplitudes d1, d2 per axis
+    tau_s: float = 1e8
+
+
+@dataclass(frozen=True)
+class Errors:
+    """All 3σ values of Tables 7.1–7.2; ``scale`` multiplies every one of them."""
+    scale: float = 1.0
+    initial: InitialErrors = InitialErrors()
+    knowledge: KnowledgeErrors = KnowledgeErrors()
+    gyro: Gyro = Gyro()
+    accelerometer: Accelerometer = Accelerometer()
+    thruster: Thruster = Thruster()
+    acs: ACS = ACS()
+    slosh: Slosh = Slosh()
+
+
+@dataclass(frozen=True)
+class Scenario:
+    meta: Meta = Meta()
+    planet: Planet = Planet()
+    site: Site = Site()
+    vehicle: Vehicle = Vehicle()
+    target: Target = Target()
+    profile: Profile = Profile()
+    guidance: Guidance = Guidance()
+    control: Control = Control()
+    sim: Sim = Sim()
+    errors: Errors = Errors()
+
+    def replace(self, **overrides) -> "Scenario":
+        """A copy with ``{"dotted.key": value}`` overrides applied and validated."""
+        return build(merge(to_dict(self), _nest(overrides)))
+
+    def to_dict(self) -> dict:
+        return to_dict(self)
+
+
+# ------------------------------------------------------------------------------------------------
+# reading and validation
+
+def to_dict(obj) -> dict:
+    out = {}
+    for f in fields(obj):
+        v = getattr(obj, f.name)
+        out[f.name] = to_dict(v) if dataclasses.is_dataclass(v) else (list(v) if isinstance(v, tuple) else v)
+    return out
+
+
+def merge(base: dict, over: dict, prefix: str = "") -> dict:
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = merge(out[k], v, prefix + k + ".")
+        else:
+            out[k] = v
+    return out
+
+
+def _nest(flat: dict) -> dict:
+    out: dict = {}
+    for key, v in flat.items():
+        parts = key.split(".")
+        d = out
+        for p in parts[:-1]:
+            d = d.setdefault(p, {})
+            if not isinstance(d, dict):
+                raise ConfigError(f"{key}: '{p}' is not a table")
+        d[parts[-1]] = v
+    return out
+
+
+def _coerce(cls, data: dict, prefix: str):
+    if not isinstance(data, dict):
+        raise ConfigError(f"{prefix.rstrip('.') or 'scenario'}: expected a table, got {data!r}")
+    hints = get_type_hints(cls)
+    names = {f.name for f in fields(cls)}
+    for k in data:
+        if k not in names:
+            raise ConfigError(f"{prefix}{k}: unknown key (known: {', '.join(sorted(names))})")
+    kwargs = {}
+    for f in fields(cls):
+        key = prefix + f.name
+        if f.name not in data:
+            continue
+        v = data[f.name]
+        t = hints[f.name]
+        if dataclasses.is_dataclass(t):
+            kwargs[f.name] = _coerce(t, v, key + ".")
+        elif t == Vec3:
+            if not isinstance(v, (list, tuple)) or len(v) != 3 or not all(
+                    isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+                raise ConfigError(f"{key}: expected a list of 3 numbers, got {v!r}")
+            kwargs[f.name] = tuple(float(x) for x in v)
+        elif t is float:
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ConfigError(f"{key}: expected a number, got {v!r}")
+            kwargs[f.name] = float(v)
+        elif t is int:
+            if isinstance(v, bool) or not (isinstance(v, int) or (isinstance(v, float) and v.is_integer())):
+                raise ConfigError(f"{key}: expected an integer, got {v!r}")
+            kwargs[f.name] = int(v)
+        elif t is str:
+            if not isinstance(v, str):
+                raise ConfigError(f"{key}: expected a string, got {v!r}")
+            kwargs[f.name] = v
+        else:  # pragma: no cover
+            raise ConfigError(f"{key}: unsupported type {t}")
+    return cls(**kwargs)
+
+
+def _check(sc: Scenario) -> None:
+    import math
+
+    def pos(key, v, strict=True):
+        vals = v if isinstance(v, tuple) else (v,)
+        for x in vals:
+            if not math.isfinite(x) or (x <= 0 if strict else x < 0):
+                raise ConfigError(f"{key}: must be {'positive' if strict else 'non-negative'}, got {v!r}")
+
+    pos("planet.radius_m", sc.planet.radius_m)
+    pos("planet.mu_m3ps2", sc.planet.mu_m3ps2)
+    if not -90 <= sc.site.latitude_deg <= 90:
+        raise ConfigError(f"site.latitude_deg: must be within [-90, 90], got {sc.site.latitude_deg}")
+    v = sc.vehicle
+    pos("vehicle.wet_mass_kg", v.wet_mass_kg)
+    pos("vehicle.dry_mass_kg", v.dry_mass_kg)
+    if v.dry_mass_kg >= v.wet_mass_kg:
+        raise ConfigError(f"vehicle.dry_mass_kg: must be below vehicle.wet_mass_kg "
+                          f"({v.dry_mass_kg} >= {v.wet_mass_kg})")
+    pos("vehicle.inertia_wet_kgm2", v.inertia_wet_kgm2)
+    pos("vehicle.inertia_dry_kgm2", v.inertia_dry_kgm2)
+    pos("vehicle.thrust_n", v.thrust_n)
+    pos("vehicle.isp_s", v.isp_s)
+    pos("vehicle.g0_mps2", v.g0_mps2)
+    g_pad = sc.planet.mu_m3ps2 / (sc.planet.radius_m + sc.site.altitude_m) ** 2
+    twr = v.thrust_n / (v.wet_mass_kg * g_pad)
+    if twr <= 1.0:
+        raise ConfigError(f"vehicle.thrust_n: thrust-to-weight at lift-off is {twr:.3f} (must exceed 1)")
+    pos("target.altitude_m", sc.target.altitude_m)
+    pos("target.speed_mps", sc.target.speed_mps)
+    if not -90 < sc.target.fpa_deg < 90:
+        raise ConfigError(f"target.fpa_deg: must be within (-90, 90), got {sc.target.fpa_deg}")
+    if not 0 <= sc.target.inclination_deg <= 180:
+        raise ConfigError(f"target.inclination_deg: must be within [0, 180], got {sc.target.inclination_deg}")
+    p = sc.profile
+    pos("profile.vertical_rise_s", p.vertical_rise_s)
+    if p.peg_start_s <= p.vertical_rise_s:
+        raise ConfigError(f"profile.peg_start_s: must follow profile.vertical_rise_s ({p.peg_start_s})")
+    pos("profile.slew_ramp_s", p.slew_ramp_s)
+    if 2 * p.slew_ramp_s > p.peg_start_s - p.vertical_rise_s:
+        raise ConfigError(f"profile.slew_ramp_s: two ramps ({2 * p.slew_ramp_s} s) exceed the pitch-over")
+    pos("profile.fine_count_s", p.fine_count_s)
+    g = sc.guidance
+    pos("guidance.period_s", g.period_s)
+    pos("guidance.cold_start_passes", g.cold_start_passes)
+    pos("guidance.limiter_passes", g.limiter_passes, strict=False)
+    if g.limiter_passes > g.cold_start_passes:
+        raise ConfigError("guidance.limiter_passes: cannot exceed guidance.cold_start_passes")
+    pos("guidance.limiter_deg", g.limiter_deg)
+    pos("guidance.kepler_iterations", g.kepler_iterations)
+    pos("control.natural_freq_radps", sc.control.natural_freq_radps)
+    pos("control.damping", sc.control.damping)
+    pos("sim.dt_s", sc.sim.dt_s)
+    pos("sim.t_max_s", sc.sim.t_max_s)
+    for name, val in (("guidance.period_s", g.period_s), ("profile.vertical_rise_s", p.vertical_rise_s),
+                      ("profile.peg_start_s", p.peg_start_s)):
+        n = val / sc.sim.dt_s
+        if abs(n - round(n)) > 1e-9:
+            raise ConfigError(f"{name}: must be a whole number of sim.dt_s steps ({val} / {sc.sim.dt_s})")
+    e = sc.errors
+    pos("errors.scale", e.scale, strict=False)
+
+    def walk(obj, prefix):
+        for f in fields(obj):
+            val = getattr(obj, f.name)
+            key = prefix + f.name
+            if dataclasses.is_dataclass(val):
+                walk(val, key + ".")
+            elif f.name.startswith("tau") or f.name.endswith("tau_s"):
+                pos(key, val)
+            elif f.name == "frequency_radps":
+                pos(key, val, strict=False)
+            else:
+                pos(key, val, strict=False)
+
+    walk(e, "errors.")
+
+
+def build(data: dict) -> Scenario:
+    data = dict(data)
+    data.pop("extends", None)
+    sc = _coerce(Scenario, data, "")
+    _check(sc)
+    return sc
+
+
+def _read(source: str | Path, depth: int = 0) -> dict:
+    if depth > 8:
+        raise ConfigError("extends: chain too deep")
+    p = Path(str(source))
+    if str(source) in BUILTIN:
+        text = resources.files("symascent").joinpath(f"scenarios/{source}.toml").read_text()
+        where = f"built-in case '{source}'"
+    elif p.suffix == ".toml" and p.exists():
+        text = p.read_text()
+        where = str(p)
+    else:
+        raise ConfigError(f"case: '{source}' is neither a built-in case ({', '.join(BUILTIN)}) "
+                          f"nor an existing .toml file")
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"case: {where} is not valid TOML: {exc}") from None
+    parent = data.get("extends")
+    if parent is not None:
+        if not isinstance(parent, str):
+            raise ConfigError(f"extends: expected a case name or path, got {parent!r}")
+        if not parent in BUILTIN and not Path(parent).is_absolute() and p.exists():
+            parent = str(p.parent / parent)
+        data = merge(_read(parent, depth + 1), {k: v for k, v in data.items() if k != "extends"})
+    return data
+
+
+def parse_value(text: str) -> Any:
+    """A ``--set`` value: TOML syntax (numbers, booleans, strings, arrays); bare words are strings."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def load(case: str | Path = "baseline", overrides: dict | None = None) -> Scenario:
+    """Read a scenario (built-in name or TOML path) and apply ``{"dotted.key": value}`` overrides."""
+    data = _read(case)
+    if overrides:
+        for key in overrides:
+            if not key or any(not part for part in key.split(".")):
+                raise ConfigError(f"--set: malformed key '{key}'")
+        data = merge(data, _nest(overrides))
+    return build(data)
