@@ -74,7 +74,7 @@ class Target:
 class Profile:
     vertical_rise_s: float = 3.0          # end of vertical rise
     peg_start_s: float = 13.0             # end of pitch-over, PEG engaged
-    pitch_angle_deg: float = 50.0         # pitch-over eigenaxis slew angle from the vertical
+    pitch_angle_deg: float = 58.4         # pitch-over eigenaxis slew angle from the vertical
     azimuth_deg: float = 293.1            # heading of the pitch plane, from north through east
     slew_ramp_s: float = 2.0              # accel/decel time of the trapezoidal rate profile
     fine_count_s: float = 4.0             # t_fc: PEG → fine count when t_go reaches this
