@@ -1,0 +1,102 @@
+"""Command-line interface: ``symascent <command> [--case] [--set k=v] [--out DIR] [--json] [--quiet]``.
+
+Bad input exits with status 2 and a one-line message naming the key or value at fault.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from .config import ConfigError, load, parse_value
+
+COMMANDS = ("nominal", "lincov", "montecarlo", "compare")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, status 2
+        print(f"symascent: error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def _common(p):
+    p.add_argument("--case", default="baseline", help="built-in case (baseline, high_cost, low_cost) or a TOML path")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                   help="override any scenario key, e.g. --set control.damping=0.8 (repeatable)")
+    p.add_argument("--out", default=None, help="directory for results, plots and reports")
+    p.add_argument("--json", action="store_true", help="print the machine-readable summary")
+    p.add_argument("--quiet", action="store_true", help="no progress or human-readable output")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures")
+
+
+def parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="symascent", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    _common(sub.add_parser("nominal", help="fly the error-free nominal ascent"))
+    _common(sub.add_parser("lincov", help="linear covariance analysis about the nominal"))
+    return p
+
+
+def _overrides(sets: list[str]) -> dict:
+    out = {}
+    for s in sets:
+        if "=" not in s:
+            raise ConfigError(f"--set: expected KEY=VALUE, got '{s}'")
+        k, v = s.split("=", 1)
+        out[k.strip()] = parse_value(v.strip())
+    return out
+
+
+def _say(args, msg):
+    if not args.quiet and not args.json:
+        print(msg)
+
+
+def cmd_nominal(args, sc) -> dict:
+    from .closedloop import ClosedLoop, STATE
+    from . import simulate, results
+    t0 = time.perf_counter()
+    cl = ClosedLoop(sc)
+    fl = simulate.nominal(cl)
+    summ = simulate.summary(cl, fl)
+    wall = time.perf_counter() - t0
+    if args.out:
+        idx = fl.step_index()
+        t = fl.times[idx]
+        arrays = {"t_s": t, "z": fl.z[idx]}
+        meta = results.metadata(sc, "nominal", summary=summ, wall_s=wall,
+                                layout={b.name: [STATE.slice(b.name).start, STATE.slice(b.name).stop]
+                                        for b in STATE.blocks})
+        paths = results.save(args.out, "nominal", arrays, meta)
+        _say(args, f"results: {paths[0]} {paths[1]}")
+        if not args.no_plots:
+            from .plots import nominal_figures
+            figs = nominal_figures(cl, fl, Path(args.out) / "figures")
+            _say(args, f"figures: {len(figs)} in {Path(args.out) / 'figures'}")
+    _say(args, f"case {sc.meta.name}: burn time {summ['burn_time_s']:.3f} s, MECO mass "
+               f"{summ['meco_mass_kg']:.2f} kg, propellant {summ['propellant_kg']:.2f} kg")
+    for k, v in summ["insertion_error"].items():
+        _say(args, f"  insertion error {k:16s} {v:+.6g}")
+    return {"case": summ["case"], "wall_s": wall, **{k: v for k, v in summ.items() if k != "case"}}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        sc = load(args.case, _overrides(args.sets))
+    except ConfigError as exc:
+        print(f"symascent: error: {exc}", file=sys.stderr)
+        return 2
+    handler = {"nominal": cmd_nominal}.get(args.command)
+    if args.command == "lincov":
+        from .lincov import cmd_lincov as handler
+    try:
+        out = handler(args, sc)
+    except ConfigError as exc:
+        print(f"symascent: error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(out))
+    return 0

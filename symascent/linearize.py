@@ -1,0 +1,101 @@
+"""Exact linearisation of the closed-loop map by automatic differentiation (no hand partials).
+
+For each operation of a flight (a step of a mode, or an event map) this builds a CasADi Function
+returning the nominal next state and the tangent-space Jacobians
+
+    A = ∂ [F(z̄ ⊕ δz, w̄ + δw) ⊖ F(z̄, w̄)] / ∂δz,      B = ∂ [...] / ∂δw        at δ = 0,
+
+so attitude enters through its 3-vector rotation error (design note §1, principle 2).  Also the
+derivatives needed by the event-trigger shaping: ∂/∂h of a step (the state rate), ∂/∂t of the
+event map, and ∂Ψ/∂δz.
+"""
+from __future__ import annotations
+
+from functools import cached_property
+
+import casadi as ca
+
+from .closedloop import ClosedLoop, MODES, NOISE, SOURCES, STATE
+
+
+class Linearization:
+    """Jacobian Functions of one closed-loop model.  Construction stores; properties build lazily."""
+
+    def __init__(self, cl: ClosedLoop):
+        self.cl = cl
+
+    @cached_property
+    def _sym(self):
+        return dict(z=ca.SX.sym("z", STATE.n), dz=ca.SX.sym("dz", STATE.nt), w=ca.SX.sym("w", NOISE.n),
+                    t=ca.SX.sym("t"), h=ca.SX.sym("h"), d=ca.SX.sym("d", 2), s=ca.SX.sym("s", SOURCES.n))
+
+    def _zero(self, expr, var):
+        return ca.substitute(expr, var, ca.DM.zeros(var.shape))
+
+    def step_jacobian(self, mode: str) -> ca.Function:
+        return self._step_jac[mode]
+
+    @cached_property
+    def _step_jac(self) -> dict:
+        S = self._sym
+        z, dz, w, t, h, d = S["z"], S["dz"], S["w"], S["t"], S["h"], S["d"]
+        out = {}
+        dw = ca.SX.sym("dw", NOISE.n)
+        zref = ca.SX.sym("zref", STATE.n)
+        for m in MODES:
+            F = self.cl.step_function(m)
+            zn = F(z, w, t, h, d)
+            g = STATE.local(F(STATE.retract(z, dz), w + dw, t, h, d), zref)
+            at0 = lambda e: ca.substitute(self._zero(self._zero(e, dz), dw), zref, zn)
+            A = at0(ca.jacobian(g, dz))
+            B = at0(ca.jacobian(g, dw))
+            out[m] = ca.Function(f"jac_step_{m}", [z, w, t, h, d], [zn, A, B],
+                                 ["z", "w", "t", "h", "d"], ["z_next", "A", "B"])
+        return out
+
+    @cached_property
+    def events(self) -> dict:
+        """Jacobians of the event maps: (z_next, A, G_t) with G_t = ∂(·)/∂t in tangent coordinates."""
+        S = self._sym
+        z, dz, t = S["z"], S["dz"], S["t"]
+        dt = ca.SX.sym("dt_ev")
+        out = {}
+        for name in ("peg_init", "peg_update", "fc_event"):
+            E = self.cl.events[name]
+            zn = E(z, t)
+            g = STATE.local(E(STATE.retract(z, dz), t + dt), zn)
+            A = self._zero(self._zero(ca.jacobian(g, dz), dz), dt)
+            Gt = self._zero(self._zero(ca.jacobian(g, dt), dz), dt)
+            out[name] = ca.Function(f"jac_{name}", [z, t], [zn, A, Gt], ["z", "t"], ["z_next", "A", "G_t"])
+        return out
+
+    @cached_property
+    def rate(self) -> ca.Function:
+        """Continuous-time rate of a mode's step in tangent coordinates: ∂[F(z, 0, t, h) ⊖ z]/∂h at h=0."""
+        S = self._sym
+        z, w, t, h, d = S["z"], S["w"], S["t"], S["h"], S["d"]
+        outs = []
+        for m in MODES:
+            g = STATE.local(self.cl.step_function(m)(z, ca.DM.zeros(NOISE.n), t, h, d), z)
+            outs.append(self._zero(ca.jacobian(g, h), h))
+        return ca.Function("rate", [z, t, d], outs, ["z", "t", "d"], [f"f_{m}" for m in MODES])
+
+    @cached_property
+    def psi_gradient(self) -> ca.Function:
+        """∂Ψ/∂δz and ∂Ψ/∂t of the fine-count trigger."""
+        S = self._sym
+        z, dz, t = S["z"], S["dz"], S["t"]
+        psi = self.cl.events["psi"]
+        g = psi(STATE.retract(z, dz), t)
+        return ca.Function("psi_grad", [z, t], [psi(z, t), self._zero(ca.jacobian(g, dz), dz),
+                                                self._zero(ca.jacobian(g, t), dz)],
+                           ["z", "t"], ["psi", "dpsi_dz", "dpsi_dt"])
+
+    @cached_property
+    def initial(self) -> ca.Function:
+        """z0 and G0 = ∂(initial(s) ⊖ initial(0))/∂s at s = 0 (design note §3)."""
+        s = self._sym["s"]
+        f = self.cl.initial
+        z0 = f(ca.DM.zeros(SOURCES.n))
+        G0 = self._zero(ca.jacobian(STATE.local(f(s), z0), s), s)
+        return ca.Function("initial_jac", [], [z0, G0], [], ["z0", "G0"])

@@ -1,0 +1,76 @@
+"""CLI: the README Quickstart, --json shapes (shared checker), bad input → exit 2 naming the key."""
+import json
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from symascent.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+CHECKER = ROOT.parent / "shared" / "tools" / "check_summary.py"
+
+
+def quickstart() -> list[str]:
+    text = (ROOT / "README.md").read_text()
+    block = re.search(r"## Quickstart\s+```bash\n(.*?)```", text, re.S).group(1)
+    return [line for line in block.strip().splitlines() if line.strip()]
+
+
+def test_readme_quickstart_has_exactly_two_commands_and_ci_runs_the_test_one():
+    cmds = quickstart()
+    assert len(cmds) == 2
+    assert "pytest" in cmds[1]
+    assert cmds[1] in (ROOT / ".ci" / "run").read_text()
+
+
+def test_readme_main_job_runs(tmp_path, capsys):
+    install_and_run = quickstart()[0]
+    job = install_and_run.split("&&")[1].strip()
+    argv = shlex.split(job)
+    assert argv[0] == "symascent"
+    i = argv.index("--out")
+    argv[i + 1] = str(tmp_path / "out")
+    assert main(argv[1:]) == 0
+    out = tmp_path / "out"
+    assert (out / "nominal.npz").exists() and (out / "nominal.json").exists()
+    meta = json.loads((out / "nominal.json").read_text())
+    assert meta["scenario"]["meta"]["name"] == "baseline" and "git" in meta
+    assert len(list((out / "figures").glob("*.png"))) >= 15
+
+
+def test_nominal_json_shape(tmp_path, capsys):
+    assert main(["nominal", "--json"]) == 0
+    f = tmp_path / "nominal.json"
+    f.write_text(capsys.readouterr().out)
+    if CHECKER.exists():
+        r = subprocess.run([sys.executable, str(CHECKER), "nominal", str(f)], capture_output=True, text=True)
+        assert r.returncode == 0, r.stdout + r.stderr
+    d = json.loads(f.read_text())
+    assert d["case"] == "baseline" and d["wall_s"] > 0
+
+
+@pytest.mark.parametrize("setting,key", [
+    ("vehicle.wet_mass_kg=-1", "vehicle.wet_mass_kg"),
+    ("vehicle.dry_mass_kg=7000", "vehicle.dry_mass_kg"),
+    ("vehicle.thrust_n=0", "vehicle.thrust_n"),
+    ("vehicle.thrust_n=9000", "vehicle.thrust_n"),
+    ("errors.accelerometer.bias_ug=-5", "errors.accelerometer.bias_ug"),
+    ("vehicle.colour=3", "vehicle.colour"),
+    ("vehicle.isp_s=fast", "vehicle.isp_s"),
+])
+def test_bad_input_exits_2_naming_the_key(setting, key):
+    r = subprocess.run([sys.executable, "-m", "symascent", "nominal", "--set", setting],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and key in lines[0]
+
+
+def test_unknown_case_exits_2():
+    r = subprocess.run([sys.executable, "-m", "symascent", "nominal", "--case", "no_such_case"],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 2 and "no_such_case" in r.stderr
