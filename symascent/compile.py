@@ -13,8 +13,9 @@ import warnings
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
-CFLAGS = ["-O2", "-fPIC", "-shared"]
+CFLAGS = ["-O1", "-fPIC", "-shared"]  # -O1: ~9 s for a 70k-instruction Jacobian, ~2x the speed of -O0
 _warned = False
 
 
@@ -69,3 +70,31 @@ def maybe_compile(f: ca.Function, flags: list[str] | None = None) -> ca.Function
             if src.exists():
                 src.unlink()
     return ca.external(f.name(), str(so))
+
+
+def numpy_call(f: ca.Function):
+    """Fast numeric evaluation of a Function with dense outputs through CasADi's zero-copy buffer.
+
+    Returns ``call(*args) -> tuple of numpy arrays`` (outputs in CasADi's column-major layout,
+    reshaped to their (rows, cols)); avoids the slow DM → numpy conversion."""
+    shapes_in = [f.size_in(i) for i in range(f.n_in())]
+    shapes_out = [f.size_out(i) for i in range(f.n_out())]
+    for i in range(f.n_out()):
+        if f.nnz_out(i) != shapes_out[i][0] * shapes_out[i][1]:
+            raise ValueError(f"numpy_call: output {i} of {f.name()} is not dense")
+    buf, trigger = f.buffer()
+    ins = [np.zeros(r * c) for r, c in shapes_in]
+    outs = [np.zeros(r * c) for r, c in shapes_out]
+    for i, a in enumerate(ins):
+        buf.set_arg(i, memoryview(a))
+    for i, a in enumerate(outs):
+        buf.set_res(i, memoryview(a))
+
+    def call(*args):
+        for a, x, (r, c) in zip(ins, args, shapes_in):
+            a[:] = np.asarray(x, dtype=float).reshape(c, r).T.ravel(order="F") if np.ndim(x) == 2 else np.asarray(x, float).ravel()
+        trigger()
+        return tuple(o.reshape(c, r).T.copy() for o, (r, c) in zip(outs, shapes_out))
+
+    call.keepalive = (f, buf, trigger, ins, outs)   # the buffer points into these
+    return call

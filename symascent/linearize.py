@@ -47,8 +47,8 @@ class Linearization:
             zn = F(z, w, t, h, d)
             g = STATE.local(F(STATE.retract(z, dz), w + dw, t, h, d), zref)
             at0 = lambda e: ca.substitute(self._zero(self._zero(e, dz), dw), zref, zn)
-            A = at0(ca.jacobian(g, dz))
-            B = at0(ca.jacobian(g, dw))
+            A = ca.densify(at0(ca.jacobian(g, dz)))
+            B = ca.densify(at0(ca.jacobian(g, dw)))
             out[m] = ca.Function(f"jac_step_{m}", [z, w, t, h, d], [zn, A, B],
                                  ["z", "w", "t", "h", "d"], ["z_next", "A", "B"])
         return out
