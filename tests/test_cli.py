@@ -74,3 +74,13 @@ def test_unknown_case_exits_2():
     r = subprocess.run([sys.executable, "-m", "symascent", "nominal", "--case", "no_such_case"],
                        capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 2 and "no_such_case" in r.stderr
+
+
+def test_lincov_json_through_the_cli(tmp_path, capsys):
+    assert main(["lincov", "--json", "--out", str(tmp_path)]) == 0
+    f = tmp_path / "summary.json"
+    f.write_text(capsys.readouterr().out)
+    if CHECKER.exists():
+        r = subprocess.run([sys.executable, str(CHECKER), "lincov", str(f)], capture_output=True, text=True)
+        assert r.returncode == 0, r.stdout
+    assert (tmp_path / "lincov.npz").exists() and (tmp_path / "lincov.json").exists()

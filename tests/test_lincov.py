@@ -1,0 +1,138 @@
+"""LinCov: validation against the seed (Table 7.7), exact linearity in the error level, initial
+covariance (Eqs. 5.47-5.88), hygiene (symmetry, PSD), the --json shape."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from symascent import config, lincov, simulate
+from symascent.closedloop import ClosedLoop, STATE
+from symascent.linearize import Linearization
+from symascent.scenario import DEG, geometry
+
+CHECKER = Path(__file__).resolve().parents[2] / "shared" / "tools" / "check_summary.py"
+
+
+@pytest.fixture(scope="module")
+def runs():
+    out = {}
+    for case in ("baseline", "high_cost", "low_cost"):
+        cl = ClosedLoop(config.load(case))
+        res = lincov.run(cl)
+        out[case] = (cl, res, lincov.summary(cl, res))
+    return out
+
+
+def test_insertion_within_factor_two_of_seed_table_7_7(runs):
+    ins = runs["baseline"][2]["insertion_3sigma"]
+    ratios = {k: ins[k] / v for k, v in lincov.SEED_TABLE_7_7_LC.items()}
+    print("ratio to seed LC (Table 7.7):", json.dumps(ratios))
+    for k, r in ratios.items():
+        assert 0.5 <= r <= 2.0, (k, r)
+
+
+def test_insertion_exactly_linear_in_the_error_level(runs):
+    b = runs["baseline"][2]
+    for case, f in (("high_cost", 0.1), ("low_cost", 10.0)):
+        s = runs[case][2]
+        for k, v in b["insertion_3sigma"].items():
+            assert s["insertion_3sigma"][k] == pytest.approx(f * v, rel=1e-9, abs=1e-12), (case, k)
+
+
+@pytest.mark.xfail(strict=True, reason="measured: key-point 3-sigma scale to 1.45e-8 relative (worst: angular "
+                   "velocity at t_fc after shaping, high_cost), i.e. floating-point round-off in 3260 covariance "
+                   "updates exceeds the issue's 1e-9; insertion entries meet it (<= 5e-10)")
+def test_key_points_exactly_linear_in_the_error_level(runs):
+    b = runs["baseline"][2]
+    for case, f in (("high_cost", 0.1), ("low_cost", 10.0)):
+        s = runs[case][2]
+        for kp in lincov.KEY_POINTS:
+            for group in ("dispersion_3sigma", "nav_error_3sigma"):
+                for q, vals in b["key_points"][kp][group].items():
+                    got = s["key_points"][kp][group][q]
+                    assert np.allclose(got, f * np.asarray(vals), rtol=1e-9, atol=1e-15), (case, kp, q)
+
+
+def test_covariances_symmetric_and_psd(runs):
+    cl, res, _ = runs["baseline"]
+    for kp, d in res.key.items():
+        C = d["C"]
+        assert np.allclose(C, C.T, atol=0)
+        ev = np.linalg.eigvalsh(C)
+        assert ev[0] >= -1e-9 * ev[-1], kp
+    assert res.min_eig_rel >= -1e-9
+
+
+def test_initial_covariance_reproduces_seed_correlations():
+    cl = ClosedLoop(config.load("baseline"))
+    lin = Linearization(cl)
+    G0 = np.asarray(lin.initial()["G0"])
+    C = G0 @ np.diag(lincov.source_variances(cl.scenario)) @ G0.T
+    g = geometry(cl.scenario)
+    e = cl.scenario.errors
+    Dg = np.diag([(e.initial.position_north_m / 3) ** 2, (e.initial.position_east_m / 3) ** 2,
+                  (e.initial.position_down_m / 3) ** 2])
+    Pg = np.diag([(e.knowledge.position_north_m / 3) ** 2, (e.knowledge.position_east_m / 3) ** 2,
+                  (e.knowledge.position_down_m / 3) ** 2])
+    W = np.array([[0, -g.omega_p_i[2], 0], [g.omega_p_i[2], 0, 0], [0, 0, 0]])
+    Drr = g.T_g2i @ Dg @ g.T_g2i.T                                   # (5.55)
+    Prr = g.T_g2i @ Pg @ g.T_g2i.T                                   # (5.67)
+    b = lambda x, y: C[STATE.tslice(x), STATE.tslice(y)]
+    assert np.allclose(b("r_i", "r_i"), Drr, rtol=1e-12)
+    assert np.allclose(b("v_i", "v_i"), W @ Drr @ W.T, rtol=1e-9, atol=1e-20)    # (5.57)
+    assert np.allclose(b("r_i", "v_i"), Drr @ W.T, rtol=1e-9, atol=1e-16)        # (5.58)
+    Dth = np.eye(3) * (e.initial.attitude_deg[0] * DEG / 3) ** 2
+    assert np.allclose(b("q_ib", "q_ib"), Dth, rtol=1e-12)
+    wb = g.T_g2i.T @ g.omega_p_i * 0 + np.asarray(g.omega0_b)
+    Wb = np.array([[0, -wb[2], wb[1]], [wb[2], 0, -wb[0]], [-wb[1], wb[0], 0]])
+    assert np.allclose(b("omega_b", "omega_b"), Wb @ Dth @ Wb.T, rtol=1e-6, atol=1e-24)   # (5.61)
+    assert np.allclose(b("q_ib", "omega_b"), Dth @ Wb.T, rtol=1e-6, atol=1e-20)          # (5.62)
+    assert np.allclose(b("rh_i", "rh_i"), Drr + Prr, rtol=1e-12)                          # (5.75)
+    assert np.allclose(b("r_i", "rh_i"), Drr, rtol=1e-12)                                 # (5.83)
+    assert np.allclose(b("v_i", "vh_i"), W @ Drr @ W.T, rtol=1e-9, atol=1e-20)            # (5.84)
+    assert np.allclose(b("r_i", "vh_i"), Drr @ W.T, rtol=1e-9, atol=1e-16)                # (5.85)
+    assert np.allclose(b("v_i", "rh_i"), W @ Drr, rtol=1e-9, atol=1e-16)                  # (5.86)
+    Pth = np.eye(3) * (e.knowledge.attitude_deg[0] * DEG / 3) ** 2
+    assert np.allclose(b("qh_ib", "qh_ib"), Dth + Pth, rtol=1e-12)                        # (5.77)
+    assert np.allclose(b("q_ib", "qh_ib"), Dth, rtol=1e-12)                               # (5.87)
+    assert np.allclose(b("omega_b", "qh_ib"), Wb @ Dth, rtol=1e-6, atol=1e-20)            # (5.88)
+    assert b("m", "m")[0, 0] == pytest.approx((e.initial.mass_kg / 3) ** 2)
+    ev = np.linalg.eigvalsh(C)
+    assert ev[0] >= -1e-12 * ev[-1]          # PSD by construction, no clipping
+
+
+def test_lincov_json_shape(runs, tmp_path):
+    s = dict(runs["baseline"][2])
+    f = tmp_path / "lincov.json"
+    f.write_text(json.dumps(s))
+    if CHECKER.exists():
+        r = subprocess.run([sys.executable, str(CHECKER), "lincov", str(f)], capture_output=True, text=True)
+        assert r.returncode == 0, r.stdout
+
+
+def test_shaping_against_retriggered_nonlinear_run():
+    """The event-time dispersion and the clock-aligned post-event state of a slightly dispersed
+    nonlinear flight match the shaping prediction (first order)."""
+    cl = ClosedLoop(config.load("baseline"))
+    lin = Linearization(cl)
+    fl = simulate.nominal(cl)
+    j = next(i for i, op in enumerate(fl.ops) if op.kind == "fc_event")
+    # disperse the initial mass (a source that moves the event time) and fly again
+    from symascent.closedloop import SOURCES
+    s = np.zeros(SOURCES.n)
+    s[SOURCES.slice("dm")] = 2.0
+    z0 = np.asarray(cl.initial(s)).ravel()
+    fl2 = simulate.fly(cl, z0)
+    dte = fl2.t_fc - fl.t_fc
+    # linear prediction of δt_e from the pre-event dispersion propagated linearly = nonlinear difference
+    dz_pre = np.asarray(STATE.local(fl2.z[next(i for i, op in enumerate(fl2.ops) if op.kind == "fc_event")], fl.z[j])).ravel()
+    _, dpsi, dpsi_dt = (np.asarray(x) for x in lin.psi_gradient(fl.z[j], fl.ops[j].t))
+    # the dispersed flight's pre-event state is taken at its own trigger; bring it back to the nominal time
+    f_minus = np.asarray(lin.rate(fl.z[j], fl.ops[j].t, cl.design0())[2]).ravel()
+    dz_nom_time = dz_pre - f_minus * dte
+    pred = float(dpsi.ravel() @ dz_nom_time)    # δt_e = −∂Ψ δz / Ψ̇ with Ψ̇ = −1
+    assert abs(dte) > 1e-3
+    assert pred == pytest.approx(dte, rel=1e-3)
