@@ -36,7 +36,28 @@ def parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     _common(sub.add_parser("nominal", help="fly the error-free nominal ascent"))
     _common(sub.add_parser("lincov", help="linear covariance analysis about the nominal"))
+    for name, hlp in (("montecarlo", "compiled Monte Carlo of the same closed-loop map"),
+                      ("compare", "LinCov against Monte Carlo (seed Tables 7.3-7.7)")):
+        q = sub.add_parser(name, help=hlp)
+        _common(q)
+        q.add_argument("-n", "--samples", type=_positive_int, default=500, help="number of samples")
+        q.add_argument("--seed", type=int, default=1, help="root seed (sample i uses SeedSequence(seed).spawn index i)")
+        q.add_argument("--batch", type=_positive_int, default=50, help="samples stepped together per kernel call")
+        q.add_argument("--workers", type=_positive_int, default=1, help="local worker processes")
+        q.add_argument("--scheduler", default=None, help="Dask scheduler address ('local' starts a local cluster)")
+        q.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+        q.add_argument("--rerun", type=int, default=None, metavar="I", help="re-run sample I alone and print it")
     return p
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got '{text}'") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got '{text}'")
+    return v
 
 
 def _overrides(sets: list[str]) -> dict:
@@ -92,9 +113,12 @@ def main(argv: list[str] | None = None) -> int:
     handler = {"nominal": cmd_nominal}.get(args.command)
     if args.command == "lincov":
         from .lincov import cmd_lincov as handler
+    elif args.command in ("montecarlo", "compare"):
+        from . import mc_cli
+        handler = mc_cli.cmd_montecarlo if args.command == "montecarlo" else mc_cli.cmd_compare
     try:
         out = handler(args, sc)
-    except ConfigError as exc:
+    except (ConfigError, ValueError) as exc:
         print(f"symascent: error: {exc}", file=sys.stderr)
         return 2
     if args.json:

@@ -262,3 +262,12 @@ class ClosedLoop:
     def initial(self) -> ca.Function:
         s = self._sym["s"]
         return ca.Function("initial", [s], [self.initial_expr(s)], ["s"], ["z0"])
+
+
+def imu_measurements(cl: ClosedLoop, zv, wv, t, mode: str, d):
+    """Accelerometer and gyro measurements at the start of a step (what the flight computer sees)."""
+    z = STATE.unpack(zv)
+    wn = NOISE.unpack(wv)
+    f_b = plant.thrust_force(z["thr_sf"], z["thr_ma"], z["thr_bias"], wn["w_thr"], cl.pp)
+    a_ng_b = f_b / z["m"] + plant.slosh(t, z["slosh_c1"], z["slosh_c2"], cl.pp.slosh_freq_radps)
+    return cl._measure(z, z, wn["eta_acc"], wn["eta_gyro"], a_ng_b)

@@ -92,7 +92,7 @@ def numpy_call(f: ca.Function):
 
     def call(*args):
         for a, x, (r, c) in zip(ins, args, shapes_in):
-            a[:] = np.asarray(x, dtype=float).reshape(c, r).T.ravel(order="F") if np.ndim(x) == 2 else np.asarray(x, float).ravel()
+            a[:] = np.asarray(x, dtype=float).ravel(order="F")   # CasADi is column-major
         trigger()
         return tuple(o.reshape(c, r).T.copy() for o, (r, c) in zip(outs, shapes_out))
 

@@ -231,6 +231,7 @@ def run(cl: ClosedLoop, flight: simulate.Flight | None = None, lin: Linearizatio
             ev = np.linalg.eigvalsh(C)
             min_eig = min(min_eig, ev[0] / max(ev[-1], 1e-300))
     record(len(fl.ops))
+    sig_filter = filter_covariance_history(cl, fl, G0 @ np.diag(source_variances(sc)) @ G0.T)
     key["t_meco"] = {"time_s": fl.t_meco, "C": full(C)}
     timing["propagation_s"] = time.perf_counter() - t2
     if min_eig < -1e-9:
@@ -245,10 +246,43 @@ def run(cl: ClosedLoop, flight: simulate.Flight | None = None, lin: Linearizatio
         sig_disp[b] = Dd[:, off:off + k]
         off += k
     sig_nav = {"r": Nn[:, 0:3], "v": Nn[:, 3:6], "theta": Nn[:, 6:9]}
-    res = LinCovResult(np.array(times), sig_disp, sig_nav, {}, np.sqrt(np.maximum(np.array(sig_out), 0)),
+    res = LinCovResult(np.array(times), sig_disp, sig_nav, sig_filter, np.sqrt(np.maximum(np.array(sig_out), 0)),
                        key, burn_sigma, full(C), fl, min_eig_rel=min_eig, timing=timing)
     res.wall_s = time.perf_counter() - t_wall
     return res
+
+
+def filter_covariance_history(cl: ClosedLoop, fl: simulate.Flight, C0: np.ndarray) -> dict:
+    """Onboard filter covariance P̂ along the nominal (seed §3.2.1), initialised P̂(t0) = P(t0)."""
+    from .closedloop import imu_measurements
+    from .fsw.filtercov import FILTER, FILTER_NOISE, filter_covariance_function
+    from .scenario import NAV_MODELED
+    sc = cl.scenario
+    from .compile import maybe_compile, numpy_call
+    f = filter_covariance_function(cl.fp.mu_m3ps2, cl.taus, cl.dt)
+    # assembly: the measurements the flight computer sees at the step start feed the filter model
+    zs, ts, hs = ca.SX.sym("z", STATE.n), ca.SX.sym("t"), ca.SX.sym("h")
+    acc, gyr = imu_measurements(cl, zs, ca.DM.zeros(NOISE.n), ts, "peg", cl.design0())
+    u = STATE.unpack(zs)
+    x = ca.vertcat(u["rh_i"], u["vh_i"], u["qh_ib"], *[u["h_" + n] for n in NAV_MODELED])
+    _, Phi, Gam = f(x, acc, gyr, hs)
+    step = numpy_call(maybe_compile(ca.Function("filter_cov_step", [zs, ts, hs], [Phi, Gam])))
+    E = nav_error_matrix()
+    P = E @ C0 @ E.T                                   # same ordering as FILTER's tangent space
+    q_all = noise_variances(sc)
+    qf = np.concatenate([q_all[NOISE.slice("eta_acc")], q_all[NOISE.slice("eta_gyro")]] +
+                        [q_all[NOISE.slice("xi_" + n)] for n in NAV_MODELED])
+    hist = []
+    for j, op in enumerate(fl.ops):
+        if op.kind != "step":
+            continue
+        hist.append(np.sqrt(np.maximum(np.diag(P)[:9], 0)))
+        Phi, Gam = step(fl.z[j], op.t, op.h)
+        P = Phi @ P @ Phi.T + (Gam * qf) @ Gam.T
+        P = 0.5 * (P + P.T)
+    hist.append(np.sqrt(np.maximum(np.diag(P)[:9], 0)))
+    H = np.array(hist)
+    return {"r": H[:, 0:3], "v": H[:, 3:6], "theta": H[:, 6:9], "P_meco": P}
 
 
 def _kp(C, E) -> dict:
@@ -298,6 +332,7 @@ def cmd_lincov(args, sc) -> dict:
         arrays = {"t_s": res.t, "sigma_out": res.sigma_out, "C_meco": res.C_meco}
         arrays.update({f"sigma_disp_{k}": v for k, v in res.sigma_disp.items()})
         arrays.update({f"sigma_nav_{k}": v for k, v in res.sigma_nav.items()})
+        arrays.update({f"sigma_filter_{k}": v for k, v in res.sigma_filter.items() if k != "P_meco"})
         results.save(args.out, "lincov", arrays, results.metadata(sc, "lincov", summary=out, outputs=list(OUTPUTS),
                                                                   timing=res.timing))
     if not args.quiet and not args.json:

@@ -136,3 +136,15 @@ def test_shaping_against_retriggered_nonlinear_run():
     pred = float(dpsi.ravel() @ dz_nom_time)    # δt_e = −∂Ψ δz / Ψ̇ with Ψ̇ = −1
     assert abs(dte) > 1e-3
     assert pred == pytest.approx(dte, rel=1e-3)
+
+
+def test_filter_covariance_equals_true_navigation_error_covariance(runs):
+    """Seed §2.3.1: with the filter modelling every error that corrupts navigation (IMU errors and
+    initial knowledge; unaided, nothing else enters the navigation error to first order), P̂ = P.
+    Residual differences come from the filter's held measurements vs the map's continuous ones
+    (measured: 2.1e-4 relative in position at MECO)."""
+    _, res, _ = runs["baseline"]
+    for k in ("r", "v", "theta"):
+        a, b = res.sigma_nav[k], res.sigma_filter[k]
+        assert np.allclose(b[0], a[0], rtol=1e-12)
+        assert np.max(np.abs(b[-1] / a[-1] - 1)) < 1e-3, k

@@ -1,0 +1,91 @@
+"""``symascent montecarlo`` and ``symascent compare``."""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .closedloop import ClosedLoop, STATE
+from . import compare, lincov, montecarlo, results, simulate
+
+
+def _mc(args, sc):
+    if args.resume and not args.out:
+        raise ValueError("--resume: needs --out DIR (where the interrupted run wrote its batches)")
+    t0 = time.perf_counter()
+    data = montecarlo.run(sc, args.samples, args.seed, batch=args.batch, workers=args.workers,
+                          scheduler=args.scheduler, out=args.out, resume=args.resume, quiet=args.quiet or args.json)
+    cl = ClosedLoop(sc)
+    fl = simulate.nominal(cl)
+    st = montecarlo.statistics(cl, fl, data, args.seed)
+    wall = time.perf_counter() - t0
+    st["wall_s"] = wall
+    st["samples_per_s"] = args.samples / wall
+    failed = [{"index": int(i), "reason": str(r)} for i, r, ok in zip(data["indices"], data["reason"], data["ok"]) if not ok]
+    st["failed"] = failed
+    if args.out:
+        results.save(args.out, "montecarlo", {k: data[k] for k in ("indices", "ok", "sources", "t_fc", "t_meco", "z_key")},
+                     results.metadata(sc, "montecarlo", summary=montecarlo.public(st), seed=args.seed,
+                                      failed=failed))
+    return cl, fl, data, st
+
+
+def _rerun(args, sc) -> dict:
+    r = montecarlo.run_batch(sc, args.seed, [args.rerun], 1)
+    zm = r["z_key"][0, -1]
+    u = STATE.unpack(zm)
+    from . import orbit
+    return {"index": args.rerun, "seed": args.seed, "ok": bool(r["ok"][0]), "reason": str(r["reason"][0]),
+            "t_fine_count_s": float(r["t_fc"][0]), "burn_time_s": float(r["t_meco"][0]),
+            "meco_mass_kg": float(u["m"][0]), "insertion": orbit.insertion_dict(u["r_i"], u["v_i"], sc.planet.radius_m)}
+
+
+def cmd_montecarlo(args, sc) -> dict:
+    if args.rerun is not None:
+        out = _rerun(args, sc)
+        if not args.json and not args.quiet:
+            print(json.dumps(out, indent=1))
+        return out
+    _, _, _, st = _mc(args, sc)
+    pub = montecarlo.public(st)
+    if not args.json and not args.quiet:
+        print(f"case {sc.meta.name}: {st['n_samples']} samples ({st['n_failed']} failed) in {st['wall_s']:.1f} s "
+              f"({st['samples_per_s']:.1f} samples/s); fractional error {100 * st['fractional_error']:.2f} %")
+        for k, v in st["insertion_3sigma"].items():
+            print(f"  insertion 3σ {k:16s} {v:.6g}")
+    return pub
+
+
+def cmd_compare(args, sc) -> dict:
+    t0 = time.perf_counter()
+    cl = ClosedLoop(sc)
+    res = lincov.run(cl)
+    lc = lincov.summary(cl, res)
+    t_lc = time.perf_counter() - t0
+    _, fl, data, st = _mc(args, sc)
+    mc = montecarlo.public(st)
+    pd = compare.percent_diff(lc, mc)
+    worst, where = compare.worst_entry(pd)
+    boot = compare.bootstrap_table(st, lc, 0.99)
+    out = {"lincov": lc, "montecarlo": mc, "percent_diff": pd, "max_percent_diff": worst, "worst_entry": where,
+           "wall_s": {"lincov": t_lc, "montecarlo": st["wall_s"]},
+           "lincov_to_mc_time_ratio": t_lc / st["wall_s"],
+           "bootstrap99_lincov_inside_fraction": float(np.mean([v["inside"] for v in boot.values()]))}
+    if args.out:
+        paths = compare.write_tables(lc, mc, pd, args.out)
+        (Path(args.out) / f"bootstrap99_{sc.meta.name}.json").write_text(json.dumps(boot, indent=1))
+        if not args.no_plots:
+            try:
+                from .plots_cov import lincov_figures
+                ov = {"t": None, "label": "MC"}
+                lincov_figures(res, Path(args.out) / "figures")
+            except ImportError:  # pragma: no cover
+                pass
+    if not args.json and not args.quiet:
+        print(f"case {sc.meta.name}: max percent diff {worst:.2f} % at {where}; LinCov {t_lc:.1f} s, "
+              f"MC {st['wall_s']:.1f} s (ratio {t_lc / st['wall_s']:.3f}); LinCov inside the MC 99 % bootstrap "
+              f"interval for {100 * out['bootstrap99_lincov_inside_fraction']:.0f} % of entries")
+    return out
