@@ -82,7 +82,7 @@ class Profile:
 
 @dataclass(frozen=True)
 class Guidance:
-    period_s: float = 1.0                 # PEG call period
+    period_s: float = 0.1                 # PEG call period (every control step; docs/models.md)
     cold_start_passes: int = 12           # passes on the frozen state at engagement
     limiter_passes: int = 4               # of those, how many with the smooth λ̇ limiter
     limiter_deg: float = 45.0             # limit on K|λ̇| in the limited passes

@@ -113,6 +113,7 @@ class LinCovResult:
     wall_s: float = 0.0
     min_eig_rel: float = 0.0
     timing: dict = field(default_factory=dict)
+    linear: dict = field(default_factory=dict)
 
 
 def _batched(f: ca.Function, args: list[np.ndarray]):
@@ -124,7 +125,10 @@ def _batched(f: ca.Function, args: list[np.ndarray]):
     return [np.asarray(r) for r in res]
 
 
-def run(cl: ClosedLoop, flight: simulate.Flight | None = None, lin: Linearization | None = None) -> LinCovResult:
+def run(cl: ClosedLoop, flight: simulate.Flight | None = None, lin: Linearization | None = None,
+        keep_maps: bool = False) -> LinCovResult:
+    """LinCov about the nominal.  ``keep_maps`` also returns the op-by-op linear maps (for the exact
+    error budget's adjoint sweep, :mod:`symascent.budget`)."""
     t_wall = time.perf_counter()
     timing = {}
     sc = cl.scenario
@@ -149,9 +153,13 @@ def run(cl: ClosedLoop, flight: simulate.Flight | None = None, lin: Linearizatio
         return Cf
 
     # -- Jacobians of every step: compiled kernels (cached), one call per step ------------------------
-    from .compile import maybe_compile
+    from .compile import maybe_compile, numpy_call
     t1 = time.perf_counter()
     jf = {m: maybe_compile(lin.step_jacobian(m)) for m in ("vr", "po", "peg", "fc")}
+    # peg_update runs at every guidance call: compiled; peg_init (once, a 77k-instruction Jacobian that
+    # takes minutes to compile) stays in the CasADi virtual machine
+    evj = {"peg_update": numpy_call(maybe_compile(lin.events["peg_update"])),
+           "peg_init": lambda z, t: tuple(np.asarray(x) for x in lin.events["peg_init"](z, t))}
     timing["compile_s"] = time.perf_counter() - t1
     t1 = time.perf_counter()
     from .compile import numpy_call
@@ -198,18 +206,24 @@ def run(cl: ClosedLoop, flight: simulate.Flight | None = None, lin: Linearizatio
         H = H_all[n]
         sig_out.append(((H @ C) * H).sum(axis=1))
 
+    maps, probes = [], {}
     for j, op in enumerate(fl.ops):
         if op.kind == "step":
             for name, tk in kp_times.items():
                 if name not in key and abs(op.t - tk) < 1e-9:
                     key[name] = {"time_s": tk, "C": full(C)}
+                    probes[name] = j            # state before op j
             record(j)
             A, B = jac[j]
             C = A @ C @ A.T + (B * Q) @ B.T
+            if keep_maps:
+                maps.append((A, B))
         elif op.kind in ("peg_init", "peg_update"):
-            _, A, _ = lin.events[op.kind](fl.z[j], op.t)
-            A = np.asarray(A)[np.ix_(act, act)]
+            _, A, _ = evj[op.kind](fl.z[j], op.t)
+            A = A[np.ix_(act, act)]
             C = A @ C @ A.T
+            if keep_maps:
+                maps.append((A, None))
         elif op.kind == "fc_event":
             zm, te = fl.z[j], op.t
             zp, G, Gt = (np.asarray(x) for x in lin.events["fc_event"](zm, te))
@@ -226,6 +240,10 @@ def run(cl: ClosedLoop, flight: simulate.Flight | None = None, lin: Linearizatio
             shaping = G + np.outer(G @ f_minus + Gt.ravel(), -dpsi / psidot)
             C = shaping @ C @ shaping.T
             key["t_fc"] = {"time_s": te, "C": full(C)}
+            probes["t_fc"] = j + 1
+            burn_row = (j, dpsi / abs(psidot))
+            if keep_maps:
+                maps.append((shaping, None))
         C = 0.5 * (C + C.T)
         if op.kind == "fc_event" or j % 200 == 0:
             ev = np.linalg.eigvalsh(C)
@@ -248,6 +266,10 @@ def run(cl: ClosedLoop, flight: simulate.Flight | None = None, lin: Linearizatio
     sig_nav = {"r": Nn[:, 0:3], "v": Nn[:, 3:6], "theta": Nn[:, 6:9]}
     res = LinCovResult(np.array(times), sig_disp, sig_nav, sig_filter, np.sqrt(np.maximum(np.array(sig_out), 0)),
                        key, burn_sigma, full(C), fl, min_eig_rel=min_eig, timing=timing)
+    if keep_maps:
+        probes["t_meco"] = len(fl.ops)
+        res.linear = {"act": act, "G0": G0[act], "S0": source_variances(sc), "Q": Q, "maps": maps,
+                      "probes": probes, "burn_row": burn_row, "E": E, "H_meco": H_all[-1], "disp_idx": disp_idx}
     res.wall_s = time.perf_counter() - t_wall
     return res
 
@@ -335,6 +357,10 @@ def cmd_lincov(args, sc) -> dict:
         arrays.update({f"sigma_filter_{k}": v for k, v in res.sigma_filter.items() if k != "P_meco"})
         results.save(args.out, "lincov", arrays, results.metadata(sc, "lincov", summary=out, outputs=list(OUTPUTS),
                                                                   timing=res.timing))
+        if not args.no_plots:
+            from pathlib import Path
+            from .plots_cov import lincov_figures
+            lincov_figures(res, Path(args.out) / "figures", case=sc.meta.name)
     if not args.quiet and not args.json:
         print(f"case {sc.meta.name}: LinCov in {res.wall_s:.2f} s ({res.timing})")
         for k, v in out["insertion_3sigma"].items():

@@ -64,8 +64,8 @@ class Linearization:
             E = self.cl.events[name]
             zn = E(z, t)
             g = STATE.local(E(STATE.retract(z, dz), t + dt), zn)
-            A = self._zero(self._zero(ca.jacobian(g, dz), dz), dt)
-            Gt = self._zero(self._zero(ca.jacobian(g, dt), dz), dt)
+            A = ca.densify(self._zero(self._zero(ca.jacobian(g, dz), dz), dt))
+            Gt = ca.densify(self._zero(self._zero(ca.jacobian(g, dt), dz), dt))
             out[name] = ca.Function(f"jac_{name}", [z, t], [zn, A, Gt], ["z", "t"], ["z_next", "A", "G_t"])
         return out
 

@@ -78,12 +78,10 @@ def cmd_compare(args, sc) -> dict:
         paths = compare.write_tables(lc, mc, pd, args.out)
         (Path(args.out) / f"bootstrap99_{sc.meta.name}.json").write_text(json.dumps(boot, indent=1))
         if not args.no_plots:
-            try:
-                from .plots_cov import lincov_figures
-                ov = {"t": None, "label": "MC"}
-                lincov_figures(res, Path(args.out) / "figures")
-            except ImportError:  # pragma: no cover
-                pass
+            from .plots_cov import lincov_figures, hair_plot
+            ov = montecarlo.sigma_histories(fl, data)
+            lincov_figures(res, Path(args.out) / "figures", overlay=ov, case=sc.meta.name, prefix="mc_vs_lc")
+            hair_plot(fl, data, Path(args.out) / "figures", res=res, case=sc.meta.name)
     if not args.json and not args.quiet:
         print(f"case {sc.meta.name}: max percent diff {worst:.2f} % at {where}; LinCov {t_lc:.1f} s, "
               f"MC {st['wall_s']:.1f} s (ratio {t_lc / st['wall_s']:.3f}); LinCov inside the MC 99 % bootstrap "

@@ -414,3 +414,31 @@ def zbar_time(fl: Flight, sc, name: str) -> float:
 
 def public(stats: dict) -> dict:
     return {k: v for k, v in stats.items() if not k.startswith("_")}
+
+
+def sigma_histories(fl: Flight, data: dict) -> dict:
+    """MC 1σ time histories (about the nominal) on the decimated history grid, in the structure of
+    :class:`symascent.lincov.LinCovResult` (``t``, ``sigma_disp``, ``sigma_nav``), for overlays.
+    Post-event points are aligned to each sample's own event time (seed §7.1.1)."""
+    ok = data["ok"].astype(bool)
+    Zh = data["z_hist"][ok]
+    H = Zh.shape[1]
+    t_grid = fl.times[fl.step_index()]
+    hist_times = np.arange(0.0, fl.t_meco + 1e-9, HIST_EVERY_S)
+    hist_times = np.append(hist_times[hist_times < fl.t_meco - 1e-9], fl.t_meco)[:H]
+    zs = fl.z[fl.step_index()]
+    disp = {b: np.full((H, 1 if b == "m" else 3), np.nan) for b in ("r_i", "v_i", "q_ib", "omega_b", "m")}
+    nav = {k: np.full((H, 3), np.nan) for k in ("r", "v", "theta")}
+    names = dict(zip(DISP_BLOCKS.values(), DISP_BLOCKS.keys()))
+    for hi, th in enumerate(hist_times):
+        rows = np.all(np.isfinite(Zh[:, hi]), axis=1)
+        if rows.sum() < 2:
+            continue
+        zbar = zs[np.argmin(np.abs(t_grid - th))]
+        e = sample_errors(Zh[rows, hi], zbar)
+        for b in disp:
+            key = "d_mass_kg" if b == "m" else "d_" + names[b]
+            disp[b][hi] = three_sigma(e[key]) / 3
+        for k, key in (("r", "e_position_m"), ("v", "e_velocity_mps"), ("theta", "e_attitude_deg")):
+            nav[k][hi] = three_sigma(e[key]) / 3
+    return {"t": hist_times, "sigma_disp": disp, "sigma_nav": nav, "label": "MC"}

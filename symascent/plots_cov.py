@@ -352,3 +352,45 @@ def case_comparison_figures(results: dict, outdir, *, prefix: str = "cases") -> 
                             + (" (RSS)" if stem != "mass" else ""), log=True, legend_handles=handles)
         paths.append(_save(fig, outdir / f"{prefix}_{stem}.png"))
     return paths
+
+
+def hair_plot(fl, data: dict, outdir, res=None, case: str | None = None, n_max: int = 150) -> Path:
+    """Seed Figures 7.1–7.2: planetocentric-altitude dispersions of up to ``n_max`` Monte Carlo samples
+    (post-event points aligned to each sample's event) with the MC and (optionally) LC ±3σ."""
+    from .montecarlo import HIST_EVERY_S
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    ok = data["ok"].astype(bool)
+    Zh = data["z_hist"][ok]
+    H = Zh.shape[1]
+    th = np.arange(0.0, fl.t_meco + 1e-9, HIST_EVERY_S)
+    th = np.append(th[th < fl.t_meco - 1e-9], fl.t_meco)[:H]
+    tg = fl.times[fl.step_index()]
+    zs = fl.z[fl.step_index()]
+    from .closedloop import STATE as _S
+    rs = Zh[:, :, _S.slice("r_i")]
+    alt = np.linalg.norm(rs, axis=2)
+    nom = np.array([np.linalg.norm(zs[np.argmin(np.abs(tg - t))][_S.slice("r_i")]) for t in th])
+    dalt = alt - nom[None, :]
+    fig = Figure(figsize=(9, 5))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(111)
+    for i in range(min(n_max, dalt.shape[0])):
+        ax.plot(th, dalt[i], color="0.6", lw=0.4)
+    s3 = 3 * np.sqrt(np.nansum(dalt ** 2, axis=0) / max(dalt.shape[0] - 1, 1))
+    ax.plot(th, s3, color="tab:red", lw=1.5, label="MC ±3σ")
+    ax.plot(th, -s3, color="tab:red", lw=1.5)
+    if res is not None:
+        ax.plot(res.t, 3 * res.sigma_out[:, 0], color="tab:blue", lw=1.2, label="LC ±3σ")
+        ax.plot(res.t, -3 * res.sigma_out[:, 0], color="tab:blue", lw=1.2)
+    ax.set_xlabel("nominal time, s (aligned to each sample's fine-count event afterwards)")
+    ax.set_ylabel("planetocentric altitude dispersion, m")
+    ax.set_title(f"True state dispersions, {min(n_max, dalt.shape[0])} MC samples" + (f" — {case}" if case else ""))
+    ax.legend(loc="upper left")
+    ax.grid(alpha=0.3)
+    p = outdir / "mc_altitude_hair.png"
+    fig.savefig(p, dpi=110)
+    fig.clear()
+    return p

@@ -135,3 +135,10 @@ def test_bad_samples_argument_exits_2():
     r = subprocess.run([sys.executable, "-m", "symascent", "montecarlo", "-n", "0"], capture_output=True, text=True,
                        cwd=Path(__file__).resolve().parents[1])
     assert r.returncode == 2 and "-n" in r.stderr or "samples" in r.stderr
+
+
+def test_local_dask_cluster_gives_the_serial_numbers():
+    pytest.importorskip("dask.distributed")
+    a = montecarlo.run(SC, 4, 8, batch=2)
+    b = montecarlo.run(SC, 4, 8, batch=2, scheduler="local", workers=2)
+    same(a, b)

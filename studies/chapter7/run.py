@@ -1,0 +1,78 @@
+"""Rose (2012) Chapter 7 replication: LinCov and Monte Carlo (N = 500 each, as the seed) on the
+baseline, high-cost and low-cost cases, with a report placing our LC, our MC and the seed's published
+LC and MC side by side.
+
+    python3 studies/chapter7/run.py [--samples 500] [--seed 1] [--workers 1] [--out out/chapter7]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from symascent import compare, config, lincov, montecarlo, simulate
+from symascent.closedloop import ClosedLoop
+
+# Seed Tables 7.7 (baseline; inclination misprint corrected, design note §6), 7.12 and 7.17:
+# LC and MC 3-sigma at MECO.  High/low-cost LC values are exactly 0.1x / 10x the baseline LC (the
+# seed's LC is linear in the error level); the MC columns are as printed in the seed where we have
+# them, otherwise None.
+SEED = {
+    "baseline": {"LC": lincov.SEED_TABLE_7_7_LC,
+                 "MC": {"inclination_deg": 0.065890}},
+    "high_cost": {"LC": {k: 0.1 * v for k, v in lincov.SEED_TABLE_7_7_LC.items()}, "MC": {}},
+    "low_cost": {"LC": {k: 10 * v for k, v in lincov.SEED_TABLE_7_7_LC.items()}, "MC": {}},
+}
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--samples", type=int, default=500)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--out", default="out/chapter7")
+    a = p.parse_args()
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    lines = ["# Chapter 7 replication", "",
+             f"N = {a.samples} Monte Carlo samples per case, root seed {a.seed}.", ""]
+    summary = {}
+    for case in ("baseline", "high_cost", "low_cost"):
+        sc = config.load(case)
+        cl = ClosedLoop(sc)
+        t0 = time.perf_counter()
+        res = lincov.run(cl)
+        lc = lincov.summary(cl, res)
+        t_lc = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        data = montecarlo.run(sc, a.samples, a.seed, workers=a.workers, out=out / case, resume=True, quiet=False)
+        st = montecarlo.statistics(cl, simulate.nominal(cl), data, a.seed)
+        t_mc = time.perf_counter() - t0
+        mc = montecarlo.public(st)
+        pd = compare.percent_diff(lc, mc)
+        worst, where = compare.worst_entry(pd)
+        boot = compare.bootstrap_table(st, lc, 0.99)
+        compare.write_tables(lc, mc, pd, out / case)
+        inside = sum(v["inside"] for v in boot.values())
+        summary[case] = {"max_percent_diff": worst, "worst_entry": where, "lincov_s": t_lc, "montecarlo_s": t_mc,
+                         "n_failed": mc["n_failed"], "bootstrap99_inside": f"{inside}/{len(boot)}"}
+        lines += [f"## {case}", "",
+                  f"LinCov {t_lc:.1f} s, Monte Carlo {t_mc:.1f} s ({a.samples / t_mc:.1f} samples/s), "
+                  f"{mc['n_failed']} failed; max normalised % difference {worst:.2f} at `{where}`; "
+                  f"LinCov inside the MC 99 % bootstrap interval for {inside} of {len(boot)} entries.", "",
+                  "| MECO 3σ | our LC | our MC | % diff | seed LC | seed MC |", "|---|---|---|---|---|---|"]
+        for k in compare.INSERTION:
+            s_lc = SEED[case]["LC"].get(k)
+            s_mc = SEED[case]["MC"].get(k)
+            lines.append(f"| {k} | {lc['insertion_3sigma'][k]:.6g} | {mc['insertion_3sigma'][k]:.6g} | "
+                         f"{pd['insertion_3sigma'][k]:.3g} | {'' if s_lc is None else f'{s_lc:.6g}'} | "
+                         f"{'' if s_mc is None else f'{s_mc:.6g}'} |")
+        lines.append("")
+    (out / "report.md").write_text("\n".join(lines) + "\n")
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
