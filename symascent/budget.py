@@ -163,3 +163,62 @@ def write(bt: dict, outdir) -> list[Path]:
                      " | ".join(f"{100 * o['variance_fraction'][g]:.1f}" for g in groups) + " |")
     md.write_text("\n".join(lines) + "\n")
     return [js, cp, md]
+
+
+def stacked_bars(bt: dict, outdir) -> list[Path]:
+    """One stacked bar per output quantity (variance fractions by group), insertion entries and the
+    key-point RSS values on separate figures."""
+    from matplotlib.figure import Figure
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    d = Path(outdir)
+    d.mkdir(parents=True, exist_ok=True)
+    groups, names = bt["groups"], bt["_names"]
+    V = bt["_V"]
+    frac = V / np.maximum(V.sum(axis=1, keepdims=True), 1e-300)
+    colors = [f"C{i % 10}" for i in range(len(groups))]
+    hatches = ["", "//", "..", "xx"]
+    paths = []
+    for stem, sel in (("insertion", [i for i, n in enumerate(names) if n.startswith("insertion")]),
+                      ("key_points", [i for i, n in enumerate(names) if n.startswith("key_points")])):
+        fig = Figure(figsize=(max(8, 0.35 * len(sel) + 4), 6))
+        FigureCanvasAgg(fig)
+        ax = fig.add_subplot(111)
+        bottom = np.zeros(len(sel))
+        for k, g in enumerate(groups):
+            ax.bar(range(len(sel)), 100 * frac[sel, k], bottom=bottom, color=colors[k],
+                   hatch=hatches[(k // 10) % 4], label=g, edgecolor="white", linewidth=0.3)
+            bottom += 100 * frac[sel, k]
+        ax.set_xticks(range(len(sel)))
+        ax.set_xticklabels([names[i].replace("insertion_3sigma.", "").replace("key_points.", "")
+                            .replace("dispersion_3sigma.", "δx ").replace("nav_error_3sigma.", "δe ")
+                            for i in sel], rotation=75, ha="right", fontsize=7)
+        ax.set_ylabel("share of 3σ² (variance), %")
+        ax.set_title(f"Error budget ({bt['case']}): {stem.replace('_', ' ')}")
+        ax.legend(fontsize=6, ncol=2, bbox_to_anchor=(1.01, 1), loc="upper left")
+        fig.tight_layout()
+        p = d / f"budget_{bt['case']}_{stem}.png"
+        fig.savefig(p, dpi=110)
+        fig.clear()
+        paths.append(p)
+    return paths
+
+
+def cmd_budget(args, sc) -> dict:
+    import time
+    t0 = time.perf_counter()
+    cl = ClosedLoop(sc)
+    bt = budget_table(cl)
+    out = {"case": sc.meta.name, "wall_s": time.perf_counter() - t0, "groups": bt["groups"], "outputs": bt["outputs"]}
+    if args.out:
+        write(bt, args.out)
+        if not args.no_plots:
+            stacked_bars(bt, Path(args.out) / "figures")
+    if not args.json and not args.quiet:
+        print(f"case {sc.meta.name}: error budget in {out['wall_s']:.1f} s")
+        for n in bt["_names"]:
+            if n.startswith("insertion"):
+                o = bt["outputs"][n]
+                top = sorted(o["variance_fraction"].items(), key=lambda kv: -kv[1])[:3]
+                print(f"  {n:34s} 3σ {o['total_3sigma']:.4g}: " +
+                      ", ".join(f"{g} {100 * f:.0f} %" for g, f in top))
+    return out

@@ -36,6 +36,7 @@ def parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     _common(sub.add_parser("nominal", help="fly the error-free nominal ascent"))
     _common(sub.add_parser("lincov", help="linear covariance analysis about the nominal"))
+    _common(sub.add_parser("budget", help="exact error budget: each source group's share of every 3σ"))
     for name, hlp in (("montecarlo", "compiled Monte Carlo of the same closed-loop map"),
                       ("compare", "LinCov against Monte Carlo (seed Tables 7.3-7.7)")):
         q = sub.add_parser(name, help=hlp)
@@ -113,6 +114,8 @@ def main(argv: list[str] | None = None) -> int:
     handler = {"nominal": cmd_nominal}.get(args.command)
     if args.command == "lincov":
         from .lincov import cmd_lincov as handler
+    elif args.command == "budget":
+        from .budget import cmd_budget as handler
     elif args.command in ("montecarlo", "compare"):
         from . import mc_cli
         handler = mc_cli.cmd_montecarlo if args.command == "montecarlo" else mc_cli.cmd_compare

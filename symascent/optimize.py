@@ -460,10 +460,15 @@ class ProfileLoop:
         return {k: numpy_call(f) for k, f in fs.items()}
 
     @cached_property
-    def _plain(self) -> dict:
-        """Value-only callables of the profile-free ops (the standard map)."""
-        from .simulate import numeric_functions
-        return numeric_functions(self.base, compiled=self.compiled)
+    def _values(self) -> dict:
+        """Value-only numeric callables of every op (compiled, zero-copy evaluation)."""
+        from .compile import maybe_compile, numpy_call
+        fs = {"step_vr": self._functions["step_vr"], "step_po": self._functions["step_po"]}
+        fs.update({"step_" + m: self.base.step_function(m) for m in ("peg", "fc")})
+        fs.update({k: self.base.events[k] for k in ("peg_init", "peg_update", "fc_event")})
+        if self.compiled:
+            fs = {k: maybe_compile(f) for k, f in fs.items()}
+        return {k: numpy_call(f) for k, f in fs.items()}
 
     # -- flying ---------------------------------------------------------------------------------
     def run(self, p3, t_peg: float, sens: bool = True) -> ProfileRun:
@@ -512,10 +517,13 @@ class ProfileLoop:
                      "fc_event": plain("fc_event", False)}
         else:
             S = None
-            funcs = dict(self._plain)
-            for mode in ("vr", "po"):
-                f = self._value_kernels[mode]
-                funcs["step_" + mode] = (lambda f_: lambda z, w, t, h, d: f_(z, w, t, h, d, p3, dur)[0].ravel())(f)
+            V = self._values
+            funcs = {k: (lambda f_: lambda z, t: f_(z, t)[0].ravel())(V[k])
+                     for k in ("peg_init", "peg_update", "fc_event")}
+            funcs.update({"step_" + m: (lambda f_: lambda z, w, t, h, d: f_(z, w, t, h, d)[0].ravel())(V["step_" + m])
+                          for m in ("peg", "fc")})
+            funcs.update({"step_" + m: (lambda f_: lambda z, w, t, h, d: f_(z, w, t, h, d, p3, dur)[0].ravel())(V["step_" + m])
+                          for m in ("vr", "po")})
         fl = simulate.fly(cl, z0, funcs=funcs)
         grad = None
         if sens:
@@ -524,15 +532,6 @@ class ProfileLoop:
         t_meco = float(fl.t_meco)
         mdot = self.base.pp.mdot_kgps
         return ProfileRun(p3, float(t_peg), fl, t_meco, mdot * t_meco, grad, S)
-
-    @cached_property
-    def _value_kernels(self) -> dict:
-        from .compile import maybe_compile, numpy_call
-        out = {}
-        for mode in ("vr", "po"):
-            f = self._functions["step_" + mode]
-            out[mode] = numpy_call(maybe_compile(f) if self.compiled else f)
-        return out
 
 
 def _T_i2p_np(xi):
@@ -582,54 +581,60 @@ def peak_acs_usage(cl: ClosedLoop, fl) -> dict:
 # -- Ipopt on the closed loop ------------------------------------------------------------------
 
 class _ProfileProblem:
-    """Objective (propellant − reference, kg) and ACS constraints of one engage time, cached by x."""
+    """Objective (propellant − reference, kg) and ACS constraints of one engage time, cached by x.
 
-    #: scaling of the Ipopt variables: x = (θ_PO / 10°, (azimuth − az_ref) / 1°, ramp / 1 s)
+    The Ipopt variables are the free components of p₃, scaled: x = (p₃ − offset)[free] / SCALE[free]
+    with θ_PO in units of 10°, the azimuth in degrees from the scenario's, the ramp in seconds."""
+
     SCALE = np.array([10 * DEG, 1 * DEG, 1.0])
 
-    def __init__(self, loop: ProfileLoop, t_peg: float, az_ref: float, prop_ref: float,
+    def __init__(self, loop: ProfileLoop, t_peg: float, p3_fixed, free, prop_ref: float,
                  omega_max: float, alpha_max: float, window_s: float):
-        self.loop, self.t_peg, self.az_ref, self.prop_ref = loop, t_peg, az_ref, prop_ref
+        self.loop, self.t_peg, self.prop_ref = loop, t_peg, prop_ref
+        self.free = list(free)
+        self.base = np.asarray(p3_fixed, float).copy()
+        self.offset = np.array([0.0, loop.scenario.profile.azimuth_deg * DEG, 0.0])
         self.wmax2, self.amax2 = omega_max ** 2, alpha_max ** 2
         self.t_end = t_peg + window_s
         self.dt = loop.scenario.sim.dt_s
         self._val: dict = {}
         self._jac: dict = {}
-        self.n_runs = 0
-        self.n_sens = 0
-        # constraint count is fixed by the schedule up to t_end
-        self.ng = 2 * len(_limit_rows(self.loop.run(self.p3(self.x_of(profile_vector(loop.scenario))),
-                                                    t_peg, sens=False), self.dt, self.t_end))
+        self.n_runs = self.n_sens = 0
+        self.nx = len(self.free)
+        # the number of constrained steps is fixed by the schedule up to t_end
+        self.ng = 2 * len(_limit_rows(loop.run(self.base, t_peg, sens=False), self.dt, self.t_end))
 
     def p3(self, x):
-        x = np.asarray(x, float).ravel()
-        return self.SCALE * x + np.array([0.0, self.az_ref, 0.0])
+        p = self.base.copy()
+        p[self.free] = self.SCALE[self.free] * np.asarray(x, float).ravel() + self.offset[self.free]
+        return p
 
     def x_of(self, p3):
-        return (np.asarray(p3, float) - np.array([0.0, self.az_ref, 0.0])) / self.SCALE
+        p3 = np.asarray(p3, float)
+        return (p3[self.free] - self.offset[self.free]) / self.SCALE[self.free]
 
-    def _key(self, x):
-        return np.asarray(x, float).ravel().tobytes()
+    def _store(self, k, run, r2, a2):
+        self._val[k] = np.concatenate([[run.propellant_kg - self.prop_ref], r2 / self.wmax2, a2 / self.amax2])
 
     def value(self, x) -> np.ndarray:
-        k = self._key(x)
+        k = np.asarray(x, float).ravel().tobytes()
         if k not in self._val:
             run = self.loop.run(self.p3(x), self.t_peg, sens=False)
             self.n_runs += 1
             r2, a2, _, _ = acs_usage(run, self.dt, self.t_end, grad=False)
-            self._val[k] = np.concatenate([[run.propellant_kg - self.prop_ref], r2 / self.wmax2, a2 / self.amax2])
+            self._store(k, run, r2, a2)
         return self._val[k]
 
     def jacobian(self, x) -> np.ndarray:
-        k = self._key(x)
+        k = np.asarray(x, float).ravel().tobytes()
         if k not in self._jac:
             run = self.loop.run(self.p3(x), self.t_peg, sens=True)
             self.n_sens += 1
             r2, a2, dr2, da2 = acs_usage(run, self.dt, self.t_end)
             mdot = self.loop.base.pp.mdot_kgps
             J = np.vstack([mdot * run.dt_meco_dp[None, :], dr2 / self.wmax2, da2 / self.amax2])
-            self._jac[k] = J * self.SCALE[None, :]
-            self._val[k] = np.concatenate([[run.propellant_kg - self.prop_ref], r2 / self.wmax2, a2 / self.amax2])
+            self._jac[k] = (J * self.SCALE[None, :])[:, self.free]
+            self._store(k, run, r2, a2)
         return self._jac[k]
 
 
@@ -646,7 +651,7 @@ class _Fun(ca.Callback):
         return 1
 
     def get_sparsity_in(self, i):
-        return ca.Sparsity.dense(3, 1)
+        return ca.Sparsity.dense(self.prob.nx, 1)
 
     def get_sparsity_out(self, i):
         return ca.Sparsity.dense(self.ny, 1)
@@ -675,10 +680,10 @@ class _Jac(ca.Callback):
         return 1
 
     def get_sparsity_in(self, i):
-        return ca.Sparsity.dense(3, 1) if i == 0 else ca.Sparsity.dense(self.ny, 1)
+        return ca.Sparsity.dense(self.prob.nx, 1) if i == 0 else ca.Sparsity.dense(self.ny, 1)
 
     def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(self.ny, 3)
+        return ca.Sparsity.dense(self.ny, self.prob.nx)
 
     def eval(self, arg):
         return [ca.DM(self.prob.jacobian(np.asarray(arg[0]).ravel()))]
@@ -697,27 +702,28 @@ class ProfileSolution:
     n_sens: int
 
 
-def optimise_profile_at(loop: ProfileLoop, t_peg: float, p3_start, prop_ref: float,
+def optimise_profile_at(loop: ProfileLoop, t_peg: float, p3_start, prop_ref: float, free=(0, 1),
                         omega_max: float = OMEGA_MAX_DPS * DEG, alpha_max: float = ALPHA_MAX_DPS2 * DEG,
-                        window_s: float = 8.0, tol: float = 1e-6, max_iter: int = 60,
+                        window_s: float = 8.0, tol: float = 1e-7, max_iter: int = 60,
                         raise_on_failure: bool = True) -> ProfileSolution:
-    """Minimum closed-loop propellant over (θ_PO, azimuth, ramp) for one PEG engage time (Ipopt,
-    limited-memory Hessian, exact AD gradients), subject to the ACS limits on the true body rate
-    and angular acceleration up to ``window_s`` after engagement."""
+    """Minimum closed-loop propellant over the ``free`` components of p₃ = (θ_PO, azimuth, ramp)
+    for one PEG engage time (Ipopt, limited-memory Hessian, exact AD gradients), subject to the ACS
+    limits on the true body rate and angular acceleration of every full step up to ``window_s``
+    after engagement.  The other components stay at their values in ``p3_start``."""
     t0 = time.perf_counter()
-    az_ref = loop.scenario.profile.azimuth_deg * DEG
-    prob = _ProfileProblem(loop, t_peg, az_ref, prop_ref, omega_max, alpha_max, window_s)
+    prob = _ProfileProblem(loop, t_peg, p3_start, free, prop_ref, omega_max, alpha_max, window_s)
     F = _Fun("closed_loop_profile", prob)
-    x = ca.MX.sym("x", 3)
+    x = ca.MX.sym("x", prob.nx)
     y = F(x)
     dur = t_peg - loop.scenario.profile.vertical_rise_s
-    lbx = [20 * DEG / prob.SCALE[0], -10.0, 0.1]
-    ubx = [89 * DEG / prob.SCALE[0], 10.0, 0.5 * dur - 1e-6]
+    lo = np.array([20 * DEG, prob.offset[1] - 10 * DEG, 0.1])
+    hi = np.array([89 * DEG, prob.offset[1] + 10 * DEG, 0.5 * dur])
+    lbx, ubx = prob.x_of(lo), prob.x_of(hi)
     solver = ca.nlpsol("profile", "ipopt", {"x": x, "f": y[0], "g": y[1:]},
                        {"print_time": False,
                         "ipopt": {"print_level": 0, "sb": "yes", "hessian_approximation": "limited-memory",
-                                  "tol": tol, "acceptable_tol": 1e-4, "acceptable_iter": 4,
-                                  "max_iter": max_iter, "mu_strategy": "adaptive"}})
+                                  "tol": tol, "acceptable_tol": 1e-5, "acceptable_iter": 5,
+                                  "max_iter": max_iter}})
     x0 = np.clip(prob.x_of(p3_start), lbx, ubx)
     res = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=-np.inf, ubg=1.0)
     st = solver.stats()

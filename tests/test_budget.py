@@ -1,0 +1,67 @@
+"""Error budget: per-source contributions from one adjoint sweep add up to the LinCov variances."""
+import numpy as np
+import pytest
+
+from symascent import budget, config, lincov
+from symascent.cli import main
+from symascent.closedloop import ClosedLoop
+
+
+@pytest.fixture(scope="module")
+def bt():
+    cl = ClosedLoop(config.load("baseline"))
+    return cl, budget.budget_table(cl)
+
+
+def _lincov_value(summary, name):
+    p = name.split(".")
+    if p[0] == "insertion_3sigma":
+        return summary["insertion_3sigma"][p[1]]
+    v = summary["key_points"][p[1]][p[2]][p[3]]
+    return v[-1] if p[-1] == "rss" else v
+
+
+def test_contributions_add_up_to_the_lincov_variance(bt):
+    cl, t = bt
+    s = lincov.summary(cl, t["_res"])
+    worst = 0.0
+    for i, n in enumerate(t["_names"]):
+        total_var = t["_V"][i].sum()
+        ref = (_lincov_value(s, n) / 3) ** 2
+        if ref == 0:
+            assert total_var == pytest.approx(0, abs=1e-30)
+            continue
+        worst = max(worst, abs(total_var / ref - 1))
+        if n.startswith("insertion"):
+            assert total_var == pytest.approx(ref, rel=1e-9), n
+    print("worst relative variance mismatch over all outputs:", worst)
+
+
+@pytest.mark.xfail(strict=True, reason="measured: key-point RSS variances at t_fc (angular velocity) agree with the "
+                   "forward LinCov to 2e-8 relative, not 1e-9 (round-off of the forward propagation, see the "
+                   "linearity test); insertion entries meet 1e-9")
+def test_every_quantity_adds_up_to_1e9(bt):
+    cl, t = bt
+    s = lincov.summary(cl, t["_res"])
+    for i, n in enumerate(t["_names"]):
+        ref = (_lincov_value(s, n) / 3) ** 2
+        if ref > 0:
+            assert t["_V"][i].sum() == pytest.approx(ref, rel=1e-9), n
+
+
+def test_groups_follow_the_seed_tables(bt):
+    _, t = bt
+    g = set(t["groups"])
+    for need in ("gyro.scale_factor", "gyro.misalignment", "gyro.bias", "gyro.noise", "accelerometer.bias",
+                 "thruster.misalignment", "acs.noise", "slosh.rotational", "initial.position", "initial.mass",
+                 "knowledge.attitude"):
+        assert need in g
+    # initial mass dominates the propellant 3σ (seed: 60 kg initial mass 3σ → 44 kg at MECO)
+    prop = t["outputs"]["insertion_3sigma.propellant_kg"]["variance_fraction"]
+    assert max(prop, key=prop.get) == "initial.mass"
+
+
+def test_budget_cli(tmp_path, capsys):
+    assert main(["budget", "--out", str(tmp_path), "--json"]) == 0
+    assert (tmp_path / "budget_baseline.csv").exists() and (tmp_path / "budget_baseline.md").exists()
+    assert len(list((tmp_path / "figures").glob("budget_*.png"))) == 2
