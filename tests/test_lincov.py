@@ -148,3 +148,35 @@ def test_filter_covariance_equals_true_navigation_error_covariance(runs):
         a, b = res.sigma_nav[k], res.sigma_filter[k]
         assert np.allclose(b[0], a[0], rtol=1e-12)
         assert np.max(np.abs(b[-1] / a[-1] - 1)) < 1e-3, k
+
+
+def test_linearisation_second_order_over_whole_trajectory_with_event():
+    """A small initial dispersion flown through the nonlinear map (its own fine-count event and MECO)
+    matches the product of LinCov's op maps (steps, PEG calls, shaping) to second order: the residual
+    shrinks 4x when the dispersion is halved."""
+    from symascent.closedloop import SOURCES
+    cl = ClosedLoop(config.load("baseline"))
+    fl = simulate.nominal(cl)
+    res = lincov.run(cl, fl, keep_maps=True)
+    L = res.linear
+    act = L["act"]
+    rng = np.random.default_rng(3)
+    xi = rng.standard_normal(SOURCES.n) * np.sqrt(lincov.source_variances(cl.scenario))
+    out = []
+    for eps in (0.02, 0.01):
+        s = eps * xi
+        fl2 = simulate.fly(cl, np.asarray(cl.initial(s)).ravel())
+        d_nl = np.asarray(STATE.local(fl2.z[-1], fl.z[-1])).ravel()[act]
+        d = L["G0"] @ s
+        for M, _ in L["maps"]:
+            d = M @ d
+        truth = np.concatenate([np.arange(STATE.tslice(b).start, STATE.tslice(b).stop)
+                                for b in ("r_i", "v_i", "q_ib", "omega_b", "m")])
+        sel = np.isin(act, truth)
+        scale = np.abs(d[sel]) / eps + 1e-12          # ε-independent per-component scale
+        out.append((np.linalg.norm((d_nl[sel] - d[sel]) / scale), np.linalg.norm(d[sel] / scale)))
+        assert abs(fl2.t_meco - fl.t_meco) > 1e-3          # the event really moved
+    (r1, n1), (r2, n2) = out
+    print("relative residual at eps=0.02, 0.01:", r1 / n1, r2 / n2, "ratio", r1 / r2)
+    assert r1 / n1 < 0.05 and r2 / n2 < 0.025
+    assert 3.5 < r1 / r2 < 4.5            # second order: halving the dispersion quarters the residual
