@@ -20,9 +20,12 @@ from symascent.closedloop import ClosedLoop
 # them, otherwise None.
 SEED = {
     "baseline": {"LC": lincov.SEED_TABLE_7_7_LC,
-                 "MC": {"inclination_deg": 0.065890}},
-    "high_cost": {"LC": {k: 0.1 * v for k, v in lincov.SEED_TABLE_7_7_LC.items()}, "MC": {}},
-    "low_cost": {"LC": {k: 10 * v for k, v in lincov.SEED_TABLE_7_7_LC.items()}, "MC": {}},
+                 "MC": {"burn_time_s": 4.76313, "altitude_m": 398.687, "speed_mps": 1.26162, "fpa_deg": 0.096515,
+                        "inclination_deg": 0.065890, "raan_deg": 0.148147, "propellant_kg": 40.9902}},
+    "high_cost": {"LC": {k: 0.1 * v for k, v in lincov.SEED_TABLE_7_7_LC.items()},
+                  "MC": {"propellant_kg": 4.10670}},       # Table 7.11 wet mass at MECO
+    "low_cost": {"LC": {k: 10 * v for k, v in lincov.SEED_TABLE_7_7_LC.items()},
+                 "MC": {"propellant_kg": 409.043}},        # Table 7.16 wet mass at MECO
 }
 
 

@@ -1,0 +1,53 @@
+"""AD gradient of LinCov's insertion 3σ with respect to the ACS natural frequency and damping
+(through the nominal, the event time, every step Jacobian and the shaping), against central finite
+differences of the numeric LinCov (Richardson-extrapolated; FD is the oracle only).
+
+    python3 studies/design_gradient/run.py
+"""
+import json
+import time
+
+import numpy as np
+
+from symascent import config, lincov
+from symascent.closedloop import ClosedLoop
+from symascent.design import INSERTION, DesignLinCov
+
+KEYS = {0: "control.natural_freq_radps", 1: "control.damping"}
+
+
+def numeric(d):
+    cl = ClosedLoop(config.load("baseline", {KEYS[0]: float(d[0]), KEYS[1]: float(d[1])}))
+    s = lincov.summary(cl, lincov.run(cl))
+    return np.array([s["insertion_3sigma"][k] for k in INSERTION])
+
+
+def fd_column(d0, i, rel):
+    def central(h):
+        e = np.zeros(2)
+        e[i] = h
+        return (numeric(d0 + e) - numeric(d0 - e)) / (2 * h)
+    h = rel * d0[i]
+    return (4 * central(h / 2) - central(h)) / 3
+
+
+def main():
+    cl = ClosedLoop(config.load("baseline"))
+    d0 = cl.design0()
+    t0 = time.perf_counter()
+    dl = DesignLinCov(cl)
+    y, J = dl.evaluate(d0)
+    t_ad = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    fd = np.column_stack([fd_column(d0, i, 1e-2) for i in range(2)])
+    t_fd = time.perf_counter() - t0
+    rel = np.abs(J - fd) / np.maximum(np.abs(fd), 1e-300)
+    out = {"d0": d0.tolist(), "y": dict(zip(INSERTION, y.tolist())),
+           "ad": {k: J[n].tolist() for n, k in enumerate(INSERTION)},
+           "fd": {k: fd[n].tolist() for n, k in enumerate(INSERTION)},
+           "rel_err": {k: rel[n].tolist() for n, k in enumerate(INSERTION)}, "ad_s": t_ad, "fd_s": t_fd}
+    print(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()

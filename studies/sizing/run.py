@@ -1,0 +1,112 @@
+"""Hardware sizing study (issue 5, item 6): the cheapest catalogue grades meeting insertion 3σ at 60 % of the
+baseline LinCov for altitude, speed and FPA (baseline values elsewhere), verified by a fresh LinCov and an
+N = 500 Monte Carlo, with cost-versus-requirement Pareto fronts and a brute-force check of the optimum.
+
+    python3 studies/sizing/run.py [--samples 500] [--seed 1] [--no-montecarlo] [--out out/sizing]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+from symascent import config, sizing
+
+HERE = Path(__file__).resolve().parent
+TIGHTENED = ("insertion_3sigma.altitude_m", "insertion_3sigma.speed_mps", "insertion_3sigma.fpa_deg")
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--requirements", default=str(HERE / "requirements.toml"))
+    p.add_argument("--samples", type=int, default=500)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--no-montecarlo", action="store_true")
+    p.add_argument("--out", default="out/sizing")
+    a = p.parse_args()
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    sc = config.load("baseline")
+    reqs = sizing.load_requirements(a.requirements)
+    cat = sizing.load_catalogue(reqs.catalogue)
+
+    # the requirements file against the baseline budget it was written from
+    bud = sizing.compute_budget(sc)
+    base = bud.three_sigma()
+    drift = {n: L / ((0.6 if n in TIGHTENED else 1.0) * base[n]) - 1 for n, L in reqs.limits.items()}
+    worst = max(drift.items(), key=lambda kv: abs(kv[1]))
+    if abs(worst[1]) > 1e-4:
+        print(f"warning: {worst[0]} = {reqs.limits[worst[0]]} is {100 * worst[1]:+.3f} % off the value the study "
+              f"defines from today's baseline LinCov ({base[worst[0]]:.7g})")
+
+    args = SimpleNamespace(requirements=a.requirements, json=False, quiet=False, out=str(out), no_plots=False,
+                           montecarlo=not a.no_montecarlo, samples=a.samples, seed=a.seed)
+    res = sizing.cmd_size(args, sc)
+
+    # Pareto fronts: cost against each tightened requirement, the others held
+    model = sizing.Model(bud, cat, reqs.limits)
+    sol = sizing.solve(model)
+    fronts = {}
+    for name in TIGHTENED:
+        j = model.req_names.index(name)
+        lo = float(model.best()[j]) * 1.01
+        hi = base[name] * 1.2
+        import numpy as np
+        limits = np.exp(np.linspace(np.log(lo), np.log(hi), 40))
+        fr = sizing.pareto_front(model, name, limits)
+        fronts[name] = fr
+        stem = name.replace(".", "_")
+        sizing.pareto_figure(fr, out / "figures" / f"study_pareto_{stem}.png", mark=(reqs.limits[name], sol.cost),
+                             baseline=base[name])
+        (out / f"study_pareto_{stem}.json").write_text(json.dumps(sizing._jsonable(fr), indent=1))
+    grid = sizing.pairwise_grid_check(model, sol, n=25)
+
+    # report
+    units = cat.units
+    L = ["# Hardware sizing study", "",
+         f"Requirements `{Path(a.requirements).name}`: {reqs.description}.  Catalogue: {cat.source}.", "",
+         f"Ipopt: {res['status']} in {res['timing_s']['solve']:.3f} s; error budget "
+         f"{res['timing_s']['budget']:.1f} s{' (cached)' if res['timing_s']['budget_cached'] else ''}; verifying "
+         f"LinCov {res['timing_s']['lincov_verification']:.1f} s"
+         + (f"; Monte Carlo {res['timing_s']['montecarlo']:.1f} s" if res['timing_s']['montecarlo'] else "") + ".", "",
+         f"**Total cost {res['cost']:.2f} {units}** (all items at baseline grade: {cat.baseline_cost():.2f} {units}).", "",
+         "| item | grade g | cost |", "|---|---|---|"]
+    for it in cat.items:
+        L.append(f"| {it} | {res['grades'][it]:.4f} | {sol.item_costs[it]:.2f} |")
+    mc = res["verification"]["montecarlo"]
+    L += ["", "Dual = cost saved per unit of relaxation of the limit (= marginal cost of tightening it), "
+          f"{units} per output unit.  MC columns: N = {mc['n_samples'] if mc else 0} 3σ and its 95 % "
+          "percentile-bootstrap interval.", "",
+          "| requirement | limit | baseline 3σ | sized LinCov 3σ | active | dual | MC 3σ | MC 95 % | met (95 %) |",
+          "|---|---|---|---|---|---|---|---|---|"]
+    for r in res["requirements"]:
+        n = r["name"]
+        lc = res["verification"]["lincov_3sigma"][n]
+        m = mc["requirements"][n] if mc else None
+        L.append(f"| {n} | {r['limit']:.6g} | {base[n]:.6g} | {lc:.6g} | {'yes' if r['active'] else 'no'} | "
+                 f"{r['dual']:.4g} | " + (f"{m['mc_3sigma']:.6g} | [{m['lo95']:.4g}, {m['hi95']:.4g}] | "
+                                         f"{'yes' if m['met_95'] else 'NO'} |" if m else " | | |"))
+    L += ["", f"Fresh LinCov at the chosen grades: every requirement met: {res['verification']['lincov_all_met']} "
+          f"(max relative violation {res['verification']['lincov_max_rel_violation']:+.2e}).",
+          ("" if not mc else f"Monte Carlo: {mc['n_failed']} failed samples; all requirements met at 95 % "
+           f"(lower bound ≤ limit): {mc['all_met_95']}; demonstrated (upper bound ≤ limit): "
+           f"{mc['all_demonstrated_95']}."),
+          f"Brute force (25 × 25 log grid over every pair of items, others at the optimum): best feasible grid "
+          f"point is {100 * -grid['best_rel_gain']:.3f} % dearer than the optimum (pair {grid['pair']}).", "",
+          "Pareto fronts: " + ", ".join(f"`figures/study_pareto_{n.replace('.', '_')}.png`" for n in TIGHTENED), ""]
+    for name, fr in fronts.items():
+        j = model.req_names.index(name)
+        L.append(f"- {name}: best achievable {fr['best_achievable']:.6g}; cost at the study limit "
+                 f"{reqs.limits[name]:.6g}: {sol.cost:.2f}; at 1.01 × best: {fr['cost'][0]:.2f} {units}")
+    L.append("")
+    (out / "report.md").write_text("\n".join(L) + "\n")
+    summary = {**res, "grid_check": grid, "study_wall_s": time.perf_counter() - t0}
+    (out / "summary.json").write_text(json.dumps(sizing._jsonable(summary), indent=1))
+    print("\n".join(L))
+
+
+if __name__ == "__main__":
+    main()

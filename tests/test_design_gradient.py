@@ -1,0 +1,22 @@
+"""AD gradient of an insertion 3σ with respect to the ACS natural frequency vs central finite
+differences of the numeric LinCov (issue acceptance: 1e-4 relative).  Heavy (~5 min): run with -m slow."""
+import numpy as np
+import pytest
+
+
+@pytest.mark.slow
+def test_ad_gradient_matches_finite_differences():
+    import importlib.util
+    from pathlib import Path
+    spec = importlib.util.spec_from_file_location("dg", Path(__file__).resolve().parents[1] / "studies" / "design_gradient" / "run.py")
+    dg = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(dg)
+    from symascent import config
+    from symascent.closedloop import ClosedLoop
+    from symascent.design import INSERTION, DesignLinCov
+    cl = ClosedLoop(config.load("baseline"))
+    d0 = cl.design0()
+    y, J = DesignLinCov(cl).evaluate(d0)
+    fd = dg.fd_column(d0, 0, 1e-2)
+    k = INSERTION.index("fpa_deg")
+    assert J[k, 0] == pytest.approx(fd[k], rel=1e-4)
