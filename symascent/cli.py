@@ -37,6 +37,11 @@ def parser() -> argparse.ArgumentParser:
     _common(sub.add_parser("nominal", help="fly the error-free nominal ascent"))
     _common(sub.add_parser("lincov", help="linear covariance analysis about the nominal"))
     _common(sub.add_parser("budget", help="exact error budget: each source group's share of every 3σ"))
+    from .sizing import add_size_arguments
+    q = sub.add_parser("size", help="cheapest hardware grades meeting 3σ requirements (Ipopt over LinCov)")
+    _common(q)
+    add_size_arguments(q)
+    _common(sub.add_parser("optimize-nominal", help="propellant-optimal ascent (Ipopt) and optimised closed-loop profile"))
     for name, hlp in (("montecarlo", "compiled Monte Carlo of the same closed-loop map"),
                       ("compare", "LinCov against Monte Carlo (seed Tables 7.3-7.7)")):
         q = sub.add_parser(name, help=hlp)
@@ -116,6 +121,10 @@ def main(argv: list[str] | None = None) -> int:
         from .lincov import cmd_lincov as handler
     elif args.command == "budget":
         from .budget import cmd_budget as handler
+    elif args.command == "size":
+        from .sizing import cmd_size as handler
+    elif args.command == "optimize-nominal":
+        from .optimize import cmd_optimize_nominal as handler
     elif args.command in ("montecarlo", "compare"):
         from . import mc_cli
         handler = mc_cli.cmd_montecarlo if args.command == "montecarlo" else mc_cli.cmd_compare
@@ -124,6 +133,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, ValueError) as exc:
         print(f"symascent: error: {exc}", file=sys.stderr)
         return 2
+    except RuntimeError as exc:       # e.g. optimize.OptimizationFailed (carries Ipopt's status)
+        print(f"symascent: failed: {exc}", file=sys.stderr)
+        return 1
     if args.json:
         print(json.dumps(out))
     return 0

@@ -38,9 +38,35 @@ ACS limits (chosen, documented in :data:`OMEGA_MAX_DPS`): the seed's nominal pit
 7.90 deg/s and a true peak angular acceleration of 4.64 deg/s² (PD tracking overshoot).  The ACS
 capability is taken as these delivered peaks rounded up: **8 deg/s and 5 deg/s²**.  With these the
 seed's own profile is admissible, and the optimal ascent, whose thrust direction obeys the same
-bounds, is a lower bound for any closed-loop ascent that stays within them.
+bounds, is a lower bound (to within its transcription error, about 0.02 kg) for any closed-loop
+ascent that stays within them.  Each closed-loop entry reports ``within_acs_limits``; a scenario
+whose own profile exceeds the limits can need more propellant once the limits are enforced.
 
-Non-convergence raises :class:`OptimizationFailed` with Ipopt's return status.
+Results (baseline; ``symascent optimize-nominal``):
+
+=========================  ================  ============  =====================
+ascent                     propellant (kg)   burn (s)      solve (s, warm cache)
+=========================  ================  ============  =====================
+optimal                    2654.822          325.436       ≈ 4 (39 Ipopt iter.)
+closed loop, optimised     2655.792          325.555       ≈ 27 (scan of 4)
+closed loop, seed profile  2655.999          325.581       0.5 (one flight)
+=========================  ================  ============  =====================
+
+The gap of the seed's closed loop to the optimum is 1.18 kg (0.044 %).  PEG accounts for almost
+none of it: the optimal ascent flown from the seed run's own state at PEG engagement (13 s) uses
+only 0.007 kg less than PEG does from there.  The gap is spent before PEG: the optimal pitch-over
+is bang–coast–bang at the full 5 deg/s² and 8 deg/s and reaches the PEG attitude at ≈ 11.9 s,
+about 1 s before the seed's (and every second spent at a steep attitude costs ≈ 0.9 kg).  The
+closed loop cannot follow that: the commanded trapezoid has no acceleration feed-forward, so the
+PD attitude loop overshoots the commanded rate by ≈ 8 % and the commanded acceleration by ≈ 27 %,
+and any mismatch δ between the pitch-over end attitude and PEG's first command gives an
+engagement transient of ω_n² δ ≈ 10 deg/s² per degree.  Within the limits the best profile
+(PEG at 12.8 s, θ_PO = 58.28°, azimuth 292.83°, ramp 1.87 s; truth peaks exactly 8 deg/s and
+5 deg/s²) saves 0.21 kg; PEG at 12.7 s cannot meet the limits at all.
+
+Non-convergence raises :class:`OptimizationFailed` with Ipopt's return status (and so do a
+re-simulation that misses the targets and an optimised closed loop outside the insertion
+tolerances).
 """
 from __future__ import annotations
 
@@ -58,7 +84,7 @@ from . import smath as sm
 from .closedloop import STATE, ClosedLoop
 from .config import Scenario
 from .plant import models as plant
-from .scenario import DEG, geometry, plane_normal
+from .scenario import DEG, T_i2p, geometry, plane_normal
 
 #: ACS capability: peak body rate (deg/s).  The seed's nominal pitch-over delivers 7.90 deg/s.
 OMEGA_MAX_DPS = 8.0
@@ -165,11 +191,12 @@ class OptimalAscent:
     iterations: int
     n_vr: int                   # number of (fixed) vertical-rise intervals at the start
     model: AscentModel = field(repr=False, default=None)
+    x_start: np.ndarray = field(repr=False, default=None)   # exact initial state (at t[0])
 
 
 def _mesh(n_vr: int, n_fast: int, n_slow: int, t_fast: float, T_guess: float, t_vr: float):
     """Fixed vertical-rise intervals and the fractions of the free burn time T of the others."""
-    h_vr = np.full(n_vr, t_vr / n_vr)
+    h_vr = np.full(n_vr, t_vr / max(n_vr, 1))
     c_fast = np.full(n_fast, t_fast / n_fast / T_guess)
     c_slow = np.full(n_slow, (1.0 - c_fast.sum()) / n_slow)
     return h_vr, np.concatenate([c_fast, c_slow])
@@ -197,18 +224,31 @@ def solve_optimal(sc: Scenario, guess=None, n_vr: int = 6, n_fast: int = 48, n_s
                   t_fast_s: float = 12.0, substeps: int = 2, tol: float = 1e-10,
                   max_iter: int = 500, omega_max_dps: float = OMEGA_MAX_DPS,
                   alpha_max_dps2: float = ALPHA_MAX_DPS2, regularisation: float = 1e-6,
+                  start: tuple[float, np.ndarray] | None = None,
                   raise_on_failure: bool = True) -> OptimalAscent:
     """Propellant-optimal ascent by direct multiple shooting (CasADi Opti + Ipopt).
 
-    ``guess``: (ClosedLoop, Flight) of a closed-loop nominal, used as the initial guess (states
-    interpolated, controls zero); by default the scenario's own closed-loop nominal is flown."""
+    Mesh: ``n_vr`` fixed intervals over the vertical rise, then ``n_fast`` intervals over about
+    ``t_fast_s`` (the pitch-over) and ``n_slow`` over the rest, all scaled with the free burn time;
+    RK4 with ``substeps`` steps per interval.  ``guess``: (ClosedLoop, Flight) of a closed-loop
+    nominal, used as the initial guess (states interpolated, controls zero); by default the
+    scenario's own closed-loop nominal.  ``start = (t, x)`` optimises the rest of the ascent from
+    the state x (r, v, m, u, ω_i) at t ≥ ``profile.vertical_rise_s`` instead of from the pad."""
     from . import simulate
     am = AscentModel.of(sc, omega_max_dps, alpha_max_dps2)
     if guess is None:
         cl = ClosedLoop(sc)
         guess = (cl, simulate.nominal(cl))
     cl, fl = guess
-    T_guess = float(fl.t_meco) - am.t_vr
+    if start is None:
+        t_start, x_start = 0.0, am.x0
+    else:
+        t_start, x_start = float(start[0]), np.asarray(start[1], float)
+        if t_start < am.t_vr:
+            raise ValueError("start: must not be inside the vertical rise")
+        n_vr = 0
+    t_free = max(t_start, am.t_vr)
+    T_guess = float(fl.t_meco) - t_free
     h_vr, c = _mesh(n_vr, n_fast, n_slow, t_fast_s, T_guess, am.t_vr)
     N = n_vr + len(c)
     F = _rk4_function(am, substeps)
@@ -226,7 +266,7 @@ def solve_optimal(sc: Scenario, guess=None, n_vr: int = 6, n_fast: int = 48, n_s
     Fm = F.map(N)
     Xn = Fm(X[:, :-1], Aall, H)
     opti.subject_to(ca.vec((Xn - X[:, 1:]) / XSCALE) == 0)
-    opti.subject_to(Xs[:, 0] == am.x0 / XSCALE)
+    opti.subject_to(Xs[:, 0] == x_start / XSCALE)
     # ACS limits
     W = X[10:13, :]
     opti.subject_to(ca.sum1(W ** 2).T / am.omega_max ** 2 <= 1)
@@ -244,7 +284,7 @@ def solve_optimal(sc: Scenario, guess=None, n_vr: int = 6, n_fast: int = 48, n_s
     # rate bound is active or the thrust direction barely moves (it changes the burn time by < 1 µs)
     opti.minimize(Ts + regularisation * ca.dot(ca.sum1(As ** 2).T, ca.DM(c)))
 
-    t_nodes0 = np.concatenate([[0.0], np.cumsum(np.concatenate([h_vr, T_guess * c]))])
+    t_nodes0 = t_start + np.concatenate([[0.0], np.cumsum(np.concatenate([h_vr, T_guess * c]))])
     X0 = closed_loop_guess(cl, fl, t_nodes0)
     opti.set_initial(Xs, (X0 / XSCALE).T)
     opti.set_initial(As, 0.0)
@@ -270,10 +310,11 @@ def solve_optimal(sc: Scenario, guess=None, n_vr: int = 6, n_fast: int = 48, n_s
     Xv = np.asarray(sol.value(X)).T
     Av = np.atleast_2d(np.asarray(sol.value(A))).reshape(NU, -1).T
     Tv = float(sol.value(T))
-    tn = np.concatenate([[0.0], np.cumsum(np.concatenate([h_vr, Tv * c]))])
-    burn = am.t_vr + Tv
+    tn = t_start + np.concatenate([[0.0], np.cumsum(np.concatenate([h_vr, Tv * c]))])
+    burn = float(tn[-1])
     return OptimalAscent(status, success, tn, Xv, np.vstack([np.zeros((n_vr, NU)), Av]), burn,
-                         am.mdot_kgps * burn, solve_s, int(stats.get("iter_count", -1)), n_vr, am)
+                         am.mdot_kgps * burn, solve_s, int(stats.get("iter_count", -1)), n_vr, am,
+                         x_start.copy())
 
 
 # -- independent re-simulation ------------------------------------------------------------------
@@ -303,8 +344,8 @@ def resimulate(sc: Scenario, opt: OptimalAscent, rtol: float = 1e-12, atol: floa
     am = opt.model
     rhs = _truth_rates(sc, am)
     atol = atol if atol is not None else np.maximum(XSCALE * 1e-13, 1e-15)
-    x = am.x0.copy()
-    ts, Xs = [0.0], [x.copy()]
+    x = opt.x_start.copy()
+    ts, Xs = [float(opt.t[0])], [x.copy()]
     for k in range(len(opt.t) - 1):
         a = opt.A[k]
         t_a, t_b = opt.t[k], opt.t[k + 1]
@@ -318,15 +359,11 @@ def resimulate(sc: Scenario, opt: OptimalAscent, rtol: float = 1e-12, atol: floa
     ins = orbit.insertion_dict(x[0:3], x[3:6], sc.planet.radius_m)
     return {"t": np.array(ts), "X": np.array(Xs), "insertion": ins,
             "insertion_error": orbit.insertion_error(ins, sc.target),
-            "propellant_kg": float(am.m0_kg - x[6]), "burn_time_s": float(opt.t[-1])}
+            "propellant_kg": float(am.m0_kg - x[6]), "burn_time_s": float(opt.t[-1]), "x_final": x}
 
 
 # ================================================================================================
 # 2. the closed loop with the open-loop profile as an input, and its forward sensitivities
-
-#: the continuous profile parameters, in the order of the vector p
-PROFILE_KEYS = ("profile.pitch_angle_deg", "profile.azimuth_deg", "profile.slew_ramp_s")
-
 
 def pad_T_g2b(az):
     """Pad attitude (body x up, body z toward the azimuth), :func:`symascent.scenario.T_g2b_pad`,
@@ -402,8 +439,14 @@ class ProfileLoop:
     directions), compiled and cached like the other kernels.  Flying these along the ordinary
     schedule (:func:`symascent.simulate.fly`) gives the derivative of every state of the flight,
     hence of the burn time t_MECO = t_call + t_go,call of the last PEG call, with respect to the
-    pitch-over angle, azimuth and ramp.  (The duration, tied to the PEG engage step, is discrete and
-    not differentiated.)"""
+    pitch-over angle, azimuth and ramp.  The sensitivities are those of the flight's op sequence:
+    the event times (fine count, MECO) are held, which is exact for t_MECO itself and for every
+    state before the fine-count event.  The duration, tied to the PEG engage step, is discrete and
+    not differentiated.
+
+    Measured (baseline, 6344 ops with PEG at 10 Hz, compiled kernels): a value-only flight takes
+    0.05–0.1 s, a flight with the three-direction sensitivities 0.1–0.2 s; building and compiling
+    the kernels the first time about 20–30 s (cached on disk afterwards)."""
 
     def __init__(self, sc: Scenario, compiled: bool = True):
         self.scenario = sc
@@ -418,7 +461,7 @@ class ProfileLoop:
         """Initial state (zero dispersions) with the pad attitude of the azimuth p3[1]."""
         g = geometry(self.scenario)
         z = STATE.unpack(np.asarray(self.base.initial(np.zeros(self.base.initial.size1_in(0)))).ravel())
-        q0 = qt.dcm_to_q(sm.mtimes(sm.mtimes(pad_T_g2b(p3[1]), g.T_p2g), _T_i2p_np(g.xi0)))
+        q0 = qt.dcm_to_q(sm.mtimes(sm.mtimes(pad_T_g2b(p3[1]), g.T_p2g), T_i2p(g.xi0)))
         z = {k: ca.DM(v) for k, v in z.items()}
         z.update(q_ib=q0, omega_b=sm.mtimes(qt.qdcm(q0), ca.DM(g.omega_p_i)), qh_ib=q0, qhold_ib=q0)
         return STATE.pack(z)
@@ -477,8 +520,7 @@ class ProfileLoop:
         K = self.kernels
         p3 = np.asarray(p3, float)
         dur = float(t_peg) - self.scenario.profile.vertical_rise_s
-        sc = self.scenario.replace(**{"profile.peg_start_s": float(t_peg)})
-        cl = ClosedLoop(sc)
+        cl = ClosedLoop(with_profile(self.scenario, p3, t_peg))     # its schedule (and metadata)
         z0, S0 = K["initial"](p3)
         z0 = z0.ravel()
         if sens:
@@ -534,15 +576,10 @@ class ProfileLoop:
         return ProfileRun(p3, float(t_peg), fl, t_meco, mdot * t_meco, grad, S)
 
 
-def _T_i2p_np(xi):
-    from .scenario import T_i2p
-    return T_i2p(xi)
-
-
 # -- ACS-limit constraints along a closed-loop flight ------------------------------------------
 
 def _limit_rows(run: ProfileRun, dt: float, t_end: float):
-    """Indices (j, j+1) of the full steps starting before t_end."""
+    """Indices j of the ops that are full steps (h = dt) starting before t_end."""
     ops = run.flight.ops
     return [j for j, op in enumerate(ops) if op.kind == "step" and op.t < t_end - 1e-9
             and abs(op.h - dt) < 1e-9]
@@ -734,3 +771,308 @@ def optimise_profile_at(loop: ProfileLoop, t_peg: float, p3_start, prop_ref: flo
     xs = np.asarray(res["x"]).ravel()
     return ProfileSolution(status, success, float(t_peg), prob.p3(xs), float(res["f"]) + prop_ref,
                            int(st.get("iter_count", -1)), time.perf_counter() - t0, prob.n_runs, prob.n_sens)
+
+
+@dataclass
+class ClosedLoopOptimum:
+    best: ProfileSolution
+    scan: list                  # every ProfileSolution tried, in order
+    prop_ref: float
+    solve_s: float
+
+
+def optimise_closed_loop(sc: Scenario, loop: ProfileLoop | None = None, prop_ref: float | None = None,
+                         t_peg_range: tuple[float, float] = (8.0, 20.0), max_points: int = 12,
+                         **kw) -> ClosedLoopOptimum:
+    """Best closed-loop profile: Ipopt over (θ_PO, azimuth, ramp) at each PEG engage time of a
+    hill-climbing scan over whole steps from ``profile.peg_start_s``.
+
+    The scan moves one step (``sim.dt_s``) at a time toward lower propellant, warm-starting each
+    solve from the previous optimum, and stops at the first engage time that is no better, whose
+    solve does not converge, or where the limits cannot be met (reported in ``scan``).  The solve at
+    the scenario's own engage time must converge, otherwise :class:`OptimizationFailed` is raised."""
+    t0 = time.perf_counter()
+    loop = loop or ProfileLoop(sc)
+    p_seed = profile_vector(sc)
+    t_seed = sc.profile.peg_start_s
+    if prop_ref is None:
+        prop_ref = loop.run(p_seed, t_seed, sens=False).propellant_kg
+    dt = sc.sim.dt_s
+    kw.setdefault("free", (0, 1, 2))
+    first = optimise_profile_at(loop, t_seed, p_seed, prop_ref, raise_on_failure=True, **kw)
+    scan = [first]
+    best = first
+    for direction in (-1, 1):
+        k = 1
+        cur = first
+        moved = False
+        while len(scan) < max_points:
+            tp = round(round((t_seed + direction * k * dt) / dt) * dt, 9)
+            dur = tp - sc.profile.vertical_rise_s
+            if not (t_peg_range[0] <= tp <= t_peg_range[1]) or dur < 4 * dt:
+                break
+            s = optimise_profile_at(loop, tp, cur.p3, prop_ref, raise_on_failure=False,
+                                    **{"max_iter": 40, **kw})
+            scan.append(s)
+            if not s.success or s.propellant_kg >= cur.propellant_kg - 1e-6:
+                break
+            cur = s
+            moved = True
+            k += 1
+        if cur.propellant_kg < best.propellant_kg:
+            best = cur
+        if moved:
+            break
+    return ClosedLoopOptimum(best, scan, prop_ref, time.perf_counter() - t0)
+
+
+# ================================================================================================
+# 3. histories, figures, report
+
+#: insertion tolerances of the closed-loop nominal (magnitudes of the seed's Table 6.1 errors)
+CLOSED_LOOP_TOLERANCES = {"altitude_m": 0.3, "speed_mps": 0.03, "fpa_deg": 0.007,
+                          "inclination_deg": 1e-4, "raan_deg": 1e-4}
+#: required accuracy of the re-simulated optimal ascent
+RESIM_TOLERANCES = {"altitude_m": 1.0, "speed_mps": 0.05, "fpa_deg": 0.01,
+                    "inclination_deg": 1e-3, "raan_deg": 1e-3}
+
+
+def _downrange_km(r, t, r_site0, omega_p_i, radius_m):
+    """Great-circle distance (km) from the launch site, which turns with the planet."""
+    w = float(np.linalg.norm(omega_p_i))
+    k = omega_p_i / w if w > 0 else np.array([0.0, 0.0, 1.0])
+    c, s = np.cos(w * t)[:, None], np.sin(w * t)[:, None]
+    site = r_site0 * c + np.cross(k, r_site0)[None, :] * s + (1 - c) * k * (k @ r_site0)
+    cr = np.linalg.norm(np.cross(site, r), axis=1)
+    dt_ = np.einsum("ij,ij->i", site, r)
+    return radius_m * np.arctan2(cr, dt_) / 1e3
+
+
+def history(sc: Scenario, t, r, u, m) -> dict:
+    """Plotting histories: altitude, downrange, pitch (thrust axis from the local vertical), mass."""
+    g = geometry(sc)
+    rn = np.linalg.norm(r, axis=1)
+    un = u / np.linalg.norm(u, axis=1)[:, None]
+    pitch = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", un, r) / rn, -1.0, 1.0)))
+    return {"t_s": np.asarray(t, float), "alt_km": (rn - sc.planet.radius_m) / 1e3,
+            "downrange_km": _downrange_km(r, np.asarray(t, float), g.r0_i, g.omega_p_i, sc.planet.radius_m),
+            "pitch_deg": pitch, "m_kg": np.asarray(m, float)}
+
+
+def flight_history(cl: ClosedLoop, fl) -> dict:
+    idx = fl.step_index()
+    Z = STATE.unpack(fl.z[idx])
+    u = np.array([np.asarray(qt.qdcm(q), float)[0] for q in Z["q_ib"]])
+    return history(cl.scenario, fl.times[idx], Z["r_i"], u, Z["m"][:, 0])
+
+
+def optimal_history(sc: Scenario, rs: dict) -> dict:
+    X = rs["X"]
+    return history(sc, rs["t"], X[:, 0:3], X[:, 7:10], X[:, 6])
+
+
+STYLE = {"optimal": dict(color="k", lw=1.6, label="optimal (re-simulated)"),
+         "closed_loop_optimised": dict(color="tab:green", lw=1.4, ls="--", label="closed loop, optimised profile"),
+         "seed_profile": dict(color="tab:red", lw=1.2, ls=":", label="closed loop, seed profile")}
+
+
+def figures(histories: dict, outdir, title: str = "") -> list:
+    """Altitude vs downrange, pitch history and mass of the three ascents (PNG files)."""
+    from pathlib import Path
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    paths = []
+
+    def save(fig, name):
+        FigureCanvasAgg(fig)
+        p = outdir / name
+        fig.savefig(p, dpi=110)
+        paths.append(p)
+
+    # altitude vs downrange (with the first 20 s enlarged)
+    fig = Figure(figsize=(9.0, 5.5), layout="constrained")
+    ax = fig.add_subplot()
+    ins = ax.inset_axes([0.56, 0.08, 0.41, 0.42])
+    for k, H in histories.items():
+        ax.plot(H["downrange_km"], H["alt_km"], **STYLE[k])
+        e = H["t_s"] <= 20.0
+        ins.plot(H["downrange_km"][e], H["alt_km"][e], **{**STYLE[k], "label": None})
+    ax.set_xlabel("downrange from launch site (km)")
+    ax.set_ylabel("altitude (km)")
+    ax.grid(True, lw=0.4, alpha=0.6)
+    ax.legend(loc="upper left", fontsize=8)
+    ins.set_title("first 20 s", fontsize=8)
+    ins.tick_params(labelsize=7)
+    ins.grid(True, lw=0.4, alpha=0.6)
+    fig.suptitle(f"Altitude versus downrange{title}", fontsize=11)
+    save(fig, "optimize_altitude_downrange.png")
+
+    # pitch: thrust axis from the local vertical
+    fig = Figure(figsize=(11.0, 4.8), layout="constrained")
+    gs = fig.add_gridspec(1, 2, width_ratios=[1.0, 2.2])
+    a1, a2 = fig.add_subplot(gs[0]), fig.add_subplot(gs[1])
+    for k, H in histories.items():
+        e = H["t_s"] <= 20.0
+        a1.plot(H["t_s"][e], H["pitch_deg"][e], **STYLE[k])
+        a2.plot(H["t_s"], H["pitch_deg"], **STYLE[k])
+    for a in (a1, a2):
+        a.grid(True, lw=0.4, alpha=0.6)
+        a.set_xlabel("time since lift-off (s)")
+    a1.set_ylabel("thrust axis from local vertical (deg)")
+    a1.set_title("vertical rise and pitch-over", fontsize=9)
+    a2.legend(loc="lower right", fontsize=8)
+    fig.suptitle(f"Pitch history{title}", fontsize=11)
+    save(fig, "optimize_pitch.png")
+
+    # mass: the histories differ only in where they end, so the propellant is shown beside them
+    fig = Figure(figsize=(11.0, 4.8), layout="constrained")
+    gs = fig.add_gridspec(1, 2, width_ratios=[2.0, 1.0])
+    ax, bx = fig.add_subplot(gs[0]), fig.add_subplot(gs[1])
+    names, used = [], []
+    for k, H in histories.items():
+        ax.plot(H["t_s"], H["m_kg"], **STYLE[k])
+        names.append(STYLE[k]["label"].replace(", ", "\n").replace(" (", "\n("))
+        used.append(H["m_kg"][0] - H["m_kg"][-1])
+    ax.set_xlabel("time since lift-off (s)")
+    ax.set_ylabel("wet mass (kg)")
+    ax.grid(True, lw=0.4, alpha=0.6)
+    ax.legend(loc="upper right", fontsize=8)
+    xs = np.arange(len(used))
+    bx.bar(xs, used, color=[STYLE[k]["color"] for k in histories], width=0.6)
+    for x_, u_ in zip(xs, used):
+        bx.text(x_, u_, f"{u_:.2f}", ha="center", va="bottom", fontsize=8)
+    lo, hi = min(used), max(used)
+    bx.set_ylim(lo - 0.6 * (hi - lo) - 0.05, hi + 0.4 * (hi - lo) + 0.05)
+    bx.set_xticks(xs, names, fontsize=7)
+    bx.set_ylabel("propellant used (kg)")
+    bx.grid(True, axis="y", lw=0.4, alpha=0.6)
+    fig.suptitle(f"Wet mass and propellant{title}", fontsize=11)
+    save(fig, "optimize_mass.png")
+    return paths
+
+
+def _closed_loop_entry(cl: ClosedLoop, fl, status: str, solve_s: float) -> dict:
+    from . import simulate
+    s = simulate.summary(cl, fl)
+    p = cl.scenario.profile
+    dur = p.peg_start_s - p.vertical_rise_s
+    w_pk = p.pitch_angle_deg / (dur - p.slew_ramp_s)
+    pk = peak_acs_usage(cl, fl)
+    return {"status": status, "propellant_kg": s["propellant_kg"], "burn_time_s": s["burn_time_s"],
+            "insertion_error": s["insertion_error"], "solve_s": solve_s,
+            "profile": {"pitch_angle_deg": p.pitch_angle_deg, "azimuth_deg": p.azimuth_deg,
+                        "slew_ramp_s": p.slew_ramp_s, "peg_start_s": p.peg_start_s,
+                        "commanded_peak_rate_dps": w_pk, "commanded_accel_dps2": w_pk / p.slew_ramp_s},
+            "acs_peak": pk,
+            "within_acs_limits": bool(pk["rate_dps"] <= OMEGA_MAX_DPS * (1 + 1e-5)
+                                      and pk["accel_dps2"] <= ALPHA_MAX_DPS2 * (1 + 1e-5))}
+
+
+def _within(err: dict, tol: dict) -> dict:
+    """The entries of err beyond tol (empty if all within)."""
+    return {k: err[k] for k in tol if not abs(err[k]) <= tol[k]}
+
+
+def optimize_nominal(sc: Scenario, out=None, plots: bool = True, say=lambda msg: None,
+                     max_scan_points: int = 12) -> dict:
+    """The three ascents, the gap analysis and (optionally) results and figures in ``out``.
+
+    ``max_scan_points`` bounds the engage-time scan of the closed-loop profile (1: the scenario's
+    own engage time only)."""
+    from . import simulate
+    t_wall = time.perf_counter()
+    lim = {"omega_max_dps": OMEGA_MAX_DPS, "alpha_max_dps2": ALPHA_MAX_DPS2}
+
+    # seed profile, closed loop
+    t0 = time.perf_counter()
+    cl_seed = ClosedLoop(sc)
+    fl_seed = simulate.nominal(cl_seed)
+    seed = _closed_loop_entry(cl_seed, fl_seed, "simulated", time.perf_counter() - t0)
+    say(f"seed profile: propellant {seed['propellant_kg']:.3f} kg, burn {seed['burn_time_s']:.3f} s")
+
+    # optimal ascent and its independent re-simulation
+    opt = solve_optimal(sc, guess=(cl_seed, fl_seed))
+    rs = resimulate(sc, opt)
+    miss = _within(rs["insertion_error"], RESIM_TOLERANCES)
+    if miss:
+        raise OptimizationFailed("optimal ascent", "Resimulation_Missed_Targets",
+                                 f"re-simulated insertion errors {miss} beyond {RESIM_TOLERANCES}")
+    Xr = rs["X"][:: 4][: len(opt.t)]
+    optimal = {"status": opt.status, "propellant_kg": opt.propellant_kg, "burn_time_s": opt.burn_time_s,
+               "insertion_error": rs["insertion_error"], "solve_s": opt.solve_s,
+               "iterations": opt.iterations,
+               "resimulation": {"max_position_diff_m": float(np.abs(Xr[:, 0:3] - opt.X[:, 0:3]).max()),
+                                "max_velocity_diff_mps": float(np.abs(Xr[:, 3:6] - opt.X[:, 3:6]).max())},
+               "peak_rate_dps": float(np.linalg.norm(opt.X[:, 10:13], axis=1).max() / DEG),
+               "peak_accel_dps2": float(np.linalg.norm(opt.A, axis=1).max() / DEG)}
+    say(f"optimal: {opt.status} in {opt.solve_s:.2f} s ({opt.iterations} iterations), propellant "
+        f"{opt.propellant_kg:.3f} kg, burn {opt.burn_time_s:.3f} s")
+
+    # PEG's share of the gap: optimal ascent from the seed run's state at PEG engagement
+    t_e = sc.profile.peg_start_s
+    x_e = closed_loop_guess(cl_seed, fl_seed, np.array([t_e]))[0]
+    opt_e = solve_optimal(sc, guess=(cl_seed, fl_seed), start=(t_e, x_e))
+
+    # optimised open-loop profile for the closed loop
+    loop = ProfileLoop(sc)
+    res = optimise_closed_loop(sc, loop, prop_ref=seed["propellant_kg"], max_points=max_scan_points)
+    b = res.best
+    sc_opt = with_profile(sc, b.p3, b.t_peg)
+    cl_opt = ClosedLoop(sc_opt)
+    fl_opt = simulate.nominal(cl_opt)
+    clo = _closed_loop_entry(cl_opt, fl_opt, b.status, res.solve_s)
+    clo["scan"] = [{"peg_start_s": s.t_peg, "status": s.status, "propellant_kg": s.propellant_kg,
+                    "iterations": s.iterations, "solve_s": s.solve_s,
+                    "pitch_angle_deg": float(s.p3[0] / DEG), "azimuth_deg": float(s.p3[1] / DEG),
+                    "slew_ramp_s": float(s.p3[2])} for s in res.scan]
+    miss = _within(clo["insertion_error"], CLOSED_LOOP_TOLERANCES)
+    if miss:
+        raise OptimizationFailed("closed-loop profile", "Insertion_Tolerance_Violated",
+                                 f"insertion errors {miss} beyond {CLOSED_LOOP_TOLERANCES}")
+    say(f"closed loop optimised: PEG at {b.t_peg:g} s, pitch {clo['profile']['pitch_angle_deg']:.3f} deg, "
+        f"azimuth {clo['profile']['azimuth_deg']:.3f} deg, ramp {b.p3[2]:.3f} s: propellant "
+        f"{clo['propellant_kg']:.3f} kg ({res.solve_s:.1f} s)")
+
+    gap = {"seed_minus_optimal_kg": seed["propellant_kg"] - opt.propellant_kg,
+           "optimised_minus_optimal_kg": clo["propellant_kg"] - opt.propellant_kg,
+           "saved_by_profile_kg": seed["propellant_kg"] - clo["propellant_kg"],
+           "peg_phase_loss_kg": seed["propellant_kg"] - opt_e.propellant_kg,
+           "pre_peg_loss_kg": opt_e.propellant_kg - opt.propellant_kg,
+           "optimal_from_seed_engagement_kg": opt_e.propellant_kg,
+           "optimal_from_seed_engagement_status": opt_e.status}
+    say(f"gap seed - optimal {gap['seed_minus_optimal_kg']:.3f} kg: PEG phase {gap['peg_phase_loss_kg']:.4f} kg, "
+        f"open-loop phase {gap['pre_peg_loss_kg']:.3f} kg; profile optimisation saves "
+        f"{gap['saved_by_profile_kg']:.3f} kg")
+
+    out_d = {"wall_s": 0.0, "optimal": optimal, "closed_loop_optimised": clo, "seed_profile": seed,
+             "limits": lim, "gap": gap}
+    if out is not None:
+        from pathlib import Path
+        from . import results
+        arrays = {"optimal_t_s": opt.t, "optimal_x": opt.X, "optimal_alpha_radps2": opt.A,
+                  "optimal_resim_t_s": rs["t"], "optimal_resim_x": rs["X"]}
+        for key, (c_, f_) in (("seed", (cl_seed, fl_seed)), ("closed_loop_optimised", (cl_opt, fl_opt))):
+            idx = f_.step_index()
+            arrays[f"{key}_t_s"] = f_.times[idx]
+            arrays[f"{key}_z"] = f_.z[idx]
+        meta = results.metadata(sc, "optimize_nominal", summary=out_d,
+                                x_layout=["r_i"] * 3 + ["v_i"] * 3 + ["m"] + ["u_i"] * 3 + ["omega_i"] * 3)
+        paths = results.save(out, "optimize_nominal", arrays, meta)
+        say(f"results: {paths[0]} {paths[1]}")
+        if plots:
+            H = {"optimal": optimal_history(sc, rs), "closed_loop_optimised": flight_history(cl_opt, fl_opt),
+                 "seed_profile": flight_history(cl_seed, fl_seed)}
+            figs = figures(H, Path(out) / "figures", f" ({sc.meta.name})")
+            say(f"figures: {len(figs)} in {Path(out) / 'figures'}")
+    out_d["wall_s"] = time.perf_counter() - t_wall
+    return out_d
+
+
+def cmd_optimize_nominal(args, sc: Scenario) -> dict:
+    """``symascent optimize-nominal``: the --json dict (raises :class:`OptimizationFailed`)."""
+    quiet = getattr(args, "quiet", False) or getattr(args, "json", False)
+    say = (lambda msg: None) if quiet else print
+    return optimize_nominal(sc, out=getattr(args, "out", None), plots=not getattr(args, "no_plots", False),
+                            say=say)
