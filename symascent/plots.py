@@ -172,17 +172,7 @@ def _time_figure(t, spans, rows, title: str, t_split: float = T_SPLIT_S) -> Figu
             axr.tick_params(labelbottom=False)
     # mode bar
     for col, (a0, a1) in enumerate(((0.0, t_split), (t_split, t_end))):
-        ax = fig.add_subplot(gs[nr, col], sharex=left if col == 0 else right)
-        for mname, a, b in spans:
-            ax.axvspan(a, b, color=MODE_COLORS.get(mname, "0.9"), lw=0.5, ec="0.4")
-            lo, hi = max(a, a0), min(b, a1)
-            if hi - lo > 0.06 * (a1 - a0):
-                ax.text(0.5 * (lo + hi), 0.5, MODE_LABELS.get(mname, mname), ha="center", va="center",
-                        fontsize=8)
-        ax.set_yticks([])
-        ax.set_ylim(0, 1)
-        ax.set_xlim(a0, a1)
-        ax.set_xlabel("time since lift-off (s)")
+        mode_bar(fig.add_subplot(gs[nr, col], sharex=left if col == 0 else right), spans, a0, a1)
     fig.suptitle(f"{TITLE}\n{title}", fontsize=11)
     _mode_legend(fig, spans)
     return fig
@@ -273,3 +263,16 @@ def nominal_figures(cl: ClosedLoop, flight, outdir) -> list[Path]:
         paths.append(_save(_time_figure(t, spans, rows, title), outdir / fname))
     return paths
 
+
+
+def mode_bar(ax, spans, a0: float, a1: float) -> None:
+    """Draw the guidance-mode bar (VR/PO/PEG/FC spans) on an axis covering [a0, a1]."""
+    for mname, s0, s1 in spans:
+        ax.axvspan(s0, s1, color=MODE_COLORS.get(mname, "0.9"), lw=0.5, ec="0.4")
+        lo, hi = max(s0, a0), min(s1, a1)
+        if hi - lo > 0.06 * (a1 - a0):
+            ax.text(0.5 * (lo + hi), 0.5, MODE_LABELS.get(mname, mname), ha="center", va="center", fontsize=8)
+    ax.set_yticks([])
+    ax.set_ylim(0, 1)
+    ax.set_xlim(a0, a1)
+    ax.set_xlabel("time since lift-off (s)")

@@ -21,7 +21,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from .lincov import OUTPUTS
-from .plots import MODE_COLORS, MODE_LABELS, T_SPLIT_S, _mode_legend, _save, mode_spans
+from .plots import MODE_COLORS, MODE_LABELS, T_SPLIT_S, _mode_legend, _save, mode_bar, mode_spans
 
 _RAD2DEG = 180.0 / np.pi
 LC_COLOR = "tab:blue"
@@ -178,17 +178,7 @@ def _split_figure(rows, spans, windows, suptitle: str, *, log: bool = False,
                           ncol=min(4, len(legend_handles) if legend_handles else len(curves)))
     # mode bar
     for col, (a0, a1) in enumerate(windows):
-        ax = fig.add_subplot(gs[nr, col], sharex=first[col])
-        for mname, s0, s1 in spans:
-            ax.axvspan(s0, s1, color=MODE_COLORS.get(mname, "0.9"), lw=0.5, ec="0.4")
-            lo, hi = max(s0, a0), min(s1, a1)
-            if hi - lo > 0.06 * (a1 - a0):
-                ax.text(0.5 * (lo + hi), 0.5, MODE_LABELS.get(mname, mname), ha="center", va="center",
-                        fontsize=8)
-        ax.set_yticks([])
-        ax.set_ylim(0, 1)
-        ax.set_xlim(a0, a1)
-        ax.set_xlabel("time since lift-off (s)")
+        mode_bar(fig.add_subplot(gs[nr, col], sharex=first[col]), spans, a0, a1)
     fig.suptitle(suptitle, fontsize=11)
     _mode_legend(fig, spans)
     return fig
@@ -379,7 +369,9 @@ def hair_plot(fl, data: dict, outdir, res=None, case: str | None = None, n_max: 
     ax = fig.add_subplot(111)
     for i in range(min(n_max, dalt.shape[0])):
         ax.plot(th, dalt[i], color="0.6", lw=0.4)
-    s3 = 3 * np.sqrt(np.nansum(dalt ** 2, axis=0) / max(dalt.shape[0] - 1, 1))
+    n_eff = np.sum(np.isfinite(dalt), axis=0)
+    s3 = 3 * np.sqrt(np.nansum(dalt ** 2, axis=0) / np.maximum(n_eff - 1, 1))
+    s3[n_eff < 0.9 * dalt.shape[0]] = np.nan      # the seed's gap around the event (samples re-aligned)
     ax.plot(th, s3, color="tab:red", lw=1.5, label="MC ±3σ")
     ax.plot(th, -s3, color="tab:red", lw=1.5)
     if res is not None:
