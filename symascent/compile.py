@@ -33,11 +33,58 @@ def compiler() -> str | None:
     return None
 
 
+_HASHES: dict = {}
+
+
 def function_hash(f: ca.Function) -> str:
-    h = hashlib.sha256(f.serialize().encode() if isinstance(f.serialize(), str) else f.serialize())
+    """Hash of the serialised Function (+ flags, CasADi version); memoised per Function object."""
+    key = id(f)
+    if key in _HASHES and _HASHES[key][0] is f:
+        return _HASHES[key][1]
+    ser = f.serialize()
+    h = hashlib.sha256(ser.encode() if isinstance(ser, str) else ser)
     h.update(" ".join(CFLAGS).encode())
     h.update(ca.__version__.encode())
-    return h.hexdigest()[:20]
+    _HASHES[key] = (f, h.hexdigest()[:20])
+    return _HASHES[key][1]
+
+
+def compile_many(fs: list[ca.Function], flags: list[str] | None = None, jobs: int | None = None) -> list[ca.Function]:
+    """Compile several Functions, running the C compiler for the uncached ones concurrently
+    (``jobs`` processes, default: the number of cores); returns what :func:`maybe_compile` would."""
+    cc = compiler()
+    if cc is None or os.environ.get("SYMASCENT_NO_COMPILE"):
+        return [maybe_compile(f, flags) for f in fs]
+    d = cache_dir()
+    todo = []
+    for f in fs:
+        name = f"{f.name()}_{function_hash(f)}"
+        if not (d / f"{name}.so").exists():
+            cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+            cg.add(f)
+            src = Path(cg.generate(str(d) + os.sep))
+            todo.append((src, d / f"{name}.so", d / f"{name}.{os.getpid()}.so"))
+    jobs = jobs or os.cpu_count() or 1
+    running = []
+    for src, so, tmp in todo:
+        while len(running) >= jobs:
+            _finish(running.pop(0))
+        running.append((subprocess.Popen([cc, *(flags or CFLAGS), str(src), "-o", str(tmp), "-lm"],
+                                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE), src, so, tmp))
+    for r in running:
+        _finish(r)
+    return [maybe_compile(f, flags) for f in fs]
+
+
+def _finish(job):
+    proc, src, so, tmp = job
+    _, err = proc.communicate()
+    if proc.returncode == 0:
+        os.replace(tmp, so)
+    else:  # maybe_compile will retry serially and warn with the compiler's message
+        warnings.warn(f"symascent: parallel compile of {src.name} failed: {err.decode()[:200]}")
+    if src.exists():
+        src.unlink()
 
 
 def maybe_compile(f: ca.Function, flags: list[str] | None = None) -> ca.Function:

@@ -155,10 +155,12 @@ def run(cl: ClosedLoop, flight: simulate.Flight | None = None, lin: Linearizatio
     # -- Jacobians of every step: compiled kernels (cached), one call per step ------------------------
     from .compile import maybe_compile, numpy_call
     t1 = time.perf_counter()
-    jf = {m: maybe_compile(lin.step_jacobian(m)) for m in ("vr", "po", "peg", "fc")}
-    # peg_update runs at every guidance call: compiled; peg_init (once, a 77k-instruction Jacobian that
-    # takes minutes to compile) stays in the CasADi virtual machine
-    evj = {"peg_update": numpy_call(maybe_compile(lin.events["peg_update"])),
+    from .compile import compile_many
+    modes = ("vr", "po", "peg", "fc")
+    jf = dict(zip(modes, compile_many([lin.step_jacobian(m) for m in modes])))
+    # the PEG-call Jacobians stay in the CasADi virtual machine: peg_update is cheap there through the
+    # zero-copy buffer (0.12 ms a call) but takes minutes to compile; peg_init runs once
+    evj = {"peg_update": numpy_call(lin.events["peg_update"]),
            "peg_init": lambda z, t: tuple(np.asarray(x) for x in lin.events["peg_init"](z, t))}
     timing["compile_s"] = time.perf_counter() - t1
     t1 = time.perf_counter()

@@ -57,8 +57,10 @@ class BatchKernels:
         self.B = B
         base = {"step_" + m: cl.step_function(m) for m in ("vr", "po", "peg", "fc")}
         base.update({k: cl.events[k] for k in ("peg_init", "peg_update", "fc_event")})
-        self.single = {k: numpy_call(maybe_compile(f)) for k, f in base.items()}
-        self.batch = {k: numpy_call(maybe_compile(f).map(B, "thread", 2)) for k, f in base.items()}
+        from .compile import compile_many
+        compiled = dict(zip(base, compile_many(list(base.values()))))
+        self.single = {k: numpy_call(f) for k, f in compiled.items()}
+        self.batch = {k: numpy_call(f.map(B, "thread", 2)) for k, f in compiled.items()}
         self.d = cl.design0()
 
     def step(self, mode, Z, W, t, h):
