@@ -113,12 +113,16 @@ class ClosedLoop:
         w = navigation.compensate(gyr, z["h_gyro_sf"], z["h_gyro_nonortho"], z["h_gyro_ortho"], z["h_gyro_bias"])
         return a, w
 
+    def _thrust_and_slosh(self, z, wn, t):
+        """Applied thrust force (3.19) and translational slosh acceleration (3.10), body axes."""
+        f_b = plant.thrust_force(z["thr_sf"], z["thr_ma"], z["thr_bias"], wn["w_thr"], self.pp)
+        return f_b, plant.slosh(t, z["slosh_c1"], z["slosh_c2"], self.pp.slosh_freq_radps)
+
     def _rates(self, X, t, z, wn, m_cmd):
         """Joint truth + navigation derivatives over one step (commands and parameters held)."""
         x = _ODE.unpack(X)
         pp = self.pp
-        f_b = plant.thrust_force(z["thr_sf"], z["thr_ma"], z["thr_bias"], wn["w_thr"], pp)
-        a_d = plant.slosh(t, z["slosh_c1"], z["slosh_c2"], pp.slosh_freq_radps)
+        f_b, a_d = self._thrust_and_slosh(z, wn, t)
         al_d = plant.slosh(t, z["slosh_d1"], z["slosh_d2"], pp.slosh_freq_radps)
         m_b = plant.acs_moment(m_cmd, z["acs_sf"], z["acs_ma"], z["acs_bias"], wn["w_acs"])
         rd, vd, qd, wd, md, a_ng_b = plant.rigid_body_rates(
@@ -268,6 +272,5 @@ def imu_measurements(cl: ClosedLoop, zv, wv, t, mode: str, d):
     """Accelerometer and gyro measurements at the start of a step (what the flight computer sees)."""
     z = STATE.unpack(zv)
     wn = NOISE.unpack(wv)
-    f_b = plant.thrust_force(z["thr_sf"], z["thr_ma"], z["thr_bias"], wn["w_thr"], cl.pp)
-    a_ng_b = f_b / z["m"] + plant.slosh(t, z["slosh_c1"], z["slosh_c2"], cl.pp.slosh_freq_radps)
-    return cl._measure(z, z, wn["eta_acc"], wn["eta_gyro"], a_ng_b)
+    f_b, a_d = cl._thrust_and_slosh(z, wn, t)
+    return cl._measure(z, z, wn["eta_acc"], wn["eta_gyro"], f_b / z["m"] + a_d)

@@ -81,6 +81,16 @@ class BatchKernels:
         return self.single[name](z, t)[0].ravel()
 
 
+def _event_times(S: Schedule, Z: np.ndarray, sel: np.ndarray, t_event: np.ndarray) -> np.ndarray:
+    """Vectorised :meth:`Schedule.event_time` for the selected samples (NaN: not before the next call)."""
+    t_call = Z[:, STATE.slice("t_call")][:, 0]
+    te = t_call + Z[:, STATE.slice("tgo_call")][:, 0] - S.t_fc_s
+    due = te < t_call + S.period - _EPS
+    out = t_event.copy()
+    out[sel] = np.where(due[sel], np.maximum(te[sel], t_call[sel]), np.nan)
+    return out
+
+
 @dataclass
 class BatchResult:
     indices: np.ndarray          # (B,)
@@ -106,7 +116,6 @@ def fly_batch(cl: ClosedLoop, kern: BatchKernels, nominal: Flight, root_seed: in
     for b, i in enumerate(indices):
         if int(i) in force_fail:
             Z[b, STATE.slice("m")] = np.nan                 # a sample forced to fail (tests)
-    sl_call, sl_tgo = STATE.slice("t_call"), STATE.slice("tgo_call")
     mode = np.array(["vr"] * B, dtype=object)
     t_event = np.full(B, np.nan)
     t_meco = np.full(B, np.nan)
@@ -142,17 +151,13 @@ def fly_batch(cl: ClosedLoop, kern: BatchKernels, nominal: Flight, root_seed: in
         if k == S.k_peg:
             Z = kern.event("peg_init", Z, t)
             mode[mode == "po"] = "peg"
-            for b in range(B):
-                te = S.event_time(Z[b, sl_call][0], Z[b, sl_tgo][0])
-                t_event[b] = np.nan if te is None else te
+            t_event = _event_times(S, Z, np.ones(B, bool), t_event)
         elif k > S.k_peg and (k - S.k_peg) % S.k_period == 0:
             need = (mode == "peg") & np.isnan(t_event) & act
             if need.any():
                 Zu = kern.event("peg_update", Z, t)
                 Z[need] = Zu[need]
-                for b in np.where(need)[0]:
-                    te = S.event_time(Z[b, sl_call][0], Z[b, sl_tgo][0])
-                    t_event[b] = np.nan if te is None else te
+                t_event = _event_times(S, Z, need, t_event)
         t_end = (k + 1) * S.dt
         Wk = W[min(k, K - 1)]
         Znew = Z.copy()
