@@ -60,7 +60,9 @@ class BatchKernels:
         from .compile import compile_many
         compiled = dict(zip(base, compile_many(list(base.values()))))
         self.single = {k: numpy_call(f) for k, f in compiled.items()}
-        self.batch = {k: numpy_call(f.map(B, "thread", 2)) for k, f in compiled.items()}
+        # a serial map: for kernels this small (1–3 µs per sample-step) CasADi's thread map costs
+        # 4–7x more than it saves; parallelism comes from --workers / Dask instead
+        self.batch = {k: numpy_call(f.map(B)) for k, f in compiled.items()}
         self.d = cl.design0()
 
     def step(self, mode, Z, W, t, h):
