@@ -41,11 +41,13 @@ def main():
     lines = ["# Chapter 7 replication", "",
              f"N = {a.samples} Monte Carlo samples per case, root seed {a.seed}.", ""]
     summary = {}
+    lc_results = {}
     for case in ("baseline", "high_cost", "low_cost"):
         sc = config.load(case)
         cl = ClosedLoop(sc)
         t0 = time.perf_counter()
         res = lincov.run(cl)
+        lc_results[case] = res
         lc = lincov.summary(cl, res)
         t_lc = time.perf_counter() - t0
         t0 = time.perf_counter()
@@ -72,6 +74,9 @@ def main():
                          f"{pd['insertion_3sigma'][k]:.3g} | {'' if s_lc is None else f'{s_lc:.6g}'} | "
                          f"{'' if s_mc is None else f'{s_mc:.6g}'} |")
         lines.append("")
+    from symascent.plots_cov import case_comparison_figures
+    figs = case_comparison_figures(lc_results, out / "figures")     # seed Figures 7.35-7.39
+    lines += ["## Case comparison (LinCov, log scale)", ""] + [f"![{p.stem}](figures/{p.name})" for p in figs]
     (out / "report.md").write_text("\n".join(lines) + "\n")
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     print("\n".join(lines))
