@@ -36,87 +36,66 @@ def compiler() -> str | None:
 _HASHES: dict = {}
 
 
-def function_hash(f: ca.Function) -> str:
-    """Hash of the serialised Function (+ flags, CasADi version); memoised per Function object."""
-    key = id(f)
+def function_hash(f: ca.Function, flags: list[str] | None = None) -> str:
+    """Hash of the serialised Function, the compiler flags and the CasADi version (memoised)."""
+    flags = list(flags or CFLAGS)
+    key = (id(f), tuple(flags))
     if key in _HASHES and _HASHES[key][0] is f:
         return _HASHES[key][1]
     ser = f.serialize()
     h = hashlib.sha256(ser.encode() if isinstance(ser, str) else ser)
-    h.update(" ".join(CFLAGS).encode())
+    h.update(" ".join(flags).encode())
     h.update(ca.__version__.encode())
     _HASHES[key] = (f, h.hexdigest()[:20])
     return _HASHES[key][1]
 
 
 def compile_many(fs: list[ca.Function], flags: list[str] | None = None, jobs: int | None = None) -> list[ca.Function]:
-    """Compile several Functions, running the C compiler for the uncached ones concurrently
-    (``jobs`` processes, default: the number of cores); returns what :func:`maybe_compile` would."""
-    cc = compiler()
-    if cc is None or os.environ.get("SYMASCENT_NO_COMPILE"):
-        return [maybe_compile(f, flags) for f in fs]
-    d = cache_dir()
-    todo = []
-    for f in fs:
-        name = f"{f.name()}_{function_hash(f)}"
-        if not (d / f"{name}.so").exists():
-            cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-            cg.add(f)
-            src = Path(cg.generate(str(d) + os.sep))
-            todo.append((src, d / f"{name}.so", d / f"{name}.{os.getpid()}.so"))
-    jobs = jobs or os.cpu_count() or 1
-    running = []
-    for src, so, tmp in todo:
-        while len(running) >= jobs:
-            _finish(running.pop(0))
-        running.append((subprocess.Popen([cc, *(flags or CFLAGS), str(src), "-o", str(tmp), "-lm"],
-                                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE), src, so, tmp))
-    for r in running:
-        _finish(r)
-    return [maybe_compile(f, flags) for f in fs]
-
-
-def _finish(job):
-    proc, src, so, tmp = job
-    _, err = proc.communicate()
-    if proc.returncode == 0:
-        os.replace(tmp, so)
-    else:  # maybe_compile will retry serially and warn with the compiler's message
-        warnings.warn(f"symascent: parallel compile of {src.name} failed: {err.decode()[:200]}")
-    if src.exists():
-        src.unlink()
-
-
-def maybe_compile(f: ca.Function, flags: list[str] | None = None) -> ca.Function:
-    """The compiled version of f (from the cache if present), or f itself with a warning."""
+    """The compiled versions of several Functions (cached ones loaded, the others compiled with up to
+    ``jobs`` concurrent compiler processes, default: the number of cores).  A Function that cannot be
+    compiled (no compiler, or the compiler fails) is returned as it is, with a warning."""
     global _warned
+    flags = list(flags or CFLAGS)
     cc = compiler()
     if cc is None or os.environ.get("SYMASCENT_NO_COMPILE"):
         if cc is None and not _warned:
             warnings.warn("symascent: no C compiler found; using the CasADi virtual machine (slower)")
             _warned = True
-        return f
-    key = function_hash(f)
-    name = f"{f.name()}_{key}"
+        return list(fs)
     d = cache_dir()
-    so = d / f"{name}.so"
-    if not so.exists():
-        src = d / f"{name}.c"
-        cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-        cg.add(f)
-        tmp_src = Path(cg.generate(str(d) + os.sep))
-        tmp = d / f"{name}.{os.getpid()}.so"
-        try:
-            subprocess.run([cc, *(flags or CFLAGS), str(tmp_src), "-o", str(tmp), "-lm"], check=True,
-                           capture_output=True, text=True)
-            os.replace(tmp, so)
-        except (subprocess.CalledProcessError, OSError) as exc:
-            warnings.warn(f"symascent: compiling {f.name()} failed ({exc}); using the CasADi virtual machine")
-            return f
-        finally:
-            if src.exists():
-                src.unlink()
-    return ca.external(f.name(), str(so))
+    sos = [d / f"{f.name()}_{function_hash(f, flags)}.so" for f in fs]
+    todo = {}
+    for f, so in zip(fs, sos):
+        if not so.exists() and so not in todo:
+            cg = ca.CodeGenerator(f"{so.stem}.c", {"with_header": False})
+            cg.add(f)
+            todo[so] = Path(cg.generate(str(d) + os.sep))
+    jobs = jobs or os.cpu_count() or 1
+    running = []
+    for so, src in todo.items():
+        while len(running) >= jobs:
+            _finish(*running.pop(0))
+        tmp = so.with_name(f"{so.stem}.{os.getpid()}.so")
+        running.append((subprocess.Popen([cc, *flags, str(src), "-o", str(tmp), "-lm"], stdout=subprocess.DEVNULL,
+                                         stderr=subprocess.PIPE), src, so, tmp))
+    for r in running:
+        _finish(*r)
+    return [ca.external(f.name(), str(so)) if so.exists() else f for f, so in zip(fs, sos)]
+
+
+def _finish(proc, src: Path, so: Path, tmp: Path):
+    _, err = proc.communicate()
+    if proc.returncode == 0:
+        os.replace(tmp, so)
+    else:
+        warnings.warn(f"symascent: compiling {src.name} failed ({err.decode()[:200]}); "
+                      "using the CasADi virtual machine")
+    src.unlink(missing_ok=True)
+
+
+def maybe_compile(f: ca.Function, flags: list[str] | None = None) -> ca.Function:
+    """The compiled version of f (from the cache if present), or f itself with a warning."""
+    return compile_many([f], flags)[0]
 
 
 def numpy_call(f: ca.Function):

@@ -22,10 +22,6 @@ class ConfigError(ValueError):
     """Bad scenario input; the message names the key at fault."""
 
 
-def _vec3(x):  # marker type for 3-vectors
-    return x
-
-
 Vec3 = tuple[float, float, float]
 
 

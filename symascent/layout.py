@@ -126,11 +126,13 @@ class Layout:
 
 
 def quat_local_batch(Q: np.ndarray, qbar: np.ndarray) -> np.ndarray:
-    """Rotation vectors of Q_k ⊗ q̄⁻¹ for many quaternions (numpy)."""
-    qi = np.array([-qbar[0], -qbar[1], -qbar[2], qbar[3]])
+    """Rotation vectors of Q_k ⊗ q̄⁻¹ for many quaternions (numpy); q̄ is one quaternion (4,) or one
+    per row (N, 4)."""
+    qb = np.broadcast_to(np.asarray(qbar, float), Q.shape)
+    qiv, qis = -qb[:, :3], qb[:, 3:4]
     pv, ps = Q[:, :3], Q[:, 3:4]
-    v = ps * qi[:3] + qi[3] * pv + np.cross(pv, qi[:3])
-    s = ps[:, 0] * qi[3] - pv @ qi[:3]
+    v = ps * qiv + qis * pv + np.cross(pv, qiv)
+    s = ps[:, 0] * qis[:, 0] - np.sum(pv * qiv, axis=1)
     sg = np.where(s >= 0, 1.0, -1.0)
     v = v * sg[:, None]
     s = s * sg

@@ -337,8 +337,7 @@ def sample_errors(Z: np.ndarray, zbar: np.ndarray) -> dict:
     out["d_mass_kg"] = Z[:, STATE.slice("m")] - zbar[STATE.slice("m")]
     for key, (a, bh) in NAV_PAIRS.items():
         if a == "q_ib":
-            qa, qh = Z[:, STATE.slice(a)], Z[:, STATE.slice(bh)]
-            e = np.array([quat_local_batch(qa[i:i + 1], qh[i])[0] for i in range(len(Z))])
+            e = quat_local_batch(Z[:, STATE.slice(a)], Z[:, STATE.slice(bh)])
         else:
             e = Z[:, STATE.slice(a)] - Z[:, STATE.slice(bh)]
         out["e_" + key] = e

@@ -165,15 +165,11 @@ def ascent_rates(x, a, am: AscentModel):
 
 def _rk4_function(am: AscentModel, substeps: int) -> ca.Function:
     x, a, h = ca.SX.sym("x", NX), ca.SX.sym("a", NU), ca.SX.sym("h")
-    f = lambda x_: ascent_rates(x_, a, am)
+    f = lambda x_, _t: ascent_rates(x_, a, am)
     hs = h / substeps
     xk = x
     for _ in range(substeps):
-        k1 = f(xk)
-        k2 = f(xk + 0.5 * hs * k1)
-        k3 = f(xk + 0.5 * hs * k2)
-        k4 = f(xk + hs * k3)
-        xk = xk + hs / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        xk = sm.rk4(f, xk, 0.0, hs)
     return ca.Function("ascent_interval", [x, a, h], [xk], ["x", "a", "h"], ["x_next"])
 
 

@@ -151,3 +151,12 @@ def dense(x) -> np.ndarray:
 def nonortho(g):
     """Non-orthogonal misalignment form Γ(γ) of seed Eq. (3.26), γ = (γ12, γ13, γ21, γ23, γ31, γ32)."""
     return mat([[0, -g[1], g[0]], [g[3], 0, -g[2]], [-g[5], g[4], 0]])
+
+
+def rk4(f, x, t, h):
+    """One classical Runge–Kutta step of ẋ = f(x, t) over [t, t + h] (numpy or CasADi)."""
+    k1 = f(x, t)
+    k2 = f(x + 0.5 * h * k1, t + 0.5 * h)
+    k3 = f(x + 0.5 * h * k2, t + 0.5 * h)
+    k4 = f(x + h * k3, t + h)
+    return x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)

@@ -36,9 +36,10 @@ def test_nominal_figures_written(nominal, tmp_path):
         assert plt.get_fignums() == []
 
 
-def test_plots_never_imports_pyplot():
-    """The module draws on Figure + the Agg canvas only: no GUI backend can ever be selected."""
-    code = ("import sys, symascent.plots, matplotlib; "
+@pytest.mark.parametrize("module", ["symascent.plots", "symascent.plots_cov"])
+def test_plots_never_imports_pyplot(module):
+    """The plot modules draw on Figure + the Agg canvas only: no GUI backend can ever be selected."""
+    code = (f"import sys, {module}, matplotlib; "
             "assert 'matplotlib.pyplot' not in sys.modules, 'pyplot imported'")
     root = Path(__file__).resolve().parents[1]
     env = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}

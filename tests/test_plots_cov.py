@@ -1,6 +1,4 @@
 """LinCov figures (seed Figures 7.5–7.14 and 7.35–7.39) are written headless as real PNGs."""
-import os
-import subprocess
 import sys
 from pathlib import Path
 
@@ -102,11 +100,3 @@ def test_case_ratio_is_the_error_scale(results):
     assert np.allclose(h.sigma_disp["r_i"], 0.1 * b.sigma_disp["r_i"], rtol=1e-6, atol=1e-9)
 
 
-def test_plots_cov_never_imports_pyplot():
-    code = ("import sys, symascent.plots_cov, matplotlib; "
-            "assert 'matplotlib.pyplot' not in sys.modules, 'pyplot imported'")
-    root = Path(__file__).resolve().parents[1]
-    env = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}
-    env["PYTHONPATH"] = os.pathsep.join([str(root)] + [p for p in [env.get("PYTHONPATH")] if p])
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=root)
-    assert res.returncode == 0, res.stderr

@@ -35,20 +35,14 @@ def filter_step(xh: dict, acc_s, gyr_s, eta_acc, eta_gyro, h, mu, taus: dict):
     measurements held over the step: x = (r, v, q, p̂) driven by the compensated measurements,
     measurement noise entering through the compensation (−B η in Eq. 3.53), p̂ decaying (3.59).
     Its AD Jacobian propagates the onboard covariance P̂ (:func:`filter_covariance_function`)."""
-    def rates(r, v, q):
+    def rates(x, _t):
         a = compensate(acc_s, xh["acc_sf"], xh["acc_nonortho"], xh["acc_ortho"], xh["acc_bias"]) - eta_acc
         w = compensate(gyr_s, xh["gyro_sf"], xh["gyro_nonortho"], xh["gyro_ortho"], xh["gyro_bias"]) - eta_gyro
-        rd, vd, qd, _ = nav_rates(r, v, q, a, w, mu)
-        return rd, vd, qd
+        rd, vd, qd, _ = nav_rates(x[0:3], x[3:6], x[6:10], a, w, mu)
+        return sm.vec(rd, vd, qd)
 
-    r, v, q = xh["r_i"], xh["v_i"], xh["q_ib"]
-    k1 = rates(r, v, q)
-    k2 = rates(r + 0.5 * h * k1[0], v + 0.5 * h * k1[1], q + 0.5 * h * k1[2])
-    k3 = rates(r + 0.5 * h * k2[0], v + 0.5 * h * k2[1], q + 0.5 * h * k2[2])
-    k4 = rates(r + h * k3[0], v + h * k3[1], q + h * k3[2])
-    out = {"r_i": r + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0]),
-           "v_i": v + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]),
-           "q_ib": qt.qnormalize(q + h / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2]))}
+    x = sm.rk4(rates, sm.vec(xh["r_i"], xh["v_i"], xh["q_ib"]), 0.0, h)
+    out = {"r_i": x[0:3], "v_i": x[3:6], "q_ib": qt.qnormalize(x[6:10])}
     for n, tau in taus.items():
         out[n] = sm.exp(-h / tau) * xh[n]
     return out
