@@ -3,8 +3,9 @@
 The augmented covariance C of the tangent state δz (truth dispersions, navigation dispersions and
 flight-software memory, design note §1) is propagated along the nominal flight's operation list:
 
-* a step:        C ← A C Aᵀ + B Q Bᵀ,  Q = diag(S/dt for white noise, σ²(1−e^{−2dt/τ}) for GM drivers)
-* a PEG call:    C ← A C Aᵀ  (the seed's attitude-command pseudo-state and its covariance correction,
+* a step:        C ← A C Aᵀ + B Q Bᵀ,  Q = diag(S/dt for white noise, σ²(1−e^{−2dt/τ}) for GM drivers),
+                 carried in square-root form C = L Lᵀ: L ← [A L, B Q^½], QR-compressed (docs/models.md §8)
+* a PEG call:    C ← A C Aᵀ, i.e. L ← A L  (the seed's attitude-command pseudo-state and its covariance correction,
   §4.4.3/§5.5.3, fall out of differentiating the memory update)
 * the fine-count event: covariance shaping at the nominal event time (seed §5.4), generalised to the
   trigger Ψ(z, t) = t_go,call − (t − t_call) − t_fc of the whole state with its AD gradient:
@@ -129,6 +130,14 @@ def run(cl: ClosedLoop, flight: simulate.Flight | None = None, lin: Linearizatio
         keep_maps: bool = False) -> LinCovResult:
     """LinCov about the nominal.  ``keep_maps`` also returns the op-by-op linear maps (for the exact
     error budget's adjoint sweep, :mod:`symascent.budget`)."""
+    # the ~10⁴ small (110 × 110…180) matmuls and QRs run 2–4x faster on one BLAS thread than on
+    # several (thread start-up dominates at this size)
+    from threadpoolctl import threadpool_limits
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _run(cl, flight, lin, keep_maps)
+
+
+def _run(cl, flight, lin, keep_maps) -> LinCovResult:
     t_wall = time.perf_counter()
     timing = {}
     sc = cl.scenario
@@ -151,6 +160,11 @@ def run(cl: ClosedLoop, flight: simulate.Flight | None = None, lin: Linearizatio
         Cf = np.zeros((nt, nt))
         Cf[np.ix_(act, act)] = Ca
         return Cf
+
+    def full_rows(La):
+        Lf = np.zeros((nt, La.shape[1]))
+        Lf[act] = La
+        return Lf
 
     # -- Jacobians of every step: compiled kernels (cached), one call per step ------------------------
     from .compile import maybe_compile, numpy_call
@@ -176,7 +190,24 @@ def run(cl: ClosedLoop, flight: simulate.Flight | None = None, lin: Linearizatio
 
     # -- initial covariance ------------------------------------------------------------------------
     G0 = np.asarray(lin.initial()["G0"])
-    C = (G0 @ np.diag(source_variances(sc)) @ G0.T)[np.ix_(act, act)]
+    S0 = source_variances(sc)
+    # square-root form: C = L Lᵀ with L (na × ≤na).  Variances are then sums of squares of rows of
+    # L (or of E L, H L), so a small variance obtained by cancellation of large correlated terms (the
+    # clock-aligned angular velocity at t_fc, the navigation errors δx − δx̂) carries round-off of
+    # eps·κ instead of eps·κ² as in C-form (κ: ratio of the contributing to the resulting 1σ)
+    L = G0[act] * np.sqrt(S0)
+    L = L[:, np.any(L != 0, axis=0)]
+    sqQ = np.sqrt(Q)
+    nzq = np.flatnonzero(Q > 0)
+
+    def compress(M):
+        """n × m → n × n factor of M Mᵀ by a QR of Mᵀ (Householder, backward stable); done once the
+        factor has grown by two steps' noise columns (one QR per two steps is ~35 % cheaper)."""
+        if M.shape[1] <= M.shape[0] + len(nzq):
+            return M
+        return np.linalg.qr(M.T, mode="r").T
+
+    C = L @ L.T
     E = nav_error_matrix()[:, act]
     yfun = output_function(cl)
 
@@ -203,27 +234,33 @@ def run(cl: ClosedLoop, flight: simulate.Flight | None = None, lin: Linearizatio
     def record(j):
         n = step_pos[j]
         times.append(fl.ops[j].t if j < len(fl.ops) else fl.t_meco)
-        Cs_disp.append(np.concatenate([np.diag(C)[disp_idx[b]] for b in disp_idx]))
-        Cs_nav.append(((E @ C) * E).sum(axis=1))
-        H = H_all[n]
-        sig_out.append(((H @ C) * H).sum(axis=1))
+        dC = (L * L).sum(axis=1)
+        Cs_disp.append(np.concatenate([dC[disp_idx[b]] for b in disp_idx]))
+        EL = E @ L
+        Cs_nav.append((EL * EL).sum(axis=1))
+        HL = H_all[n] @ L
+        sig_out.append((HL * HL).sum(axis=1))
+
+    def keypoint(t_k):
+        C = L @ L.T
+        return {"time_s": t_k, "C": full(0.5 * (C + C.T)), "L": full_rows(L)}
 
     maps, probes = [], {}
     for j, op in enumerate(fl.ops):
         if op.kind == "step":
             for name, tk in kp_times.items():
                 if name not in key and abs(op.t - tk) < 1e-9:
-                    key[name] = {"time_s": tk, "C": full(C)}
+                    key[name] = keypoint(tk)
                     probes[name] = j            # state before op j
             record(j)
             A, B = jac[j]
-            C = A @ C @ A.T + (B * Q) @ B.T
+            L = compress(np.hstack([A @ L, B[:, nzq] * sqQ[nzq]]))
             if keep_maps:
                 maps.append((A, B))
         elif op.kind in ("peg_init", "peg_update"):
             _, A, _ = evj[op.kind](fl.z[j], op.t)
             A = A[np.ix_(act, act)]
-            C = A @ C @ A.T
+            L = A @ L
             if keep_maps:
                 maps.append((A, None))
         elif op.kind == "fc_event":
@@ -236,23 +273,24 @@ def run(cl: ClosedLoop, flight: simulate.Flight | None = None, lin: Linearizatio
             dpsi = dpsi.ravel()[act]
             G, Gt = G[np.ix_(act, act)], Gt.ravel()[act]
             psidot = float(dpsi @ f_minus + dpsi_dt.ravel()[0])
-            burn_sigma = float(np.sqrt(dpsi @ C @ dpsi)) / abs(psidot)
+            burn_sigma = float(np.linalg.norm(dpsi @ L)) / abs(psidot)
             # clock-aligned shaping (seed §5.4, §7.1.1): post-event dispersions are taken at the same
             # time since the event, so δz⁺ = G(δz⁻ + f⁻ δt_e) + G_t δt_e
             shaping = G + np.outer(G @ f_minus + Gt.ravel(), -dpsi / psidot)
-            C = shaping @ C @ shaping.T
-            key["t_fc"] = {"time_s": te, "C": full(C)}
+            L = shaping @ L
+            key["t_fc"] = keypoint(te)
             probes["t_fc"] = j + 1
             burn_row = (j, dpsi / abs(psidot))
             if keep_maps:
                 maps.append((shaping, None))
-        C = 0.5 * (C + C.T)
         if op.kind == "fc_event" or j % 200 == 0:
-            ev = np.linalg.eigvalsh(C)
+            C = L @ L.T
+            ev = np.linalg.eigvalsh(0.5 * (C + C.T))
             min_eig = min(min_eig, ev[0] / max(ev[-1], 1e-300))
     record(len(fl.ops))
     sig_filter = filter_covariance_history(cl, fl, G0 @ np.diag(source_variances(sc)) @ G0.T)
-    key["t_meco"] = {"time_s": fl.t_meco, "C": full(C)}
+    key["t_meco"] = keypoint(fl.t_meco)
+    C = key["t_meco"]["C"][np.ix_(act, act)]
     timing["propagation_s"] = time.perf_counter() - t2
     if min_eig < -1e-9:
         warnings.warn(f"lincov: augmented covariance lost positive semi-definiteness "
@@ -309,14 +347,19 @@ def filter_covariance_history(cl: ClosedLoop, fl: simulate.Flight, C0: np.ndarra
     return {"r": H[:, 0:3], "v": H[:, 3:6], "theta": H[:, 6:9], "P_meco": P}
 
 
-def _kp(C, E) -> dict:
+def _kp(kp: dict, E) -> dict:
+    """3σ at a key point from its covariance factor L (C = L Lᵀ): row sums of squares, no cancellation."""
+    Lf = kp["L"]
+    dC = (Lf * Lf).sum(axis=1)
+    EL = E @ Lf
+    dP = (EL * EL).sum(axis=1)
+
     def three(idx_slice, scale=1.0):
-        s = 3 * np.sqrt(np.maximum(np.diag(C)[idx_slice], 0)) * scale
+        s = 3 * np.sqrt(np.maximum(dC[idx_slice], 0)) * scale
         return [float(x) for x in s] + [float(np.sqrt(np.sum(s ** 2)))]
 
-    P = E @ C @ E.T
     def nav(k, scale=1.0):
-        s = 3 * np.sqrt(np.maximum(np.diag(P)[3 * k:3 * k + 3], 0)) * scale
+        s = 3 * np.sqrt(np.maximum(dP[3 * k:3 * k + 3], 0)) * scale
         return [float(x) for x in s] + [float(np.sqrt(np.sum(s ** 2)))]
 
     r2d = 1 / DEG
@@ -324,14 +367,14 @@ def _kp(C, E) -> dict:
                                   "velocity_mps": three(STATE.tslice("v_i")),
                                   "attitude_deg": three(STATE.tslice("q_ib"), r2d),
                                   "angular_velocity_dps": three(STATE.tslice("omega_b"), r2d),
-                                  "mass_kg": float(3 * np.sqrt(max(C[STATE.tslice("m"), STATE.tslice("m")][0, 0], 0)))},
+                                  "mass_kg": float(3 * np.sqrt(max(dC[STATE.tslice("m")][0], 0)))},
             "nav_error_3sigma": {"position_m": nav(0), "velocity_mps": nav(1), "attitude_deg": nav(2, r2d)}}
 
 
 def summary(cl: ClosedLoop, res: LinCovResult) -> dict:
     E = nav_error_matrix()
     nom = simulate.summary(cl, res.nominal)
-    kps = {k: {"time_s": float(res.key[k]["time_s"]), **_kp(res.key[k]["C"], E)} for k in KEY_POINTS}
+    kps = {k: {"time_s": float(res.key[k]["time_s"]), **_kp(res.key[k], E)} for k in KEY_POINTS}
     s_out = res.sigma_out[-1]
     ins = {"burn_time_s": 3 * res.burn_time_sigma_s}
     for i, name in enumerate(OUTPUTS[:5]):

@@ -37,9 +37,6 @@ def test_contributions_add_up_to_the_lincov_variance(bt):
     print("worst relative variance mismatch over all outputs:", worst)
 
 
-@pytest.mark.xfail(strict=True, reason="measured: key-point RSS variances at t_fc (angular velocity) agree with the "
-                   "forward LinCov to 2e-8 relative, not 1e-9 (round-off of the forward propagation, see the "
-                   "linearity test); insertion entries meet 1e-9")
 def test_every_quantity_adds_up_to_1e9(bt):
     cl, t = bt
     s = lincov.summary(cl, t["_res"])

@@ -42,9 +42,6 @@ def test_insertion_exactly_linear_in_the_error_level(runs):
             assert s["insertion_3sigma"][k] == pytest.approx(f * v, rel=1e-9, abs=1e-12), (case, k)
 
 
-@pytest.mark.xfail(strict=True, reason="measured: key-point 3-sigma scale to 1.45e-8 relative (worst: angular "
-                   "velocity at t_fc after shaping, high_cost), i.e. floating-point round-off in 3260 covariance "
-                   "updates exceeds the issue's 1e-9; insertion entries meet it (<= 5e-10)")
 def test_key_points_exactly_linear_in_the_error_level(runs):
     b = runs["baseline"][2]
     for case, f in (("high_cost", 0.1), ("low_cost", 10.0)):
