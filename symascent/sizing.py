@@ -196,6 +196,7 @@ def load_catalogue(path: str | Path | None = None) -> Catalogue:
 class Requirements:
     limits: dict                 # requirement name (as written) → 3σ limit, output units
     design: dict = field(default_factory=dict)
+    variables: dict = field(default_factory=dict)   # closed-loop design variable → (min, max), SI
     catalogue: str | None = None
     source: str = ""
     description: str = ""
@@ -214,8 +215,10 @@ def _flatten(d: dict, prefix: str = "") -> dict:
 def load_requirements(path: str | Path) -> Requirements:
     """Read ``[requirements] "insertion_3sigma.altitude_m" = 250.0 ...`` (3σ limits, output units).
 
-    Optional: top-level ``description``, ``catalogue = "path"`` (relative to this file) and a
-    ``[design]`` table of fixed closed-loop design values (scenario keys, applied as overrides)."""
+    Optional: top-level ``description``, ``catalogue = "path"`` (relative to this file), a
+    ``[design]`` table of fixed closed-loop design values (scenario keys, applied as overrides) and
+    ``[design_variables.NAME] min = …, max = …`` for closed-loop design variables optimised together
+    with the grades (NAME one of ``omega_acs_radps``, ``zeta_acs``, ``t_fc_s``; SI units)."""
     p = Path(path)
     if not p.exists():
         raise ConfigError(f"--requirements: file '{p}' not found")
@@ -224,8 +227,9 @@ def load_requirements(path: str | Path) -> Requirements:
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"--requirements: {p} is not valid TOML: {exc}") from None
     for k in data:
-        if k not in ("requirements", "design", "catalogue", "description"):
-            raise ConfigError(f"requirements file {k}: unknown key (known: requirements, design, catalogue, description)")
+        if k not in ("requirements", "design", "design_variables", "catalogue", "description"):
+            raise ConfigError(f"requirements file {k}: unknown key (known: requirements, design, design_variables, "
+                              f"catalogue, description)")
     req = data.get("requirements")
     if not isinstance(req, dict) or not req:
         raise ConfigError(f"requirements: {p} has no [requirements] table of 3σ limits")
@@ -241,13 +245,32 @@ def load_requirements(path: str | Path) -> Requirements:
     for k, v in design.items():
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise ConfigError(f"design.{k}: only fixed numeric design values are supported here, got {v!r}")
+    variables = {}
+    dv = data.get("design_variables", {})
+    if not isinstance(dv, dict):
+        raise ConfigError("design_variables: expected a table of [design_variables.NAME] tables")
+    from .design_sens import DESIGN_VARIABLES
+    for name, spec in dv.items():
+        key = f"design_variables.{name}"
+        if name not in DESIGN_VARIABLES:
+            raise ConfigError(f"{key}: unknown design variable (known: {', '.join(DESIGN_VARIABLES)})")
+        if not isinstance(spec, dict) or set(spec) != {"min", "max"}:
+            raise ConfigError(f"{key}: expected exactly the keys min and max")
+        lo, hi = _num(spec["min"], key + ".min"), _num(spec["max"], key + ".max")
+        if not lo < hi:
+            raise ConfigError(f"{key}: min ({lo}) must be below max ({hi})")
+        if lo <= 0:
+            raise ConfigError(f"{key}.min: must be positive, got {lo}")
+        if DESIGN_VARIABLES[name][0] in design:
+            raise ConfigError(f"{key}: also fixed in [design] as {DESIGN_VARIABLES[name][0]}")
+        variables[name] = (lo, hi)
     cat = data.get("catalogue")
     if cat is not None:
         if not isinstance(cat, str):
             raise ConfigError("catalogue: expected a path")
         cat = str(Path(cat) if Path(cat).is_absolute() else p.parent / cat)
     desc = data.get("description", "")
-    return Requirements(limits, design, cat, str(p), desc if isinstance(desc, str) else "")
+    return Requirements(limits, design, variables, cat, str(p), desc if isinstance(desc, str) else "")
 
 
 # ------------------------------------------------------------------------------------------------
@@ -341,6 +364,19 @@ def _jsonable(x):
 # ------------------------------------------------------------------------------------------------
 # the sizing problem
 
+def item_matrix(groups: list, catalogue: Catalogue) -> tuple[np.ndarray, np.ndarray]:
+    """(M, free): M[group, item] = 1 if the item's grade scales the group; free[group] = 1 for groups
+    of no item.  A = 9 V M and b = 9 V free turn a budget V[output, group] into 3σ² = (g²) Aᵀ + b."""
+    items = list(catalogue.items.values())
+    M = np.zeros((len(groups), len(items)))
+    for i, it in enumerate(items):
+        for g in it.groups:
+            if g not in groups:
+                raise ConfigError(f"catalogue: group {g} not in the error budget (budget groups: {', '.join(groups)})")
+            M[groups.index(g), i] = 1.0
+    return M, 1.0 - M.sum(axis=1)
+
+
 class Model:
     """3σ of each requirement as a function of the grades: 3σ² = (g²) Aᵀ + b."""
 
@@ -351,22 +387,14 @@ class Model:
         rows = [budget.row(n) for n in self.req_names]
         items = list(catalogue.items.values())
         self.items = items
-        owner = {}
-        for i, it in enumerate(items):
-            for g in it.groups:
-                owner[g] = i
         unknown = [g for it in items for g in it.groups if g not in budget.groups]
         if unknown:
             raise ConfigError(f"catalogue: group(s) {', '.join(unknown)} not in the error budget "
                               f"(budget groups: {', '.join(budget.groups)})")
+        self.M, self.free = item_matrix(budget.groups, catalogue)
         Vr = budget.V[rows]
-        self.A = np.zeros((len(rows), len(items)))
-        self.b = np.zeros(len(rows))
-        for k, g in enumerate(budget.groups):
-            if g in owner:
-                self.A[:, owner[g]] += 9 * Vr[:, k]
-            else:
-                self.b += 9 * Vr[:, k]
+        self.A = 9 * Vr @ self.M
+        self.b = 9 * Vr @ self.free
         self.g_min = np.array([it.g_min for it in items])
         self.g_max = np.array([it.g_max for it in items])
         self.c0 = np.array([it.cost0 for it in items])
@@ -409,6 +437,7 @@ class Solution:
     multipliers: np.ndarray      # raw Ipopt multipliers of the normalised constraints
     iterations: int
     solve_s: float
+    design: dict = field(default_factory=dict)   # closed-loop design variables: values, bounds, gradients
 
     def requirements(self) -> list[dict]:
         return [{"name": n, "limit": float(L), "achieved": float(a), "active": bool(act), "dual": float(d)}
@@ -474,6 +503,180 @@ def solve(model: Model, x0=None) -> Solution:
     return Solution(status, {nm: float(gi) for nm, gi in zip(model.item_names, g)}, g, float(model.cost(g)), ic,
                     list(model.req_names), model.limits.copy(), ach, active, duals, mu,
                     int(stats.get("iter_count", -1)), time.perf_counter() - t0)
+
+
+# ------------------------------------------------------------------------------------------------
+# sizing with closed-loop design variables (ACS natural frequency and damping, fine-count duration)
+
+class DesignModel:
+    """3σ_j² = Σ_i g_i² A_ji(d) + b_j(d): A, b and their exact derivatives in d from the tangent of the
+    budget's adjoint sweep (:mod:`symascent.design_sens`), one evaluation per design point (cached)."""
+
+    def __init__(self, sc, catalogue: Catalogue, limits: dict, variables: dict):
+        from .design_sens import DESIGN_VARIABLES, DesignSensitivity
+        self.sc, self.catalogue = sc, catalogue
+        self.req_names = list(limits)
+        self.limits = np.array([limits[n] for n in self.req_names], float)
+        self.var_names = list(variables)
+        self.lo = np.array([variables[n][0] for n in self.var_names], float)
+        self.hi = np.array([variables[n][1] for n in self.var_names], float)
+        self.sens = DesignSensitivity(sc, design=tuple(self.var_names), outputs=self.req_names)
+        d0 = self.sens.design0()
+        for n, v, lo, hi in zip(self.var_names, d0, self.lo, self.hi):
+            if not lo <= v <= hi:
+                raise ConfigError(f"design_variables.{n}: the scenario's value {v:g} ({DESIGN_VARIABLES[n][0]}) "
+                                  f"lies outside [min, max] = [{lo:g}, {hi:g}]")
+        self.d0 = d0
+        items = list(catalogue.items.values())
+        self.items = items
+        self.g_min = np.array([it.g_min for it in items])
+        self.g_max = np.array([it.g_max for it in items])
+        self.c0 = np.array([it.cost0 for it in items])
+        self.k = np.array([it.exponent for it in items])
+        self._cache: dict = {}
+        self.eval_s: list = []
+
+    def at(self, d) -> dict:
+        d = np.asarray(d, float).ravel()
+        key = d.tobytes()
+        if key not in self._cache:
+            sens = self.sens.evaluate(d)
+            self.eval_s.append(sens.wall_s)
+            M, free = item_matrix(sens.groups, self.catalogue)
+            self._cache[key] = {"A": 9 * sens.V @ M, "b": 9 * sens.V @ free,
+                                "dA": 9 * np.einsum("jgp,gi->jip", sens.dV, M),
+                                "db": 9 * np.einsum("jgp,g->jp", sens.dV, free), "sens": sens}
+        return self._cache[key]
+
+    def fixed(self, d) -> Model:
+        """The grades-only model at design d."""
+        s = self.at(d)["sens"]
+        return Model(Budget(s.names, s.groups, s.V, self.sc.meta.name), self.catalogue,
+                     dict(zip(self.req_names, self.limits)))
+
+
+def _constraint_callback(dm: DesignModel, n: int):
+    """r(x, u) = 3σ²(e^x, d(u)) / L² − 1 with d = lo + (hi − lo) u, and its exact Jacobian, as CasADi
+    Callbacks for Ipopt."""
+    import casadi as ca
+    nd, m = len(dm.var_names), len(dm.limits)
+    L2 = dm.limits ** 2
+    span = dm.hi - dm.lo
+
+    def parts(x, u):
+        e = dm.at(dm.lo + span * np.asarray(u, float).ravel())
+        g2 = np.exp(2 * np.asarray(x, float).ravel())
+        return e, g2
+
+    class Jac(ca.Callback):
+        def __init__(self, name, opts):
+            ca.Callback.__init__(self)
+            self.construct(name, opts)
+
+        def get_n_in(self): return 3
+        def get_n_out(self): return 2
+        def get_sparsity_in(self, i): return ca.Sparsity.dense([n, nd, m][i], 1)
+        def get_sparsity_out(self, i): return ca.Sparsity.dense(m, [n, nd][i])
+
+        def eval(self, arg):
+            e, g2 = parts(arg[0], arg[1])
+            jx = 2 * e["A"] * g2[None, :] / L2[:, None]
+            ju = (np.einsum("jip,i->jp", e["dA"], g2) + e["db"]) * span[None, :] / L2[:, None]
+            return [ca.DM(jx), ca.DM(ju)]
+
+    class Con(ca.Callback):
+        def __init__(self, name, opts=None):
+            ca.Callback.__init__(self)
+            self._jac = None
+            self.construct(name, opts or {})
+
+        def get_n_in(self): return 2
+        def get_n_out(self): return 1
+        def get_sparsity_in(self, i): return ca.Sparsity.dense([n, nd][i], 1)
+        def get_sparsity_out(self, i): return ca.Sparsity.dense(m, 1)
+
+        def eval(self, arg):
+            e, g2 = parts(arg[0], arg[1])
+            return [ca.DM((e["A"] @ g2 + e["b"]) / L2 - 1)]
+
+        def has_jacobian(self): return True
+
+        def get_jacobian(self, name, inames, onames, opts):
+            self._jac = Jac(name, opts)
+            return self._jac
+
+    return Con("sizing_constraints")
+
+
+def solve_design(dm: DesignModel) -> tuple[Solution, dict]:
+    """Minimum-cost grades and closed-loop design values meeting every requirement: Ipopt over the
+    log grades and the scaled design variables, with exact gradients (quasi-Newton Hessian)."""
+    import casadi as ca
+    t0 = time.perf_counter()
+    n, nd = len(dm.items), len(dm.var_names)
+    lo, hi = np.log(dm.g_min), np.log(dm.g_max)
+    C = float(dm.c0.sum())
+    # start: the grades-only optimum at the scenario's design (or the best grades if that is infeasible)
+    try:
+        x0 = np.log(np.asarray(solve(dm.fixed(dm.d0)).g))
+    except InfeasibleRequirement:
+        x0 = lo.copy()
+    u0 = (dm.d0 - dm.lo) / (dm.hi - dm.lo)
+    con = _constraint_callback(dm, n)
+    opti = ca.Opti()
+    x, u = opti.variable(n), opti.variable(nd)
+    opti.minimize(ca.dot(ca.DM(dm.c0 / C), ca.exp(-ca.DM(dm.k) * x)))
+    r = con(x, u)
+    c = r <= 0
+    opti.subject_to(c)
+    opti.subject_to(opti.bounded(ca.DM(lo), x, ca.DM(hi)))
+    opti.subject_to(opti.bounded(0, u, 1))
+    opti.set_initial(x, x0)
+    opti.set_initial(u, u0)
+    opti.solver("ipopt", {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+                          "ipopt.hessian_approximation": "limited-memory", "ipopt.tol": 1e-8,
+                          "ipopt.constr_viol_tol": 1e-10, "ipopt.max_iter": 200})
+    try:
+        sol = opti.solve()
+        stats = opti.stats()
+    except RuntimeError:
+        stats = opti.stats()
+        status = stats.get("return_status", "?")
+        if status == "Infeasible_Problem_Detected":
+            ds = dm.lo + (dm.hi - dm.lo) * np.clip(np.asarray(opti.debug.value(u), float).ravel(), 0, 1)
+            check_feasible(dm.fixed(ds))
+        raise SizingError(f"sizing: Ipopt did not converge (return status {status}, "
+                          f"{stats.get('iter_count', '?')} iterations)") from None
+    status = stats.get("return_status", "")
+    xs = np.atleast_1d(np.asarray(sol.value(x), float)).ravel()
+    us = np.atleast_1d(np.asarray(sol.value(u), float)).ravel()
+    g = np.clip(np.exp(xs), dm.g_min, dm.g_max)
+    dval = dm.lo + (dm.hi - dm.lo) * np.clip(us, 0, 1)
+    mu = np.maximum(np.atleast_1d(np.asarray(sol.value(opti.dual(c)), float)).ravel(), 0.0)
+    fixed = dm.fixed(dval)
+    ach = fixed.three_sigma(g)
+    duals = 2 * C * mu * (ach / dm.limits) ** 2 / dm.limits
+    active = (dm.limits - ach) <= ACTIVE_RTOL * dm.limits
+    ic = {it.name: float(it.cost(gi)) for it, gi in zip(dm.items, g)}
+    out = Solution(status, {it.name: float(gi) for it, gi in zip(dm.items, g)}, g, float(fixed.cost(g)), ic,
+                   list(dm.req_names), dm.limits.copy(), ach, active, duals, mu, int(stats.get("iter_count", -1)),
+                   time.perf_counter() - t0)
+    e = dm.at(dval)
+    grad = {nm: (np.einsum("ji,i->j", e["dA"][:, :, p], g ** 2) + e["db"][:, p]) / (2 * np.maximum(ach, 1e-300))
+            for p, nm in enumerate(dm.var_names)}          # ∂(3σ_j)/∂d at the optimum
+    # envelope theorem: d cost*/d d_k = C Σ_j μ_j ∂r_j/∂d_k — what moving a design bound by one unit
+    # would save or cost (zero for a design variable strictly inside its bounds)
+    dr_dd = (np.einsum("jip,i->jp", e["dA"], g ** 2) + e["db"]) / (dm.limits ** 2)[:, None]
+    marginal = C * mu @ dr_dd
+    info = {"values": {nm: float(v) for nm, v in zip(dm.var_names, dval)},
+            "marginal_cost_per_unit": {nm: float(v) for nm, v in zip(dm.var_names, marginal)},
+            "bounds": {nm: [float(a), float(b)] for nm, a, b in zip(dm.var_names, dm.lo, dm.hi)},
+            "at_bound": {nm: bool(min(v - a, b - v) <= 1e-6 * (b - a)) for nm, v, a, b in
+                         zip(dm.var_names, dval, dm.lo, dm.hi)},
+            "d_three_sigma": {nm: {r: float(v) for r, v in zip(dm.req_names, grad[nm])} for nm in dm.var_names},
+            "evaluations": len(dm.eval_s), "evaluation_s": float(np.sum(dm.eval_s)),
+            "start": {nm: float(v) for nm, v in zip(dm.var_names, dm.d0)}}
+    return out, info
 
 
 def pairwise_grid_check(model: Model, sol: Solution, n: int = 25) -> dict:
@@ -667,18 +870,35 @@ def verify_montecarlo(sc_sized, limits: dict, n: int = 500, seed: int = 1, batch
 # the CLI command
 
 def _design_values(sc) -> dict:
-    return {"control.natural_freq_radps": float(sc.control.natural_freq_radps),
-            "control.damping": float(sc.control.damping)}
+    """The closed-loop design actually used, by design-variable name (SI)."""
+    from .design_sens import DESIGN_VARIABLES
+    return {n: float(_get(sc, key)) for n, (key, _) in DESIGN_VARIABLES.items()}
 
 
 def size(sc, requirements: Requirements, catalogue: Catalogue | None = None, cache: bool = True):
-    """Budget → model → Ipopt; returns (scenario used, budget, model, solution)."""
+    """Budget → model → Ipopt; returns (scenario used, budget, model, solution).  With design variables
+    the scenario returned carries the optimal design values, and the budget and the (grades-only) model
+    are those at that design."""
     if requirements.design:
         sc = sc.replace(**requirements.design)
     catalogue = catalogue or load_catalogue(requirements.catalogue)
-    bud = compute_budget(sc, cache=cache)
-    model = Model(bud, catalogue, requirements.limits)
-    return sc, bud, model, solve(model)
+    if not requirements.variables:
+        bud = compute_budget(sc, cache=cache)
+        model = Model(bud, catalogue, requirements.limits)
+        return sc, bud, model, solve(model)
+    from .design_sens import DESIGN_VARIABLES
+    dm = DesignModel(sc, catalogue, requirements.limits, requirements.variables)
+    t0 = time.perf_counter()
+    dm.sens._kernels                                   # compile/load the kernels outside the solve time
+    kernels_s = time.perf_counter() - t0
+    sol, info = solve_design(dm)
+    info["kernels_s"] = kernels_s
+    sol.design = info
+    sc = sc.replace(**{DESIGN_VARIABLES[n][0]: v for n, v in info["values"].items()})
+    dval = np.array(list(info["values"].values()))
+    s = dm.at(dval)["sens"]
+    bud = Budget(s.names, s.groups, s.V, sc.meta.name, None, float(np.sum(dm.eval_s)), False)
+    return sc, bud, dm.fixed(dval), sol
 
 
 def add_size_arguments(q) -> None:
@@ -702,8 +922,18 @@ def cmd_size(args, sc) -> dict:
     reqs = load_requirements(args.requirements)
     cat = load_catalogue(reqs.catalogue)
     sc, bud, model, sol = size(sc, reqs, cat, cache=getattr(args, "cache", True))
-    say(f"case {sc.meta.name}: error budget in {bud.wall_s:.1f} s{' (cached)' if bud.cached else ''}; "
-        f"Ipopt {sol.status} in {sol.solve_s:.3f} s ({sol.iterations} iterations)")
+    if sol.design:
+        dv = sol.design
+        say(f"case {sc.meta.name}: grades and closed-loop design ({', '.join(dv['values'])}) by Ipopt with exact "
+            f"gradients: {sol.status} in {sol.solve_s:.1f} s ({sol.iterations} iterations, {dv['evaluations']} LinCov "
+            f"sensitivity evaluations, {dv['evaluation_s']:.1f} s; kernels {dv['kernels_s']:.1f} s)")
+        for n, v in dv["values"].items():
+            say(f"  {n:16s} = {v:.6g}   (start {dv['start'][n]:.6g}, bounds {dv['bounds'][n]}"
+                f"{', at a bound' if dv['at_bound'][n] else ''}; d cost*/d {n} = "
+                f"{dv['marginal_cost_per_unit'][n]:+.4g} {cat.units} per unit)")
+    else:
+        say(f"case {sc.meta.name}: error budget in {bud.wall_s:.1f} s{' (cached)' if bud.cached else ''}; "
+            f"Ipopt {sol.status} in {sol.solve_s:.3f} s ({sol.iterations} iterations)")
     sized = sized_scenario(sc, cat, sol.grades)
     lc = verify_lincov(sized, reqs.limits)
     say(f"verifying LinCov in {lc['wall_s']:.1f} s: every requirement met: {lc['all_met']} "
@@ -726,6 +956,7 @@ def cmd_size(args, sc) -> dict:
         mc_pub = {k: v for k, v in mc.items() if k != "wall_s"}
     out = {"wall_s": None, "status": sol.status, "cost": sol.cost, "grades": sol.grades,
            "design": _design_values(sc), "requirements": sol.requirements(),
+           "design_variables": sol.design or None,
            "verification": {"lincov_all_met": lc["all_met"], "montecarlo": mc_pub,
                             "lincov_3sigma": lc["three_sigma"], "lincov_max_rel_violation": lc["max_rel_violation"]},
            "timing_s": {"budget": bud.wall_s, "budget_cached": bud.cached, "solve": sol.solve_s,

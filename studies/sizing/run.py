@@ -21,6 +21,9 @@ TIGHTENED = ("insertion_3sigma.altitude_m", "insertion_3sigma.speed_mps", "inser
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--requirements", default=str(HERE / "requirements.toml"))
+    p.add_argument("--design-requirements", default=str(HERE / "requirements_design.toml"),
+                   help="the same requirements with the ACS natural frequency and damping as design variables")
+    p.add_argument("--no-design", action="store_true", help="skip the closed-loop design part")
     p.add_argument("--samples", type=int, default=500)
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--no-montecarlo", action="store_true")
@@ -102,10 +105,62 @@ def main():
         L.append(f"- {name}: best achievable {fr['best_achievable']:.6g}; cost at the study limit "
                  f"{reqs.limits[name]:.6g}: {sol.cost:.2f}; at 1.01 × best: {fr['cost'][0]:.2f} {units}")
     L.append("")
+    design = None if a.no_design else design_part(a, sc, cat, res, L, out)
     (out / "report.md").write_text("\n".join(L) + "\n")
-    summary = {**res, "grid_check": grid, "study_wall_s": time.perf_counter() - t0}
+    summary = {**res, "grid_check": grid, "design_study": design, "study_wall_s": time.perf_counter() - t0}
     (out / "summary.json").write_text(json.dumps(sizing._jsonable(summary), indent=1))
     print("\n".join(L))
+
+
+def design_part(a, sc, cat, res_fixed, L, out):
+    """Grades and ACS (ω, ζ) together: Ipopt with exact AD gradients through LinCov, verified by a fresh
+    LinCov and the Monte Carlo at the chosen design, brute-force grid over item pairs at that design."""
+    import numpy as np
+    from symascent.design_sens import DesignSensitivity
+    reqs = sizing.load_requirements(a.design_requirements)
+    args = SimpleNamespace(requirements=a.design_requirements, json=False, quiet=False, out=str(out / "design"),
+                           no_plots=False, montecarlo=not a.no_montecarlo, samples=a.samples, seed=a.seed)
+    res = sizing.cmd_size(args, sc)
+    dv = res["design_variables"]
+    names = list(dv["values"])
+    s = DesignSensitivity(sc, design=tuple(names), outputs=list(reqs.limits)).evaluate(
+        np.array([dv["values"][n] for n in names]), derivatives=False)
+    model = sizing.Model(sizing.Budget(s.names, s.groups, s.V, sc.meta.name), cat, reqs.limits)
+    sol = sizing.solve(model)                      # grades-only optimum at the chosen design
+    grid = sizing.pairwise_grid_check(model, sol, n=25)
+    mc = res["verification"]["montecarlo"]
+    units = cat.units
+    L += ["## With the ACS natural frequency and damping as design variables", "",
+          f"Requirements `{Path(a.design_requirements).name}`: {reqs.description}.", "",
+          f"Ipopt over the {len(cat.items)} log grades and ({', '.join(names)}), exact gradients by AD through LinCov "
+          f"(symascent/design_sens.py), quasi-Newton Hessian: {res['status']} in {dv['evaluation_s']:.1f} s of "
+          f"sensitivity evaluations ({dv['evaluations']} evaluations); whole `size` call {res['wall_s']:.1f} s "
+          f"including the verifications.", "",
+          f"**Total cost {res['cost']:.2f} {units}** (grades only, design fixed at the scenario's: "
+          f"{res_fixed['cost']:.2f} {units}).", "",
+          "| design variable | start | optimum | bounds | d cost*/d value |", "|---|---|---|---|---|"]
+    for n in names:
+        L.append(f"| {n} | {dv['start'][n]:.4g} | {dv['values'][n]:.6g} | {dv['bounds'][n]} | "
+                 f"{dv['marginal_cost_per_unit'][n]:+.4g} {units}/unit |")
+    L += ["", "| item | grade g |", "|---|---|"] + [f"| {it} | {res['grades'][it]:.4f} |" for it in cat.items]
+    L += ["", "| requirement | limit | sized LinCov 3σ | active | dual | MC 3σ | MC 95 % | met (95 %) |",
+          "|---|---|---|---|---|---|---|---|"]
+    for r in res["requirements"]:
+        n = r["name"]
+        m = mc["requirements"][n] if mc else None
+        L.append(f"| {n} | {r['limit']:.6g} | {res['verification']['lincov_3sigma'][n]:.6g} | "
+                 f"{'yes' if r['active'] else 'no'} | {r['dual']:.4g} | "
+                 + (f"{m['mc_3sigma']:.6g} | [{m['lo95']:.4g}, {m['hi95']:.4g}] | {'yes' if m['met_95'] else 'NO'} |"
+                    if m else " | | |"))
+    L += ["", f"Fresh LinCov at the chosen grades and design: every requirement met: "
+          f"{res['verification']['lincov_all_met']} (max relative violation "
+          f"{res['verification']['lincov_max_rel_violation']:+.2e}).",
+          ("" if not mc else f"Monte Carlo at the chosen grades and design: {mc['n_failed']} failed samples; all "
+           f"requirements met at 95 %: {mc['all_met_95']}."),
+          f"Grades-only re-solve at the chosen design: {sol.cost:.4f} {units} (joint optimum {res['cost']:.4f}).",
+          f"Brute force (25 × 25 log grid over every pair of items, others at the optimum, design fixed at the "
+          f"optimum): best feasible grid point is {100 * -grid['best_rel_gain']:.3f} % dearer (pair {grid['pair']}).", ""]
+    return {"result": res, "grid_check": grid, "grades_only_cost_at_design": sol.cost}
 
 
 if __name__ == "__main__":

@@ -1,0 +1,436 @@
+"""Exact design sensitivities of the error budget: V[output, group](d) and ∂V/∂d for closed-loop design
+parameters d (ACS natural frequency and damping, fine-count duration), by AD through LinCov.
+
+The error budget of :mod:`symascent.budget` is, for every output row r (an insertion quantity at MECO,
+the burn-time row at the fine-count event, a navigation-error row at MECO),
+
+    V_r = Σ_s (λ₀ᵀ G0)_s² S0_s + Σ_k Σ_c (λ_{k+1}ᵀ B_k)_c² Q_c,     λ_k = A_kᵀ λ_{k+1},  λ_N = r,
+
+with A_k, B_k the tangent Jacobians of op k about the nominal z̄_k(d).  Its derivative along a design
+direction ḋ is the tangent of this adjoint sweep (forward mode over the reverse sweep):
+
+    λ̇_k = Ȧ_kᵀ λ_{k+1} + A_kᵀ λ̇_{k+1},   V̇_r = 2 Σ (λᵀB)(λ̇ᵀB + λᵀḂ) Q + 2 Σ (λ₀ᵀG0)(λ̇₀ᵀG0) S0,
+
+where Ȧ_k = d/dε A(z̄_k ⊕ εŻ_k, t_k + εṫ_k, h_k + εḣ_k, d + εḋ) is a compiled CasADi forward
+derivative of the step-Jacobian kernel (no finite differences), and Ż_k = dz̄_k/dd is the nominal's
+tangent (forward JVP kernels through every step and event, including the moving fine-count event
+time ṫ_e = ṫ_call + ṫ_go,call − ṫ_fc, the split step lengths and the exact MECO step).  The fine-count
+shaping matrix, the burn-time row and the output rows are differentiated once, at the event and at
+MECO.  Initial sources and Q do not depend on d.
+
+Cost per evaluation (baseline, kernels cached): a nominal flight, one forward tangent sweep, one
+backward sweep with one Jacobian and one Jacobian-derivative kernel call per step and direction
+(~0.5 ms each).  The op schedule is the nominal's at d: the result is the exact derivative of the
+piecewise-smooth 3σ(d) on the current schedule (the fine-count event stays in its step for small
+changes of d).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from .closedloop import DESIGN, NOISE, STATE, ClosedLoop
+from .linearize import Linearization
+from . import budget, lincov, simulate
+
+#: design variables: name → (scenario key, index into the map's design vector d or None)
+DESIGN_VARIABLES = {"omega_acs_radps": ("control.natural_freq_radps", 0),
+                    "zeta_acs": ("control.damping", 1),
+                    "t_fc_s": ("profile.fine_count_s", None)}
+
+#: outputs supported (requirement names): insertion entries and MECO key-point RSS values
+INSERTION = ("burn_time_s", "altitude_m", "speed_mps", "fpa_deg", "inclination_deg", "raan_deg", "propellant_kg")
+
+
+def supported_outputs() -> list[str]:
+    out = [f"insertion_3sigma.{q}" for q in INSERTION]
+    for q in ("position_m", "velocity_mps", "attitude_deg", "angular_velocity_dps"):
+        out.append(f"key_points.t_meco.dispersion_3sigma.{q}.rss")
+    out.append("key_points.t_meco.dispersion_3sigma.mass_kg")
+    for q in ("position_m", "velocity_mps", "attitude_deg"):
+        out.append(f"key_points.t_meco.nav_error_3sigma.{q}.rss")
+    return out
+
+
+@dataclass
+class Sensitivity:
+    names: list                 # output names
+    groups: list                # budget groups (budget.variance_contributions order)
+    design: list                # design-variable names (columns of dV)
+    d: np.ndarray               # design values (SI)
+    V: np.ndarray               # (outputs, groups) 1σ² contributions
+    dV: np.ndarray              # (outputs, groups, design) ∂V/∂d
+    wall_s: float = 0.0
+    timing: dict = field(default_factory=dict)
+
+    def three_sigma(self) -> np.ndarray:
+        return 3 * np.sqrt(self.V.sum(axis=1))
+
+    def d_three_sigma(self) -> np.ndarray:
+        """∂(3σ)/∂d, (outputs, design)."""
+        s = self.three_sigma()
+        return 9 * self.dV.sum(axis=1) / (2 * np.maximum(s[:, None], 1e-300))
+
+
+class DesignSensitivity:
+    """Kernels built once for a scenario's map structure; :meth:`evaluate` at any design values.
+
+    The step, event and Jacobian Functions take the ACS gains as the input d and contain no
+    fine-count duration, so one set of compiled kernels serves every design point."""
+
+    def __init__(self, sc, design: tuple[str, ...] = ("omega_acs_radps", "zeta_acs"), outputs=None):
+        unknown = [n for n in design if n not in DESIGN_VARIABLES]
+        if unknown:
+            from .config import ConfigError
+            raise ConfigError(f"design variable {unknown[0]!r} unknown (known: {', '.join(DESIGN_VARIABLES)})")
+        self.sc = sc
+        self.design = tuple(design)
+        self.outputs = list(outputs) if outputs is not None else supported_outputs()
+        bad = [n for n in self.outputs if n not in supported_outputs()]
+        if bad:
+            from .config import ConfigError
+            raise ConfigError(f"requirements.{bad[0]}: not available with closed-loop design variables "
+                              f"(supported: {', '.join(supported_outputs())})")
+
+    # -- structure --------------------------------------------------------------------------------
+    @cached_property
+    def cl(self) -> ClosedLoop:
+        return ClosedLoop(self.sc)
+
+    @cached_property
+    def lin(self) -> Linearization:
+        return Linearization(self.cl)
+
+    @cached_property
+    def act(self) -> np.ndarray:
+        from .scenario import NAV_MODELED
+        pruned = set(STATE.tindex(["h_" + n for n in NAV_MODELED]).tolist())
+        return np.array([i for i in range(STATE.nt) if i not in pruned])
+
+    @cached_property
+    def _kernels(self) -> dict:
+        """Compiled: step Jacobians, their forward derivative along one direction, the nominal's
+        forward tangent (JVP) for all design directions; and the numeric flight functions."""
+        from .compile import compile_many, numpy_call
+        modes = ("vr", "po", "peg", "fc")
+        jac = [self.lin.step_jacobian(m) for m in modes]
+        tan = [self._tangent_jacobian(m) for m in modes]
+        jvp = [self._jvp_step(m) for m in modes]
+        steps = [self.cl.step_function(m) for m in modes]
+        compiled = compile_many(jac + tan + jvp + steps)
+        k = len(modes)
+        out = {"jac": {m: numpy_call(f) for m, f in zip(modes, compiled[:k])},
+               "tan": {m: numpy_call(f) for m, f in zip(modes, compiled[k:2 * k])},
+               "jvp": {m: numpy_call(f) for m, f in zip(modes, compiled[2 * k:3 * k])},
+               "step": {m: f for m, f in zip(modes, compiled[3 * k:])}}
+        ev = self.lin.events
+        out["ev"] = {n: numpy_call(ev[n]) for n in ("peg_init", "peg_update", "fc_event")}
+        out["ev_tan"] = {n: numpy_call(self._tangent_event(n)) for n in ("peg_init", "peg_update")}
+        return out
+
+    def _seed_syms(self):
+        return dict(z=ca.SX.sym("z", STATE.n), t=ca.SX.sym("t"), h=ca.SX.sym("h"), d=ca.SX.sym("d", len(DESIGN)),
+                    dz=ca.SX.sym("dz", STATE.nt), dt=ca.SX.sym("dt"), dh=ca.SX.sym("dh"),
+                    dd=ca.SX.sym("dd", len(DESIGN)), eps=ca.SX.sym("eps"))
+
+    def _tangent_jacobian(self, mode: str) -> ca.Function:
+        """(Ȧ[act, act], Ḃ[act, :]) along one direction (ż tangent, ṫ, ḣ, ḋ), by forward AD of the
+        step-Jacobian expression."""
+        S = self._seed_syms()
+        z, t, h, d, dz, dt, dh, dd, eps = (S[k] for k in ("z", "t", "h", "d", "dz", "dt", "dh", "dd", "eps"))
+        J = self.lin.step_jacobian(mode)
+        _, A, B = J(STATE.retract(z, eps * dz), ca.DM.zeros(NOISE.n), t + eps * dt, h + eps * dh, d + eps * dd)
+        act = [int(i) for i in self.act]
+        g = ca.vertcat(ca.vec(A[act, act]), ca.vec(B[act, :]))
+        dg = ca.substitute(ca.jtimes(g, eps, ca.SX(1)), eps, ca.SX(0))
+        na = len(act)
+        dA = ca.reshape(dg[:na * na], na, na)
+        dB = ca.reshape(dg[na * na:], na, NOISE.n)
+        return ca.Function(f"tan_jac_step_{mode}", [z, t, h, d, dz, dt, dh, dd], [ca.densify(dA), ca.densify(dB)],
+                           ["z", "t", "h", "d", "dz", "dt", "dh", "dd"], ["dA", "dB"])
+
+    def _jvp_step(self, mode: str, p: int = 3) -> ca.Function:
+        """Tangent of the next nominal state for p directions: Ż⁺ = A Ż + F_t ṫ + F_h ḣ + F_d ḋ."""
+        z, t, h, d = ca.SX.sym("z", STATE.n), ca.SX.sym("t"), ca.SX.sym("h"), ca.SX.sym("d", len(DESIGN))
+        dZ, dT, dH, dD = (ca.SX.sym("dZ", STATE.nt, p), ca.SX.sym("dT", 1, p), ca.SX.sym("dH", 1, p),
+                          ca.SX.sym("dD", len(DESIGN), p))
+        eps = ca.SX.sym("eps", p)
+        F = self.cl.step_function(mode)
+        w0 = ca.DM.zeros(NOISE.n)
+        zn = F(STATE.retract(z, ca.mtimes(dZ, eps)), w0, t + ca.mtimes(dT, eps), h + ca.mtimes(dH, eps),
+               d + ca.mtimes(dD, eps))
+        g = STATE.local(zn, F(z, w0, t, h, d))
+        dg = ca.substitute(ca.jtimes(g, eps, ca.SX.eye(p)), eps, ca.SX.zeros(p))
+        return ca.Function(f"jvp_step_{mode}", [z, t, h, d, dZ, dT, dH, dD], [ca.densify(dg)],
+                           ["z", "t", "h", "d", "dZ", "dT", "dH", "dD"], ["dZ_next"])
+
+    def _tangent_event(self, name: str) -> ca.Function:
+        """Ȧ[act, act] of a PEG-call map along one state direction (its time is a fixed step time)."""
+        z, t, dz, eps = ca.SX.sym("z", STATE.n), ca.SX.sym("t"), ca.SX.sym("dz", STATE.nt), ca.SX.sym("eps")
+        _, A, _ = self.lin.events[name](STATE.retract(z, eps * dz), t)
+        act = [int(i) for i in self.act]
+        dA = ca.substitute(ca.jtimes(ca.vec(A[act, act]), eps, ca.SX(1)), eps, ca.SX(0))
+        na = len(act)
+        return ca.Function(f"tan_{name}", [z, t, dz], [ca.densify(ca.reshape(dA, na, na))], ["z", "t", "dz"], ["dA"])
+
+    @cached_property
+    def _event_pieces(self) -> ca.Function:
+        """At the fine-count event: shaping S, burn row ρ = ∂Ψ/∂z/|Ψ̇| and their derivatives along
+        (ż tangent, ṫ_e, ḋ)."""
+        lin = self.lin
+        z, t, d = ca.SX.sym("z", STATE.n), ca.SX.sym("t"), ca.SX.sym("d", len(DESIGN))
+        dz, dt, dd, eps = ca.SX.sym("dz", STATE.nt), ca.SX.sym("dt"), ca.SX.sym("dd", len(DESIGN)), ca.SX.sym("eps")
+        act = [int(i) for i in self.act]
+
+        def pieces(zz, tt, ddd):
+            _, G, Gt = lin.events["fc_event"](zz, tt)
+            f = lin.rate(zz, tt, ddd)[2]
+            _, dpsi, dpsi_dt = lin.psi_gradient(zz, tt)
+            dpsi = ca.reshape(dpsi, STATE.nt, 1)[act]
+            G, Gt, f = G[act, act], Gt[act], f[act]
+            psidot = ca.dot(dpsi, f) + dpsi_dt
+            S = G + ca.mtimes(ca.mtimes(G, f) + Gt, (-dpsi / psidot).T)
+            return ca.vertcat(ca.vec(S), dpsi / ca.fabs(psidot))
+
+        g0 = pieces(z, t, d)
+        ge = pieces(STATE.retract(z, eps * dz), t + eps * dt, d + eps * dd)
+        dg = ca.substitute(ca.jtimes(ge, eps, ca.SX(1)), eps, ca.SX(0))
+        return ca.Function("fc_event_pieces", [z, t, d, dz, dt, dd], [ca.densify(g0), ca.densify(dg)])
+
+    @cached_property
+    def _output_rows(self) -> ca.Function:
+        """Output Jacobian H[:, act] at MECO and its derivative along a tangent direction."""
+        yfun = lincov.output_function(self.cl)
+        z, dz, eps = ca.SX.sym("z", STATE.n), ca.SX.sym("dz", STATE.nt), ca.SX.sym("eps")
+        act = [int(i) for i in self.act]
+        H = yfun(z)[1][:, act]
+        He = yfun(STATE.retract(z, eps * dz))[1][:, act]
+        dH = ca.substitute(ca.jtimes(ca.vec(He), eps, ca.SX(1)), eps, ca.SX(0))
+        return ca.Function("output_rows", [z, dz], [ca.densify(H), ca.densify(ca.reshape(dH, H.shape[0], H.shape[1]))])
+
+    # -- evaluation -------------------------------------------------------------------------------
+    def design0(self) -> np.ndarray:
+        return np.array([float(_get(self.sc, DESIGN_VARIABLES[n][0])) for n in self.design])
+
+    def evaluate(self, values=None, derivatives: bool = True) -> Sensitivity:
+        """V and ∂V/∂d at design ``values`` (order of ``design``; default: the scenario's).  With
+        ``derivatives=False`` only V (dV is returned empty), at the cost of a budget sweep."""
+        t_wall = time.perf_counter()
+        timing = {}
+        vals = self.design0() if values is None else np.asarray(values, float).ravel()
+        if vals.shape != (len(self.design),):
+            raise ValueError(f"design values: expected {len(self.design)} numbers for {self.design}")
+        K = self._kernels
+        timing["kernels_s"] = time.perf_counter() - t_wall
+        sc = self.sc
+        d = self.cl.design0().copy()
+        t_fc = sc.profile.fine_count_s
+        for n, v in zip(self.design, vals):
+            key, idx = DESIGN_VARIABLES[n]
+            if idx is None:
+                t_fc = float(v)
+            else:
+                d[idx] = v
+        if t_fc != sc.profile.fine_count_s:
+            sc_d = sc.replace(**{"profile.fine_count_s": t_fc})
+        else:
+            sc_d = sc
+        nd = len(self.design) if derivatives else 0
+        P = 3                                    # JVP kernels carry 3 directions (unused ones zero)
+        dD = np.zeros((len(DESIGN), P))
+        dTfc = np.zeros(P)
+        for p, n in enumerate(self.design[:nd]):
+            idx = DESIGN_VARIABLES[n][1]
+            if idx is None:
+                dTfc[p] = 1.0
+            else:
+                dD[idx, p] = 1.0
+
+        # -- nominal flight at d ------------------------------------------------------------------
+        t1 = time.perf_counter()
+        cl_d = ClosedLoop(sc_d)
+        funcs = {"step_" + m: simulate._wrap(f) for m, f in K["step"].items()}
+        funcs.update({k: simulate._wrap(self.cl.events[k]) for k in ("peg_init", "peg_update", "fc_event")})
+        z0 = np.asarray(self.cl.initial(np.zeros(self.cl.initial.size1_in(0)))).ravel()
+        fl = simulate.fly(cl_d, z0, funcs=funcs, design=d)
+        timing["nominal_s"] = time.perf_counter() - t1
+
+        # -- forward tangent of the nominal -------------------------------------------------------
+        t1 = time.perf_counter()
+        ops, Z = fl.ops, fl.z
+        nops = len(ops)
+        i_call, i_tgo = STATE.tslice("t_call").start, STATE.tslice("tgo_call").start
+        Zd = np.zeros((nops + 1, STATE.nt, P))
+        seeds = [None] * nops                      # per step op: (ṫ, ḣ) per direction
+        te_dot = np.zeros(P)
+        for j, op in enumerate(ops):
+            Zj = Zd[j]
+            if op.kind == "step":
+                tdot, hdot = np.zeros(P), np.zeros(P)
+                post = j > 0 and ops[j - 1].kind == "fc_event"
+                last = j == nops - 1
+                if j + 1 < nops and ops[j + 1].kind == "fc_event":
+                    hdot = te_dot.copy()                              # split step up to the event
+                if post:
+                    tdot = te_dot.copy()
+                    hdot = -te_dot.copy()
+                if last:                                              # exact MECO: t_meco = t_e + t_fc
+                    hdot = dTfc.copy() if post else te_dot + dTfc
+                seeds[j] = (tdot, hdot)
+                (Zd[j + 1],) = K["jvp"][op.mode](Z[j], op.t, op.h, d, Zj, tdot[None, :], hdot[None, :], dD)
+            elif op.kind in ("peg_init", "peg_update"):
+                _, A, _ = K["ev"][op.kind](Z[j], op.t)
+                Zd[j + 1] = A @ Zj
+                te_dot = Zd[j + 1][i_call] + Zd[j + 1][i_tgo] - dTfc
+            elif op.kind == "fc_event":
+                _, G, Gt = K["ev"]["fc_event"](Z[j], op.t)
+                Zd[j + 1] = G @ Zj + Gt.reshape(-1, 1) * te_dot[None, :]
+        timing["forward_s"] = time.perf_counter() - t1
+
+        # -- output rows and their tangents ---------------------------------------------------------
+        act = self.act
+        na = len(act)
+        pos = {int(i): n for n, i in enumerate(act)}
+        E = lincov.nav_error_matrix()[:, act]
+        Hf = self._output_rows
+        H = np.asarray(Hf(Z[-1], np.zeros(STATE.nt))[0])
+        dH = [np.asarray(Hf(Z[-1], Zd[-1][:, p])[1]) for p in range(nd)]
+        m_row = np.zeros(na)
+        m_row[pos[STATE.tslice("m").start]] = 1.0
+        r2d2 = budget.R2D2
+        rows_meco, rows_ev, owner = [], [], []      # (row, d row per direction, factor)
+
+        def unit(b, k):
+            r = np.zeros(na)
+            r[pos[STATE.tslice(b).start + k]] = 1.0
+            return r
+
+        zero = [np.zeros(na)] * nd
+        for o, name in enumerate(self.outputs):
+            parts = name.split(".")
+            if parts[0] == "insertion_3sigma":
+                q = parts[1]
+                if q == "burn_time_s":
+                    rows_ev.append(o)
+                elif q == "propellant_kg":
+                    rows_meco.append((o, m_row, zero, 1.0))
+                else:
+                    i = INSERTION.index(q) - 1
+                    rows_meco.append((o, H[i], [dH[p][i] for p in range(nd)], 1.0))
+            elif parts[2] == "dispersion_3sigma":
+                q = parts[3]
+                if q == "mass_kg":
+                    rows_meco.append((o, m_row, zero, 1.0))
+                else:
+                    b = {"position_m": "r_i", "velocity_mps": "v_i", "attitude_deg": "q_ib",
+                         "angular_velocity_dps": "omega_b"}[q]
+                    f = r2d2 if b in ("q_ib", "omega_b") else 1.0
+                    for k in range(3):
+                        rows_meco.append((o, unit(b, k), zero, f))
+            else:
+                n = ("position_m", "velocity_mps", "attitude_deg").index(parts[3])
+                f = r2d2 if n == 2 else 1.0
+                for k in range(3):
+                    rows_meco.append((o, E[3 * n + k], zero, f))
+        ncol = len(rows_meco) + len(rows_ev)
+        col_owner = [r[0] for r in rows_meco] + rows_ev
+        Lam = np.zeros((na, ncol))
+        dLam = np.zeros((nd, na, ncol))
+        for c, (o, r, dr, f) in enumerate(rows_meco):
+            Lam[:, c] = r * np.sqrt(f)
+            for p in range(nd):
+                dLam[p, :, c] = dr[p] * np.sqrt(f)
+
+        # -- backward sweep with its tangent --------------------------------------------------------
+        t1 = time.perf_counter()
+        Q = lincov.noise_variances(sc)
+        nz = np.flatnonzero(Q > 0)
+        q = Q[nz][:, None]
+        Vn = np.zeros((len(nz), ncol))
+        dVn = np.zeros((nd, len(nz), ncol))
+        w0 = np.zeros(NOISE.n)
+        dd_cols = [dD[:, p] for p in range(nd)]
+        for j in range(nops - 1, -1, -1):
+            op = ops[j]
+            if op.kind == "step":
+                _, A, B = K["jac"][op.mode](Z[j], w0, op.t, op.h, d)
+                A, B = A[np.ix_(act, act)], B[act][:, nz]
+                b = B.T @ Lam
+                tdot, hdot = seeds[j]
+                Lnew = A.T @ Lam
+                for p in range(nd):
+                    if not (np.any(Zd[j][:, p]) or tdot[p] or hdot[p] or np.any(dd_cols[p])):
+                        dVn[p] += 2 * q * b * (B.T @ dLam[p])        # Ȧ = Ḃ = 0 along this direction here
+                        dLam[p] = A.T @ dLam[p]
+                        continue
+                    dA, dB = K["tan"][op.mode](Z[j], op.t, op.h, d, Zd[j][:, p], tdot[p], hdot[p], dd_cols[p])
+                    dB = dB[:, nz]
+                    dVn[p] += 2 * q * b * (dB.T @ Lam + B.T @ dLam[p])
+                    dLam[p] = dA.T @ Lam + A.T @ dLam[p]
+                Vn += q * b * b
+                Lam = Lnew
+            elif op.kind in ("peg_init", "peg_update"):
+                _, A, _ = K["ev"][op.kind](Z[j], op.t)
+                A = A[np.ix_(act, act)]
+                for p in range(nd):
+                    if np.any(Zd[j][:, p]):
+                        (dA,) = K["ev_tan"][op.kind](Z[j], op.t, Zd[j][:, p])
+                        dLam[p] = dA.T @ Lam + A.T @ dLam[p]
+                    else:
+                        dLam[p] = A.T @ dLam[p]
+                Lam = A.T @ Lam
+            elif op.kind == "fc_event":
+                S = rho = None
+                dS, drho = [], []
+                for p in range(nd):
+                    g0, g1 = (np.asarray(x).ravel() for x in
+                              self._event_pieces(Z[j], op.t, d, Zd[j][:, p], te_dot[p], dd_cols[p]))
+                    S, rho = g0[:na * na].reshape(na, na, order="F"), g0[na * na:]
+                    dS.append(g1[:na * na].reshape(na, na, order="F"))
+                    drho.append(g1[na * na:])
+                if S is None:
+                    g0, _ = (np.asarray(x).ravel() for x in
+                             self._event_pieces(Z[j], op.t, d, np.zeros(STATE.nt), 0.0, np.zeros(len(DESIGN))))
+                    S, rho = g0[:na * na].reshape(na, na, order="F"), g0[na * na:]
+                for p in range(nd):
+                    dLam[p] = dS[p].T @ Lam + S.T @ dLam[p]
+                Lam = S.T @ Lam
+                for c in range(len(rows_meco), ncol):      # burn-time rows live on the state before the event
+                    Lam[:, c] += rho
+                    for p in range(nd):
+                        dLam[p, :, c] += drho[p]
+        timing["backward_s"] = time.perf_counter() - t1
+
+        # -- initial sources, grouping ------------------------------------------------------------
+        G0 = np.asarray(self.lin.initial()["G0"])[act]
+        S0 = lincov.source_variances(sc)
+        s = G0.T @ Lam
+        Vs = S0[:, None] * s * s
+        dVs = np.stack([2 * S0[:, None] * s * (G0.T @ dLam[p]) for p in range(nd)]) if nd else np.zeros((0,) + Vs.shape)
+        sg, ng = budget.source_groups(sc), budget.noise_groups(sc)
+        groups = sorted(set(sg) | set(ng))
+        gi = {g: i for i, g in enumerate(groups)}
+        V = np.zeros((len(self.outputs), len(groups)))
+        dV = np.zeros((len(self.outputs), len(groups), nd))
+        for c in range(ncol):
+            o = col_owner[c]
+            for si, g in enumerate(sg):
+                V[o, gi[g]] += Vs[si, c]
+                dV[o, gi[g]] += dVs[:, si, c]
+            for k, ci in enumerate(nz):
+                g = ng[ci]
+                V[o, gi[g]] += Vn[k, c]
+                dV[o, gi[g]] += dVn[:, k, c]
+        return Sensitivity(list(self.outputs), groups, list(self.design[:nd]), vals, V, dV,
+                           time.perf_counter() - t_wall, timing)
+
+
+def _get(sc, dotted: str):
+    obj = sc
+    for p in dotted.split("."):
+        obj = getattr(obj, p)
+    return obj
