@@ -187,6 +187,13 @@ class Scenario:
     sim: Sim = Sim()
     errors: Errors = Errors()
 
+    def get(self, dotted: str):
+        """The value at a dotted key, e.g. ``sc.get("control.damping")``."""
+        obj = self
+        for part in dotted.split("."):
+            obj = getattr(obj, part)
+        return obj
+
     def replace(self, **overrides) -> "Scenario":
         """A copy with ``{"dotted.key": value}`` overrides applied and validated."""
         return build(merge(to_dict(self), _nest(overrides)))

@@ -214,7 +214,7 @@ class DesignSensitivity:
 
     # -- evaluation -------------------------------------------------------------------------------
     def design0(self) -> np.ndarray:
-        return np.array([float(_get(self.sc, DESIGN_VARIABLES[n][0])) for n in self.design])
+        return np.array([float(self.sc.get(DESIGN_VARIABLES[n][0])) for n in self.design])
 
     def evaluate(self, values=None, derivatives: bool = True) -> Sensitivity:
         """V and ∂V/∂d at design ``values`` (order of ``design``; default: the scenario's).  With
@@ -428,9 +428,3 @@ class DesignSensitivity:
         return Sensitivity(list(self.outputs), groups, list(self.design[:nd]), vals, V, dV,
                            time.perf_counter() - t_wall, timing)
 
-
-def _get(sc, dotted: str):
-    obj = sc
-    for p in dotted.split("."):
-        obj = getattr(obj, p)
-    return obj

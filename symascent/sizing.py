@@ -774,13 +774,6 @@ def pareto_figure(front: dict, path, mark: tuple[float, float] | None = None, ba
 # ------------------------------------------------------------------------------------------------
 # verification
 
-def _get(sc, dotted: str):
-    obj = sc
-    for p in dotted.split("."):
-        obj = getattr(obj, p)
-    return obj
-
-
 def sized_overrides(sc, catalogue: Catalogue, grades: dict) -> dict:
     """``{dotted scenario key: value}`` scaling the scenario's 3σ of every item's groups by its grade."""
     out = {}
@@ -788,7 +781,7 @@ def sized_overrides(sc, catalogue: Catalogue, grades: dict) -> dict:
         g = float(grades[name])
         for grp in it.groups:
             for key in GROUP_KEYS[grp]:
-                v = _get(sc, key)
+                v = sc.get(key)
                 out[key] = [float(x) * g for x in v] if isinstance(v, tuple) else float(v) * g
     return out
 
@@ -872,7 +865,7 @@ def verify_montecarlo(sc_sized, limits: dict, n: int = 500, seed: int = 1, batch
 def _design_values(sc) -> dict:
     """The closed-loop design actually used, by design-variable name (SI)."""
     from .design_sens import DESIGN_VARIABLES
-    return {n: float(_get(sc, key)) for n, (key, _) in DESIGN_VARIABLES.items()}
+    return {n: float(sc.get(key)) for n, (key, _) in DESIGN_VARIABLES.items()}
 
 
 def size(sc, requirements: Requirements, catalogue: Catalogue | None = None, cache: bool = True):
