@@ -1,6 +1,8 @@
 """AD gradient of LinCov's insertion 3σ with respect to the ACS natural frequency and damping
 (through the nominal, the event time, every step Jacobian and the shaping), against central finite
-differences of the numeric LinCov (Richardson-extrapolated; FD is the oracle only).
+differences of the numeric LinCov (Richardson-extrapolated; FD is the oracle only).  Two independent
+AD implementations: the whole LinCov as one MX graph (symascent/design.py, minutes) and the tangent
+of the budget's adjoint sweep with compiled kernels (symascent/design_sens.py, seconds).
 
     python3 studies/design_gradient/run.py
 """
@@ -42,10 +44,19 @@ def main():
     fd = np.column_stack([fd_column(d0, i, 1e-2) for i in range(2)])
     t_fd = time.perf_counter() - t0
     rel = np.abs(J - fd) / np.maximum(np.abs(fd), 1e-300)
+    from symascent.design_sens import DesignSensitivity
+    t0 = time.perf_counter()
+    ds = DesignSensitivity(cl.scenario, design=("omega_acs_radps", "zeta_acs"),
+                           outputs=[f"insertion_3sigma.{k}" for k in INSERTION])
+    Jf = ds.evaluate(d0).d_three_sigma()
+    t_fast = time.perf_counter() - t0
+    rel_fast = np.abs(Jf - fd) / np.maximum(np.abs(fd), 1e-300)
     out = {"d0": d0.tolist(), "y": dict(zip(INSERTION, y.tolist())),
            "ad": {k: J[n].tolist() for n, k in enumerate(INSERTION)},
            "fd": {k: fd[n].tolist() for n, k in enumerate(INSERTION)},
-           "rel_err": {k: rel[n].tolist() for n, k in enumerate(INSERTION)}, "ad_s": t_ad, "fd_s": t_fd}
+           "rel_err": {k: rel[n].tolist() for n, k in enumerate(INSERTION)}, "ad_s": t_ad, "fd_s": t_fd,
+           "ad_fast": {k: Jf[n].tolist() for n, k in enumerate(INSERTION)},
+           "rel_err_fast": {k: rel_fast[n].tolist() for n, k in enumerate(INSERTION)}, "ad_fast_s": t_fast}
     print(json.dumps(out, indent=1))
 
 
