@@ -36,10 +36,7 @@ class DesignLinCov:
         lin = Linearization(cl)
         fl = simulate.nominal(cl)
         d = ca.MX.sym("d", len(DESIGN))
-        nt = STATE.nt
-        from .scenario import NAV_MODELED
-        pruned = set(STATE.tindex(["h_" + n for n in NAV_MODELED]).tolist())
-        act = [i for i in range(nt) if i not in pruned]
+        act = [int(i) for i in lincov.active_coordinates()]
         G0 = np.asarray(lin.initial()["G0"])
         C = ca.DM((G0 @ np.diag(lincov.source_variances(sc)) @ G0.T)[np.ix_(act, act)])
         Q = ca.DM(lincov.noise_variances(sc))

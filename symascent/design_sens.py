@@ -107,9 +107,7 @@ class DesignSensitivity:
 
     @cached_property
     def act(self) -> np.ndarray:
-        from .scenario import NAV_MODELED
-        pruned = set(STATE.tindex(["h_" + n for n in NAV_MODELED]).tolist())
-        return np.array([i for i in range(STATE.nt) if i not in pruned])
+        return lincov.active_coordinates()
 
     @cached_property
     def _kernels(self) -> dict:
@@ -130,6 +128,7 @@ class DesignSensitivity:
         ev = self.lin.events
         out["ev"] = {n: numpy_call(ev[n]) for n in ("peg_init", "peg_update", "fc_event")}
         out["ev_tan"] = {n: numpy_call(self._tangent_event(n)) for n in ("peg_init", "peg_update")}
+        out["ev_jvp"] = {n: numpy_call(self._jvp_event(n)) for n in ("peg_init", "peg_update")}
         return out
 
     def _seed_syms(self):
@@ -167,6 +166,14 @@ class DesignSensitivity:
         dg = ca.substitute(ca.jtimes(g, eps, ca.SX.eye(p)), eps, ca.SX.zeros(p))
         return ca.Function(f"jvp_step_{mode}", [z, t, h, d, dZ, dT, dH, dD], [ca.densify(dg)],
                            ["z", "t", "h", "d", "dZ", "dT", "dH", "dD"], ["dZ_next"])
+
+    def _jvp_event(self, name: str, p: int = 3) -> ca.Function:
+        """Tangent of the state after a PEG-call map (at its fixed step time) for p directions."""
+        z, t, dZ, eps = ca.SX.sym("z", STATE.n), ca.SX.sym("t"), ca.SX.sym("dZ", STATE.nt, p), ca.SX.sym("eps", p)
+        E = self.cl.events[name]
+        g = STATE.local(E(STATE.retract(z, ca.mtimes(dZ, eps)), t), E(z, t))
+        dg = ca.substitute(ca.jtimes(g, eps, ca.SX.eye(p)), eps, ca.SX.zeros(p))
+        return ca.Function(f"jvp_{name}", [z, t, dZ], [ca.densify(dg)], ["z", "t", "dZ"], ["dZ_next"])
 
     def _tangent_event(self, name: str) -> ca.Function:
         """Ȧ[act, act] of a PEG-call map along one state direction (its time is a fixed step time)."""
@@ -230,7 +237,7 @@ class DesignSensitivity:
         d = self.cl.design0().copy()
         t_fc = sc.profile.fine_count_s
         for n, v in zip(self.design, vals):
-            key, idx = DESIGN_VARIABLES[n]
+            idx = DESIGN_VARIABLES[n][1]
             if idx is None:
                 t_fc = float(v)
             else:
@@ -283,8 +290,7 @@ class DesignSensitivity:
                 seeds[j] = (tdot, hdot)
                 (Zd[j + 1],) = K["jvp"][op.mode](Z[j], op.t, op.h, d, Zj, tdot[None, :], hdot[None, :], dD)
             elif op.kind in ("peg_init", "peg_update"):
-                _, A, _ = K["ev"][op.kind](Z[j], op.t)
-                Zd[j + 1] = A @ Zj
+                (Zd[j + 1],) = K["ev_jvp"][op.kind](Z[j], op.t, Zj)
                 te_dot = Zd[j + 1][i_call] + Zd[j + 1][i_tgo] - dTfc
             elif op.kind == "fc_event":
                 _, G, Gt = K["ev"]["fc_event"](Z[j], op.t)
@@ -384,18 +390,12 @@ class DesignSensitivity:
                         dLam[p] = A.T @ dLam[p]
                 Lam = A.T @ Lam
             elif op.kind == "fc_event":
-                S = rho = None
-                dS, drho = [], []
-                for p in range(nd):
-                    g0, g1 = (np.asarray(x).ravel() for x in
-                              self._event_pieces(Z[j], op.t, d, Zd[j][:, p], te_dot[p], dd_cols[p]))
-                    S, rho = g0[:na * na].reshape(na, na, order="F"), g0[na * na:]
-                    dS.append(g1[:na * na].reshape(na, na, order="F"))
-                    drho.append(g1[na * na:])
-                if S is None:
-                    g0, _ = (np.asarray(x).ravel() for x in
-                             self._event_pieces(Z[j], op.t, d, np.zeros(STATE.nt), 0.0, np.zeros(len(DESIGN))))
-                    S, rho = g0[:na * na].reshape(na, na, order="F"), g0[na * na:]
+                dirs = [(Zd[j][:, p], te_dot[p], dd_cols[p]) for p in range(nd)] or \
+                    [(np.zeros(STATE.nt), 0.0, np.zeros(len(DESIGN)))]
+                ev = [[np.asarray(x).ravel() for x in self._event_pieces(Z[j], op.t, d, *dr)] for dr in dirs]
+                S, rho = ev[0][0][:na * na].reshape(na, na, order="F"), ev[0][0][na * na:]
+                dS = [e[1][:na * na].reshape(na, na, order="F") for e in ev[:nd]]
+                drho = [e[1][na * na:] for e in ev[:nd]]
                 for p in range(nd):
                     dLam[p] = dS[p].T @ Lam + S.T @ dLam[p]
                 Lam = S.T @ Lam

@@ -66,6 +66,20 @@ def noise_variances(sc) -> np.ndarray:
     return q
 
 
+def active_coordinates() -> np.ndarray:
+    """Tangent coordinates LinCov propagates.  The filter's error-parameter estimates p̂ start at zero,
+    are driven by no noise and decay only through themselves, so their dispersions are identically
+    zero in every flight: dropping them is exact (and ~2.5x cheaper)."""
+    from .scenario import NAV_MODELED
+    pruned = set(STATE.tindex(["h_" + n for n in NAV_MODELED]).tolist())
+    return np.array([i for i in range(STATE.nt) if i not in pruned])
+
+
+def row_variances(M: np.ndarray) -> np.ndarray:
+    """Diagonal of M Mᵀ as row sums of squares (M = L, E L or H L of a factor C = L Lᵀ)."""
+    return (M * M).sum(axis=1)
+
+
 def nav_error_matrix() -> np.ndarray:
     """[M, −I]: maps δz (tangent) to the true navigation errors δe = δx − δx̂ of (r, v, θ, p̂-modelled)."""
     from .scenario import NAV_MODELED
@@ -148,13 +162,7 @@ def _run(cl, flight, lin, keep_maps) -> LinCovResult:
     nt = STATE.nt
     Q = noise_variances(sc)
 
-    # the filter's error-parameter estimates p̂ start at zero, are driven by no noise and decay only
-    # through themselves, so their dispersions are identically zero: propagating only the other
-    # coordinates is exact (and ~2.5x cheaper)
-    from .scenario import NAV_MODELED
-    pruned = set(STATE.tindex(["h_" + n for n in NAV_MODELED]).tolist())
-    act = np.array([i for i in range(nt) if i not in pruned])
-    na = len(act)
+    act = active_coordinates()
 
     def full(Ca):
         Cf = np.zeros((nt, nt))
@@ -207,7 +215,6 @@ def _run(cl, flight, lin, keep_maps) -> LinCovResult:
             return M
         return np.linalg.qr(M.T, mode="r").T
 
-    C = L @ L.T
     E = nav_error_matrix()[:, act]
     yfun = output_function(cl)
 
@@ -234,12 +241,10 @@ def _run(cl, flight, lin, keep_maps) -> LinCovResult:
     def record(j):
         n = step_pos[j]
         times.append(fl.ops[j].t if j < len(fl.ops) else fl.t_meco)
-        dC = (L * L).sum(axis=1)
+        dC = row_variances(L)
         Cs_disp.append(np.concatenate([dC[disp_idx[b]] for b in disp_idx]))
-        EL = E @ L
-        Cs_nav.append((EL * EL).sum(axis=1))
-        HL = H_all[n] @ L
-        sig_out.append((HL * HL).sum(axis=1))
+        Cs_nav.append(row_variances(E @ L))
+        sig_out.append(row_variances(H_all[n] @ L))
 
     def keypoint(t_k):
         C = L @ L.T
@@ -288,9 +293,8 @@ def _run(cl, flight, lin, keep_maps) -> LinCovResult:
             ev = np.linalg.eigvalsh(0.5 * (C + C.T))
             min_eig = min(min_eig, ev[0] / max(ev[-1], 1e-300))
     record(len(fl.ops))
-    sig_filter = filter_covariance_history(cl, fl, G0 @ np.diag(source_variances(sc)) @ G0.T)
+    sig_filter = filter_covariance_history(cl, fl, (G0 * S0) @ G0.T)
     key["t_meco"] = keypoint(fl.t_meco)
-    C = key["t_meco"]["C"][np.ix_(act, act)]
     timing["propagation_s"] = time.perf_counter() - t2
     if min_eig < -1e-9:
         warnings.warn(f"lincov: augmented covariance lost positive semi-definiteness "
@@ -305,7 +309,7 @@ def _run(cl, flight, lin, keep_maps) -> LinCovResult:
         off += k
     sig_nav = {"r": Nn[:, 0:3], "v": Nn[:, 3:6], "theta": Nn[:, 6:9]}
     res = LinCovResult(np.array(times), sig_disp, sig_nav, sig_filter, np.sqrt(np.maximum(np.array(sig_out), 0)),
-                       key, burn_sigma, full(C), fl, min_eig_rel=min_eig, timing=timing)
+                       key, burn_sigma, key["t_meco"]["C"], fl, min_eig_rel=min_eig, timing=timing)
     if keep_maps:
         probes["t_meco"] = len(fl.ops)
         res.linear = {"act": act, "G0": G0[act], "S0": source_variances(sc), "Q": Q, "maps": maps,
@@ -349,10 +353,8 @@ def filter_covariance_history(cl: ClosedLoop, fl: simulate.Flight, C0: np.ndarra
 
 def _kp(kp: dict, E) -> dict:
     """3σ at a key point from its covariance factor L (C = L Lᵀ): row sums of squares, no cancellation."""
-    Lf = kp["L"]
-    dC = (Lf * Lf).sum(axis=1)
-    EL = E @ Lf
-    dP = (EL * EL).sum(axis=1)
+    dC = row_variances(kp["L"])
+    dP = row_variances(E @ kp["L"])
 
     def three(idx_slice, scale=1.0):
         s = 3 * np.sqrt(np.maximum(dC[idx_slice], 0)) * scale

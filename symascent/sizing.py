@@ -364,6 +364,11 @@ def _jsonable(x):
 # ------------------------------------------------------------------------------------------------
 # the sizing problem
 
+def _item_arrays(items) -> tuple[np.ndarray, ...]:
+    """(g_min, g_max, cost0, exponent) of catalogue items, in order."""
+    return tuple(np.array([getattr(it, a) for it in items], float) for a in ("g_min", "g_max", "cost0", "exponent"))
+
+
 def item_matrix(groups: list, catalogue: Catalogue) -> tuple[np.ndarray, np.ndarray]:
     """(M, free): M[group, item] = 1 if the item's grade scales the group; free[group] = 1 for groups
     of no item.  A = 9 V M and b = 9 V free turn a budget V[output, group] into 3σ² = (g²) Aᵀ + b."""
@@ -395,10 +400,7 @@ class Model:
         Vr = budget.V[rows]
         self.A = 9 * Vr @ self.M
         self.b = 9 * Vr @ self.free
-        self.g_min = np.array([it.g_min for it in items])
-        self.g_max = np.array([it.g_max for it in items])
-        self.c0 = np.array([it.cost0 for it in items])
-        self.k = np.array([it.exponent for it in items])
+        self.g_min, self.g_max, self.c0, self.k = _item_arrays(items)
 
     @property
     def item_names(self) -> list[str]:
@@ -496,13 +498,19 @@ def solve(model: Model, x0=None) -> Solution:
     mu = np.zeros(len(model.limits))
     if con is not None:
         mu[live] = np.maximum(np.atleast_1d(np.asarray(sol.value(opti.dual(con)), float)).ravel(), 0.0)
+    return _solution(model, g, mu, status, int(stats.get("iter_count", -1)), time.perf_counter() - t0)
+
+
+def _solution(model: Model, g, mu, status: str, iterations: int, solve_s: float) -> Solution:
+    """Grades g and the multipliers μ of the normalised constraints → the reported solution: achieved
+    3σ, activity and the duals −d cost*/d limit = 2 C μ (3σ/L)² / L (envelope theorem)."""
+    C = float(model.c0.sum())
     ach = model.three_sigma(g)
     duals = 2 * C * mu * (ach / model.limits) ** 2 / model.limits
     active = (model.limits - ach) <= ACTIVE_RTOL * model.limits
     ic = {it.name: float(it.cost(gi)) for it, gi in zip(model.items, g)}
     return Solution(status, {nm: float(gi) for nm, gi in zip(model.item_names, g)}, g, float(model.cost(g)), ic,
-                    list(model.req_names), model.limits.copy(), ach, active, duals, mu,
-                    int(stats.get("iter_count", -1)), time.perf_counter() - t0)
+                    list(model.req_names), model.limits.copy(), ach, active, duals, mu, iterations, solve_s)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -529,10 +537,7 @@ class DesignModel:
         self.d0 = d0
         items = list(catalogue.items.values())
         self.items = items
-        self.g_min = np.array([it.g_min for it in items])
-        self.g_max = np.array([it.g_max for it in items])
-        self.c0 = np.array([it.cost0 for it in items])
-        self.k = np.array([it.exponent for it in items])
+        self.g_min, self.g_max, self.c0, self.k = _item_arrays(items)
         self._cache: dict = {}
         self.eval_s: list = []
 
@@ -653,27 +658,20 @@ def solve_design(dm: DesignModel) -> tuple[Solution, dict]:
     g = np.clip(np.exp(xs), dm.g_min, dm.g_max)
     dval = dm.lo + (dm.hi - dm.lo) * np.clip(us, 0, 1)
     mu = np.maximum(np.atleast_1d(np.asarray(sol.value(opti.dual(c)), float)).ravel(), 0.0)
-    fixed = dm.fixed(dval)
-    ach = fixed.three_sigma(g)
-    duals = 2 * C * mu * (ach / dm.limits) ** 2 / dm.limits
-    active = (dm.limits - ach) <= ACTIVE_RTOL * dm.limits
-    ic = {it.name: float(it.cost(gi)) for it, gi in zip(dm.items, g)}
-    out = Solution(status, {it.name: float(gi) for it, gi in zip(dm.items, g)}, g, float(fixed.cost(g)), ic,
-                   list(dm.req_names), dm.limits.copy(), ach, active, duals, mu, int(stats.get("iter_count", -1)),
-                   time.perf_counter() - t0)
+    out = _solution(dm.fixed(dval), g, mu, status, int(stats.get("iter_count", -1)), time.perf_counter() - t0)
     e = dm.at(dval)
-    grad = {nm: (np.einsum("ji,i->j", e["dA"][:, :, p], g ** 2) + e["db"][:, p]) / (2 * np.maximum(ach, 1e-300))
-            for p, nm in enumerate(dm.var_names)}          # ∂(3σ_j)/∂d at the optimum
+    dvar3 = np.einsum("jip,i->jp", e["dA"], g ** 2) + e["db"]          # ∂(3σ_j²)/∂d_k at the optimum
+    grad = dvar3 / (2 * np.maximum(out.achieved, 1e-300))[:, None]    # ∂(3σ_j)/∂d_k
     # envelope theorem: d cost*/d d_k = C Σ_j μ_j ∂r_j/∂d_k — what moving a design bound by one unit
     # would save or cost (zero for a design variable strictly inside its bounds)
-    dr_dd = (np.einsum("jip,i->jp", e["dA"], g ** 2) + e["db"]) / (dm.limits ** 2)[:, None]
-    marginal = C * mu @ dr_dd
+    marginal = C * mu @ (dvar3 / (dm.limits ** 2)[:, None])
     info = {"values": {nm: float(v) for nm, v in zip(dm.var_names, dval)},
             "marginal_cost_per_unit": {nm: float(v) for nm, v in zip(dm.var_names, marginal)},
             "bounds": {nm: [float(a), float(b)] for nm, a, b in zip(dm.var_names, dm.lo, dm.hi)},
             "at_bound": {nm: bool(min(v - a, b - v) <= 1e-6 * (b - a)) for nm, v, a, b in
                          zip(dm.var_names, dval, dm.lo, dm.hi)},
-            "d_three_sigma": {nm: {r: float(v) for r, v in zip(dm.req_names, grad[nm])} for nm in dm.var_names},
+            "d_three_sigma": {nm: {r: float(v) for r, v in zip(dm.req_names, grad[:, p])}
+                              for p, nm in enumerate(dm.var_names)},
             "evaluations": len(dm.eval_s), "evaluation_s": float(np.sum(dm.eval_s)),
             "start": {nm: float(v) for nm, v in zip(dm.var_names, dm.d0)}}
     return out, info
