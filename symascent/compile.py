@@ -9,6 +9,7 @@ import hashlib
 import os
 import shutil
 import subprocess
+import threading
 import warnings
 from pathlib import Path
 
@@ -67,20 +68,54 @@ def compile_many(fs: list[ca.Function], flags: list[str] | None = None, jobs: in
     todo = {}
     for f, so in zip(fs, sos):
         if not so.exists() and so not in todo:
-            cg = ca.CodeGenerator(f"{so.stem}.c", {"with_header": False})
-            cg.add(f)
-            todo[so] = Path(cg.generate(str(d) + os.sep))
-    jobs = jobs or os.cpu_count() or 1
+            todo[so] = f
+    if todo:
+        # one compiler per kernel across processes sharing the cache: a lock file per kernel, the C
+        # source and the library written under names unique to this process, renamed atomically
+        with _Locks([so.with_suffix(".lock") for so in todo]):
+            todo = {so: f for so, f in todo.items() if not so.exists()}   # another process may have finished it
+            _compile_all(todo, d, cc, flags, jobs or os.cpu_count() or 1)
+    return [ca.external(f.name(), str(so)) if so.exists() else f for f, so in zip(fs, sos)]
+
+
+def _compile_all(todo: dict, d: Path, cc: str, flags: list[str], jobs: int) -> None:
+    tag = f"{os.getpid()}_{threading.get_ident()}"
+    srcs = {}
+    for so, f in todo.items():
+        cg = ca.CodeGenerator(f"{so.stem}_{tag}.c", {"with_header": False})
+        cg.add(f)
+        srcs[so] = Path(cg.generate(str(d) + os.sep))
     running = []
-    for so, src in todo.items():
+    for so, src in srcs.items():
         while len(running) >= jobs:
             _finish(*running.pop(0))
-        tmp = so.with_name(f"{so.stem}.{os.getpid()}.so")
+        tmp = so.with_name(f"{so.stem}.{tag}.so")
         running.append((subprocess.Popen([cc, *flags, str(src), "-o", str(tmp), "-lm"], stdout=subprocess.DEVNULL,
                                          stderr=subprocess.PIPE), src, so, tmp))
     for r in running:
         _finish(*r)
-    return [ca.external(f.name(), str(so)) if so.exists() else f for f, so in zip(fs, sos)]
+
+
+class _Locks:
+    """Exclusive advisory locks (fcntl) on several lock files, taken in sorted order (no deadlock)."""
+
+    def __init__(self, paths):
+        self.paths = sorted(paths)
+        self.files = []
+
+    def __enter__(self):
+        import fcntl
+        for p in self.paths:
+            fh = open(p, "a")
+            fcntl.flock(fh, fcntl.LOCK_EX)
+            self.files.append(fh)
+        return self
+
+    def __exit__(self, *exc):
+        for fh in reversed(self.files):
+            fh.close()
+        self.files = []
+        return False
 
 
 def _finish(proc, src: Path, so: Path, tmp: Path):
@@ -88,6 +123,7 @@ def _finish(proc, src: Path, so: Path, tmp: Path):
     if proc.returncode == 0:
         os.replace(tmp, so)
     else:
+        tmp.unlink(missing_ok=True)
         warnings.warn(f"symascent: compiling {src.name} failed ({err.decode()[:200]}); "
                       "using the CasADi virtual machine")
     src.unlink(missing_ok=True)
