@@ -2,9 +2,10 @@
 import numpy as np
 import pytest
 
-from symascent import budget, config, lincov
-from symascent.cli import main
-from symascent.closedloop import ClosedLoop
+from symascent.lincov import budget, propagate as lincov
+from symascent.config import scenario as config
+from symascent.cli.main import main
+from symascent.closedloop.assembly import ClosedLoop
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from symascent.cli import main
+from symascent.cli.main import main
 
 ROOT = Path(__file__).resolve().parents[1]
 CHECKER = ROOT.parent / "shared" / "tools" / "check_summary.py"

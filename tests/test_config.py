@@ -5,8 +5,10 @@ import re
 
 import pytest
 
-from symascent import config, scenario
-from symascent.config import ConfigError
+from symascent.config import scenario as config
+from symascent.config import geometry
+from symascent.truth import errors as truth_errors
+from symascent.config.scenario import ConfigError
 
 
 @pytest.mark.parametrize("key,value,named", [
@@ -52,7 +54,7 @@ def test_unknown_case():
 def test_shipped_scenarios_load(name):
     sc = config.load(name)
     assert sc.meta.name == name
-    assert scenario.error_states(sc)
+    assert truth_errors.error_states(sc)
 
 
 def test_cost_cases_scale():
@@ -89,9 +91,9 @@ def test_overrides_are_coerced():
 
 def test_baseline_launch_geometry():
     sc = config.load("baseline")
-    az = scenario.in_plane_azimuth_deg(sc)
+    az = geometry.in_plane_azimuth_deg(sc)
     assert abs((az - sc.profile.azimuth_deg + 180.0) % 360.0 - 180.0) < 0.01
-    assert abs(scenario.plane_offset_m(sc)) < 10.0
+    assert abs(geometry.plane_offset_m(sc)) < 10.0
 
 
 def test_baseline_seed_values():

@@ -11,9 +11,9 @@ def test_ad_gradient_matches_finite_differences():
     spec = importlib.util.spec_from_file_location("dg", Path(__file__).resolve().parents[1] / "studies" / "design_gradient" / "run.py")
     dg = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(dg)
-    from symascent import config
-    from symascent.closedloop import ClosedLoop
-    from symascent.design import INSERTION, DesignLinCov
+    from symascent.config import scenario as config
+    from symascent.closedloop.assembly import ClosedLoop
+    from symascent.design.mx_oracle import INSERTION, DesignLinCov
     cl = ClosedLoop(config.load("baseline"))
     d0 = cl.design0()
     y, J = DesignLinCov(cl).evaluate(d0)

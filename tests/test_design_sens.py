@@ -4,10 +4,12 @@ the fine-count duration matches central finite differences (acceptance: 1e-4 rel
 import numpy as np
 import pytest
 
-from symascent import budget, config, sizing
-from symascent.closedloop import ClosedLoop
-from symascent.config import ConfigError
-from symascent.design_sens import DesignSensitivity, supported_outputs
+from symascent.lincov import budget
+from symascent.config import scenario as config
+from symascent.design import sizing
+from symascent.closedloop.assembly import ClosedLoop
+from symascent.config.scenario import ConfigError
+from symascent.lincov.design_sens import DesignSensitivity, supported_outputs
 
 
 @pytest.fixture(scope="module")

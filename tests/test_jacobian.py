@@ -6,10 +6,11 @@ states of every mode and at the event maps, in tangent coordinates (quaternion e
 import numpy as np
 import pytest
 
-from symascent import config, simulate
-from symascent.closedloop import ClosedLoop, NOISE, STATE
-from symascent.linearize import Linearization
-from symascent.scenario import error_states, white_noises
+from symascent.config import scenario as config
+from symascent.closedloop import flight as simulate
+from symascent.closedloop.assembly import ClosedLoop, NOISE, STATE
+from symascent.closedloop.linearize import Linearization
+from symascent.truth.errors import error_states, white_noises
 
 CL = ClosedLoop(config.load("baseline"))
 LIN = Linearization(CL)

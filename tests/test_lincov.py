@@ -8,10 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from symascent import config, lincov, simulate
-from symascent.closedloop import ClosedLoop, STATE
-from symascent.linearize import Linearization
-from symascent.scenario import DEG, geometry
+from symascent.config import scenario as config
+from symascent.lincov import propagate as lincov
+from symascent.closedloop import flight as simulate
+from symascent.closedloop.assembly import ClosedLoop, STATE
+from symascent.closedloop.linearize import Linearization
+from symascent.config.units import DEG
+from symascent.config.geometry import geometry
 
 CHECKER = Path(__file__).resolve().parents[2] / "shared" / "tools" / "check_summary.py"
 
@@ -118,7 +121,7 @@ def test_shaping_against_retriggered_nonlinear_run():
     fl = simulate.nominal(cl)
     j = next(i for i, op in enumerate(fl.ops) if op.kind == "fc_event")
     # disperse the initial mass (a source that moves the event time) and fly again
-    from symascent.closedloop import SOURCES
+    from symascent.closedloop.assembly import SOURCES
     s = np.zeros(SOURCES.n)
     s[SOURCES.slice("dm")] = 2.0
     z0 = np.asarray(cl.initial(s)).ravel()
@@ -151,7 +154,7 @@ def test_linearisation_second_order_over_whole_trajectory_with_event():
     """A small initial dispersion flown through the nonlinear map (its own fine-count event and MECO)
     matches the product of LinCov's op maps (steps, PEG calls, shaping) to second order: the residual
     shrinks 4x when the dispersion is halved."""
-    from symascent.closedloop import SOURCES
+    from symascent.closedloop.assembly import SOURCES
     cl = ClosedLoop(config.load("baseline"))
     fl = simulate.nominal(cl)
     res = lincov.run(cl, fl, keep_maps=True)

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from scipy.integrate import quad, solve_ivp
 
-from symascent import config
-from symascent import quaternion as qt
+from symascent.config import scenario as config
+from symascent.math import quaternion as qt
 from symascent.fsw import navigation, peg
-from symascent.plant import models
+from symascent.truth import models
 
 RNG = np.random.default_rng(3_1_4)
 SC = config.load("baseline")

@@ -9,9 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from symascent import config, lincov, montecarlo, simulate
-from symascent.cli import main
-from symascent.closedloop import ClosedLoop, SOURCES, STATE, imu_measurements
+from symascent.config import scenario as config
+from symascent.lincov import propagate as lincov
+from symascent.montecarlo import core as montecarlo
+from symascent.closedloop import flight as simulate
+from symascent.cli.main import main
+from symascent.closedloop.assembly import ClosedLoop, SOURCES, STATE, imu_measurements
 
 SC = config.load("baseline")
 CHECKER = Path(__file__).resolve().parents[2] / "shared" / "tools" / "check_summary.py"

@@ -9,9 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from symascent import config, optimize as op, simulate
-from symascent.closedloop import STATE, ClosedLoop
-from symascent.scenario import DEG
+from symascent.config import scenario as config
+from symascent.design import trajectory as op
+from symascent.closedloop import flight as simulate
+from symascent.closedloop.assembly import STATE, ClosedLoop
+from symascent.config.units import DEG
 
 RESIM_TOL = {"altitude_m": 1.0, "speed_mps": 0.05, "fpa_deg": 0.01, "inclination_deg": 1e-3, "raan_deg": 1e-3}
 CL_TOL = {"altitude_m": 0.3, "speed_mps": 0.03, "fpa_deg": 0.007, "inclination_deg": 1e-4, "raan_deg": 1e-4}

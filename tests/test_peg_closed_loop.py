@@ -6,8 +6,11 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from symascent import config, scenario, simulate
-from symascent.closedloop import STATE, ClosedLoop
+from symascent.config import scenario as config
+from symascent.config import geometry
+from symascent.truth import errors as truth_errors
+from symascent.closedloop import flight as simulate
+from symascent.closedloop.assembly import STATE, ClosedLoop
 
 #: insertion-error bounds (magnitudes of the seed's Table 6.1 values, rounded up)
 BOUNDS = {"altitude_m": 0.3, "speed_mps": 0.03, "fpa_deg": 0.007,
@@ -30,12 +33,12 @@ def assert_inserted(s):
 
 def in_plane(sc):
     """The scenario with the pitch-over heading set to the target plane's heading at the pad."""
-    return sc.replace(**{"profile.azimuth_deg": scenario.in_plane_azimuth_deg(sc)})
+    return sc.replace(**{"profile.azimuth_deg": geometry.in_plane_azimuth_deg(sc)})
 
 
 def plane_through_pad(inc_deg, raan_guess_deg, base):
     """RAAN (near the guess) for which the plane of inclination inc_deg contains the pad."""
-    off = lambda raan: scenario.plane_offset_m(
+    off = lambda raan: geometry.plane_offset_m(
         base.replace(**{"target.inclination_deg": inc_deg, "target.raan_deg": raan % 360.0}))
     return brentq(off, raan_guess_deg - 10.0, raan_guess_deg + 10.0, xtol=1e-10) % 360.0
 
@@ -117,7 +120,7 @@ def test_other_plane_through_pad(inc_deg, raan_guess):
     base = config.load("baseline")
     raan = plane_through_pad(inc_deg, raan_guess, base)
     sc = in_plane(base.replace(**{"target.inclination_deg": inc_deg, "target.raan_deg": raan}))
-    assert abs(scenario.plane_offset_m(sc)) < 1.0
+    assert abs(geometry.plane_offset_m(sc)) < 1.0
     _, _, s = fly(sc)
     assert_inserted(s)
 

@@ -6,8 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from symascent import config, simulate
-from symascent.closedloop import ClosedLoop
+from symascent.config import scenario as config
+from symascent.closedloop import flight as simulate
+from symascent.closedloop.assembly import ClosedLoop
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -19,7 +20,7 @@ def nominal():
 
 
 def test_nominal_figures_written(nominal, tmp_path):
-    from symascent import plots
+    from symascent.plotting import nominal as plots
     cl, fl = nominal
     paths = plots.nominal_figures(cl, fl, tmp_path / "figs")
     assert len(paths) == 15
@@ -50,7 +51,7 @@ def test_plots_never_imports_pyplot(module):
 
 def test_histories_consistent(nominal):
     import numpy as np
-    from symascent import plots
+    from symascent.plotting import nominal as plots
     cl, fl = nominal
     H = plots.nominal_histories(cl, fl)
     n = len(fl.step_index())

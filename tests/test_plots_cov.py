@@ -5,8 +5,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from symascent import config, lincov
-from symascent.closedloop import ClosedLoop
+from symascent.config import scenario as config
+from symascent.lincov import propagate as lincov
+from symascent.closedloop.assembly import ClosedLoop
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 LC_FILES = {
@@ -44,7 +45,7 @@ def _no_pyplot_figures():
 
 
 def test_lincov_figures_written(results, tmp_path):
-    from symascent import plots_cov
+    from symascent.plotting import covariance as plots_cov
     res = results["baseline"]
     outdir = tmp_path / "lc"
     paths = plots_cov.lincov_figures(res, outdir, case="baseline")
@@ -54,7 +55,7 @@ def test_lincov_figures_written(results, tmp_path):
 
 def test_lincov_figures_with_overlay(results, tmp_path):
     """A Monte-Carlo-like overlay on its own (coarser) time grid, with a NaN gap, is drawn too."""
-    from symascent import plots_cov
+    from symascent.plotting import covariance as plots_cov
     res = results["baseline"]
     sel = slice(None, None, 7)
     t = res.t[sel]
@@ -80,14 +81,14 @@ def test_lincov_figures_with_overlay(results, tmp_path):
 def test_lincov_figures_without_filter_history(results, tmp_path):
     """An empty sigma_filter (no onboard filter covariance) just omits the dashed lines."""
     import dataclasses
-    from symascent import plots_cov
+    from symascent.plotting import covariance as plots_cov
     res = dataclasses.replace(results["baseline"], sigma_filter={})
     paths = plots_cov.lincov_figures(res, tmp_path / "nf")
     _check_pngs(paths, tmp_path / "nf", LC_FILES)
 
 
 def test_case_comparison_figures_written(results, tmp_path):
-    from symascent import plots_cov
+    from symascent.plotting import covariance as plots_cov
     outdir = tmp_path / "cases"
     paths = plots_cov.case_comparison_figures(results, outdir)
     _check_pngs(paths, outdir, CASE_FILES)

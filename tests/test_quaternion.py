@@ -12,8 +12,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from symascent import quaternion as qt
-from symascent import smath as sm
+from symascent.math import quaternion as qt
+from symascent.math import smath as sm
 
 RNG = np.random.default_rng(20120501)
 
@@ -287,14 +287,14 @@ def test_casadi_derivatives_finite_at_identity():
 
 @pytest.fixture(scope="module")
 def z_nominal():
-    from symascent import config
-    from symascent.closedloop import ClosedLoop
+    from symascent.config import scenario as config
+    from symascent.closedloop.assembly import ClosedLoop
     cl = ClosedLoop(config.load("baseline"))
     return np.asarray(cl.initial(np.zeros(cl.initial.size1_in(0)))).ravel()
 
 
 def test_retract_local_inverse(z_nominal):
-    from symascent.closedloop import STATE
+    from symascent.closedloop.assembly import STATE
     z = z_nominal
     assert z.shape == (STATE.n,)
     quats = [b.name for b in STATE.blocks if b.kind == "quat"]
@@ -320,7 +320,7 @@ def test_retract_local_inverse(z_nominal):
 
 def test_retract_is_body_side(z_nominal):
     """A tangent δθ on q_ib rotates the body frame: T(q ⊕ δθ) = T(qexp(δθ)) T(q) ≈ (I − [δθ×]) T(q)."""
-    from symascent.closedloop import STATE
+    from symascent.closedloop.assembly import STATE
     z = z_nominal
     dz = np.zeros(STATE.nt)
     dth = np.array([1e-3, -2e-3, 5e-4])
@@ -335,7 +335,7 @@ def test_retract_is_body_side(z_nominal):
 
 def test_retract_local_symbolic(z_nominal):
     """retract/local build as CasADi SX and agree with numpy."""
-    from symascent.closedloop import STATE
+    from symascent.closedloop.assembly import STATE
     zs, dzs = ca.SX.sym("z", STATE.n), ca.SX.sym("dz", STATE.nt)
     f = ca.Function("f", [zs, dzs], [STATE.local(STATE.retract(zs, dzs), zs)])
     dz = 1e-2 * RNG.normal(size=STATE.nt)

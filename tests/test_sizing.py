@@ -8,8 +8,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from symascent import config, sizing
-from symascent.config import ConfigError
+from symascent.config import scenario as config
+from symascent.design import sizing
+from symascent.config.scenario import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 STUDY = ROOT / "studies" / "sizing" / "requirements.toml"

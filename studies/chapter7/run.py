@@ -11,8 +11,12 @@ import json
 import time
 from pathlib import Path
 
-from symascent import compare, config, lincov, montecarlo, simulate
-from symascent.closedloop import ClosedLoop
+from symascent.analysis import compare
+from symascent.config import scenario as config
+from symascent.lincov import propagate as lincov
+from symascent.montecarlo import core as montecarlo
+from symascent.closedloop import flight as simulate
+from symascent.closedloop.assembly import ClosedLoop
 
 # Seed Tables 7.7 (baseline; inclination misprint corrected, design note §6), 7.12 and 7.17:
 # LC and MC 3-sigma at MECO.  High/low-cost LC values are exactly 0.1x / 10x the baseline LC (the
@@ -74,7 +78,7 @@ def main():
                          f"{pd['insertion_3sigma'][k]:.3g} | {'' if s_lc is None else f'{s_lc:.6g}'} | "
                          f"{'' if s_mc is None else f'{s_mc:.6g}'} |")
         lines.append("")
-    from symascent.plots_cov import case_comparison_figures
+    from symascent.plotting.covariance import case_comparison_figures
     figs = case_comparison_figures(lc_results, out / "figures")     # seed Figures 7.35-7.39
     lines += ["## Case comparison (LinCov, log scale)", ""] + [f"![{p.stem}](figures/{p.name})" for p in figs]
     (out / "report.md").write_text("\n".join(lines) + "\n")

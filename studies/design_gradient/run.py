@@ -11,9 +11,10 @@ import time
 
 import numpy as np
 
-from symascent import config, lincov
-from symascent.closedloop import ClosedLoop
-from symascent.design import INSERTION, DesignLinCov
+from symascent.config import scenario as config
+from symascent.lincov import propagate as lincov
+from symascent.closedloop.assembly import ClosedLoop
+from symascent.design.mx_oracle import INSERTION, DesignLinCov
 
 KEYS = {0: "control.natural_freq_radps", 1: "control.damping"}
 
@@ -44,7 +45,7 @@ def main():
     fd = np.column_stack([fd_column(d0, i, 1e-2) for i in range(2)])
     t_fd = time.perf_counter() - t0
     rel = np.abs(J - fd) / np.maximum(np.abs(fd), 1e-300)
-    from symascent.design_sens import DesignSensitivity
+    from symascent.lincov.design_sens import DesignSensitivity
     t0 = time.perf_counter()
     ds = DesignSensitivity(cl.scenario, design=("omega_acs_radps", "zeta_acs"),
                            outputs=[f"insertion_3sigma.{k}" for k in INSERTION])

@@ -11,9 +11,9 @@ import argparse
 import json
 from pathlib import Path
 
-from symascent import config
-from symascent.config import parse_value
-from symascent.optimize import optimize_nominal
+from symascent.config import scenario as config
+from symascent.config.scenario import parse_value
+from symascent.design.trajectory import optimize_nominal
 
 
 def main(argv=None) -> int:

@@ -12,7 +12,8 @@ import time
 from pathlib import Path
 from types import SimpleNamespace
 
-from symascent import config, sizing
+from symascent.config import scenario as config
+from symascent.design import sizing
 
 HERE = Path(__file__).resolve().parent
 TIGHTENED = ("insertion_3sigma.altitude_m", "insertion_3sigma.speed_mps", "insertion_3sigma.fpa_deg")
@@ -116,7 +117,7 @@ def design_part(a, sc, cat, res_fixed, L, out):
     """Grades and ACS (ω, ζ) together: Ipopt with exact AD gradients through LinCov, verified by a fresh
     LinCov and the Monte Carlo at the chosen design, brute-force grid over item pairs at that design."""
     import numpy as np
-    from symascent.design_sens import DesignSensitivity
+    from symascent.lincov.design_sens import DesignSensitivity
     reqs = sizing.load_requirements(a.design_requirements)
     args = SimpleNamespace(requirements=a.design_requirements, json=False, quiet=False, out=str(out / "design"),
                            no_plots=False, montecarlo=not a.no_montecarlo, samples=a.samples, seed=a.seed)

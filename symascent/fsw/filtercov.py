@@ -7,10 +7,10 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ..layout import Block, Layout
-from ..scenario import ERROR_SIZES, NAV_MODELED
-from .. import quaternion as qt
-from .navigation import filter_step
+from symascent.math.layout import Block, Layout
+from symascent.fsw.errormodel import NAV_MODELED, NAV_MODELED_SIZES as ERROR_SIZES
+from symascent.math import quaternion as qt
+from symascent.fsw.navigation import filter_step
 
 FILTER = Layout([Block("r_i", 3), Block("v_i", 3), Block("q_ib", 4, "quat")] +
                 [Block(n, ERROR_SIZES[n]) for n in NAV_MODELED])

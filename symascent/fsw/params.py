@@ -5,8 +5,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import quaternion as qt
-from ..scenario import DEG, geometry, plane_normal
+from symascent.math import quaternion as qt
+from symascent.config.units import DEG
+from symascent.config.geometry import geometry, plane_normal
 
 
 @dataclass(frozen=True)

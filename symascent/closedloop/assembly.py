@@ -28,14 +28,16 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from . import quaternion as qt
-from . import smath as sm
-from .config import Scenario
-from .layout import Block, Layout
-from .scenario import (ERROR_SIZES, NAV_MODELED, NOISE_SIZES, error_states, geometry)
-from .plant import models as plant
-from .fsw import control, guidance, navigation, peg
-from .fsw.params import fsw_params
+from symascent.math import quaternion as qt
+from symascent.math import smath as sm
+from symascent.config.scenario import Scenario
+from symascent.math.layout import Block, Layout
+from symascent.truth.errors import ERROR_SIZES, NOISE_SIZES, error_states
+from symascent.fsw.errormodel import NAV_MODELED
+from symascent.config.geometry import geometry
+from symascent.truth import models as plant
+from symascent.fsw import control, guidance, navigation, peg
+from symascent.fsw.params import fsw_params
 
 MODES = ("vr", "po", "peg", "fc")
 DESIGN = ("omega_acs_radps", "zeta_acs")

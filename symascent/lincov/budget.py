@@ -18,9 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .closedloop import ClosedLoop, NOISE, SOURCES, STATE
-from .scenario import DEG, error_states, white_noises
-from . import lincov
+from symascent.closedloop.assembly import ClosedLoop, NOISE, SOURCES, STATE
+from symascent.config.units import DEG
+from symascent.truth.errors import error_states, white_noises
+from symascent.lincov import propagate as lincov
 
 R2D2 = (1 / DEG) ** 2
 

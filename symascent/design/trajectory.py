@@ -78,13 +78,14 @@ from types import SimpleNamespace
 import casadi as ca
 import numpy as np
 
-from . import orbit
-from . import quaternion as qt
-from . import smath as sm
-from .closedloop import STATE, ClosedLoop
-from .config import Scenario
-from .plant import models as plant
-from .scenario import DEG, T_i2p, geometry, plane_normal
+from symascent.math import orbit
+from symascent.math import quaternion as qt
+from symascent.math import smath as sm
+from symascent.closedloop.assembly import STATE, ClosedLoop
+from symascent.config.scenario import Scenario
+from symascent.truth import models as plant
+from symascent.config.units import DEG
+from symascent.config.geometry import T_i2p, geometry, plane_normal
 
 #: ACS capability: peak body rate (deg/s).  The seed's nominal pitch-over delivers 7.90 deg/s.
 OMEGA_MAX_DPS = 8.0
@@ -230,7 +231,7 @@ def solve_optimal(sc: Scenario, guess=None, n_vr: int = 6, n_fast: int = 48, n_s
     nominal, used as the initial guess (states interpolated, controls zero); by default the
     scenario's own closed-loop nominal.  ``start = (t, x)`` optimises the rest of the ascent from
     the state x (r, v, m, u, ω_i) at t ≥ ``profile.vertical_rise_s`` instead of from the pad."""
-    from . import simulate
+    from symascent.closedloop import flight as simulate
     am = AscentModel.of(sc, omega_max_dps, alpha_max_dps2)
     if guess is None:
         cl = ClosedLoop(sc)
@@ -370,7 +371,7 @@ def pad_T_g2b(az):
 
 def vertical_rise_command(t, az, fp):
     """:func:`symascent.fsw.guidance.vertical_rise_command` with the azimuth as an input."""
-    from .fsw import guidance
+    from symascent.fsw import guidance
     w = float(np.linalg.norm(fp.omega_p_i))
     T = sm.mtimes(sm.mtimes(pad_T_g2b(az), fp.pad_T_p2g), guidance.T_i2p(fp.xi0 + w * t))
     return qt.dcm_to_q(T), fp.omega_p_i + 0 * t
@@ -378,7 +379,7 @@ def vertical_rise_command(t, az, fp):
 
 def pitchover_command(t, p, fp):
     """:func:`symascent.fsw.guidance.pitchover_command` with p = (θ_PO, azimuth, ramp, duration)."""
-    from .fsw import guidance
+    from symascent.fsw import guidance
     th_po, az, ramp, dur = p[0], p[1], p[2], p[3]
     q0, _ = vertical_rise_command(fp.t_vr_s, az, fp)
     prof = SimpleNamespace(t_vr_s=fp.t_vr_s, t_peg_s=fp.t_vr_s + dur, slew_ramp_s=ramp, pitch_rad=th_po)
@@ -492,7 +493,7 @@ class ProfileLoop:
     @cached_property
     def kernels(self) -> dict:
         """Numeric callables of :attr:`_functions` (compiled C when available, cached on disk)."""
-        from .compile import maybe_compile, numpy_call
+        from symascent.io.compile import maybe_compile, numpy_call
         fs = self._functions
         if self.compiled:
             fs = {k: maybe_compile(f) for k, f in fs.items()}
@@ -501,7 +502,7 @@ class ProfileLoop:
     @cached_property
     def _values(self) -> dict:
         """Value-only numeric callables of every op (compiled, zero-copy evaluation)."""
-        from .compile import maybe_compile, numpy_call
+        from symascent.io.compile import maybe_compile, numpy_call
         fs = {"step_vr": self._functions["step_vr"], "step_po": self._functions["step_po"]}
         fs.update({"step_" + m: self.base.step_function(m) for m in ("peg", "fc")})
         fs.update({k: self.base.events[k] for k in ("peg_init", "peg_update", "fc_event")})
@@ -512,7 +513,7 @@ class ProfileLoop:
     # -- flying ---------------------------------------------------------------------------------
     def run(self, p3, t_peg: float, sens: bool = True) -> ProfileRun:
         """Fly the closed-loop nominal with profile p3 = (θ_PO rad, azimuth rad, ramp s), PEG at t_peg."""
-        from . import simulate
+        from symascent.closedloop import flight as simulate
         K = self.kernels
         p3 = np.asarray(p3, float)
         dur = float(t_peg) - self.scenario.profile.vertical_rise_s
@@ -950,7 +951,7 @@ def figures(histories: dict, outdir, title: str = "") -> list:
 
 
 def _closed_loop_entry(cl: ClosedLoop, fl, status: str, solve_s: float) -> dict:
-    from . import simulate
+    from symascent.closedloop import flight as simulate
     s = simulate.summary(cl, fl)
     p = cl.scenario.profile
     dur = p.peg_start_s - p.vertical_rise_s
@@ -977,7 +978,7 @@ def optimize_nominal(sc: Scenario, out=None, plots: bool = True, say=lambda msg:
 
     ``max_scan_points`` bounds the engage-time scan of the closed-loop profile (1: the scenario's
     own engage time only)."""
-    from . import simulate
+    from symascent.closedloop import flight as simulate
     t_wall = time.perf_counter()
     lim = {"omega_max_dps": OMEGA_MAX_DPS, "alpha_max_dps2": ALPHA_MAX_DPS2}
 
@@ -1046,7 +1047,7 @@ def optimize_nominal(sc: Scenario, out=None, plots: bool = True, say=lambda msg:
              "limits": lim, "gap": gap}
     if out is not None:
         from pathlib import Path
-        from . import results
+        from symascent.io import results
         arrays = {"optimal_t_s": opt.t, "optimal_x": opt.X, "optimal_alpha_radps2": opt.A,
                   "optimal_resim_t_s": rs["t"], "optimal_resim_x": rs["X"]}
         for key, (c_, f_) in (("seed", (cl_seed, fl_seed)), ("closed_loop_optimised", (cl_opt, fl_opt))):

@@ -33,9 +33,10 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from .closedloop import DESIGN, NOISE, STATE, ClosedLoop
-from .linearize import Linearization
-from . import budget, lincov, simulate
+from symascent.closedloop.assembly import DESIGN, NOISE, STATE, ClosedLoop
+from symascent.closedloop.linearize import Linearization
+from symascent.lincov import budget, propagate as lincov
+from symascent.closedloop import flight as simulate
 
 #: design variables: name → (scenario key, index into the map's design vector d or None)
 DESIGN_VARIABLES = {"omega_acs_radps": ("control.natural_freq_radps", 0),
@@ -85,14 +86,14 @@ class DesignSensitivity:
     def __init__(self, sc, design: tuple[str, ...] = ("omega_acs_radps", "zeta_acs"), outputs=None):
         unknown = [n for n in design if n not in DESIGN_VARIABLES]
         if unknown:
-            from .config import ConfigError
+            from symascent.config.scenario import ConfigError
             raise ConfigError(f"design variable {unknown[0]!r} unknown (known: {', '.join(DESIGN_VARIABLES)})")
         self.sc = sc
         self.design = tuple(design)
         self.outputs = list(outputs) if outputs is not None else supported_outputs()
         bad = [n for n in self.outputs if n not in supported_outputs()]
         if bad:
-            from .config import ConfigError
+            from symascent.config.scenario import ConfigError
             raise ConfigError(f"requirements.{bad[0]}: not available with closed-loop design variables "
                               f"(supported: {', '.join(supported_outputs())})")
 
@@ -113,7 +114,7 @@ class DesignSensitivity:
     def _kernels(self) -> dict:
         """Compiled: step Jacobians, their forward derivative along one direction, the nominal's
         forward tangent (JVP) for all design directions; and the numeric flight functions."""
-        from .compile import compile_many, numpy_call
+        from symascent.io.compile import compile_many, numpy_call
         modes = ("vr", "po", "peg", "fc")
         jac = [self.lin.step_jacobian(m) for m in modes]
         tan = [self._tangent_jacobian(m) for m in modes]

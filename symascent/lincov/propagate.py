@@ -27,11 +27,13 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from .closedloop import ClosedLoop, NOISE, SOURCES, STATE
-from .linearize import Linearization
-from .scenario import DEG, error_states, white_noises
-from . import orbit, simulate
-from . import smath as sm
+from symascent.closedloop.assembly import ClosedLoop, NOISE, SOURCES, STATE
+from symascent.closedloop.linearize import Linearization
+from symascent.config.units import DEG
+from symascent.truth.errors import error_states, white_noises
+from symascent.math import orbit
+from symascent.closedloop import flight as simulate
+from symascent.math import smath as sm
 
 KEY_POINTS = ("t0", "t_po", "t_peg", "t_fc", "t_meco")
 DISP_BLOCKS = {"position_m": "r_i", "velocity_mps": "v_i", "attitude_deg": "q_ib", "angular_velocity_dps": "omega_b"}
@@ -70,7 +72,7 @@ def active_coordinates() -> np.ndarray:
     """Tangent coordinates LinCov propagates.  The filter's error-parameter estimates p̂ start at zero,
     are driven by no noise and decay only through themselves, so their dispersions are identically
     zero in every flight: dropping them is exact (and ~2.5x cheaper)."""
-    from .scenario import NAV_MODELED
+    from symascent.fsw.errormodel import NAV_MODELED
     pruned = set(STATE.tindex(["h_" + n for n in NAV_MODELED]).tolist())
     return np.array([i for i in range(STATE.nt) if i not in pruned])
 
@@ -82,7 +84,7 @@ def row_variances(M: np.ndarray) -> np.ndarray:
 
 def nav_error_matrix() -> np.ndarray:
     """[M, −I]: maps δz (tangent) to the true navigation errors δe = δx − δx̂ of (r, v, θ, p̂-modelled)."""
-    from .scenario import NAV_MODELED
+    from symascent.fsw.errormodel import NAV_MODELED
     pairs = [("r_i", "rh_i"), ("v_i", "vh_i"), ("q_ib", "qh_ib")] + [(n, "h_" + n) for n in NAV_MODELED]
     rows = sum(STATE.block(a).tsize for a, _ in pairs)
     E = np.zeros((rows, STATE.nt))
@@ -175,9 +177,9 @@ def _run(cl, flight, lin, keep_maps) -> LinCovResult:
         return Lf
 
     # -- Jacobians of every step: compiled kernels (cached), one call per step ------------------------
-    from .compile import maybe_compile, numpy_call
+    from symascent.io.compile import maybe_compile, numpy_call
     t1 = time.perf_counter()
-    from .compile import compile_many
+    from symascent.io.compile import compile_many
     modes = ("vr", "po", "peg", "fc")
     jf = dict(zip(modes, compile_many([lin.step_jacobian(m) for m in modes])))
     # the PEG-call Jacobians stay in the CasADi virtual machine: peg_update is cheap there through the
@@ -186,7 +188,7 @@ def _run(cl, flight, lin, keep_maps) -> LinCovResult:
            "peg_init": lambda z, t: tuple(np.asarray(x) for x in lin.events["peg_init"](z, t))}
     timing["compile_s"] = time.perf_counter() - t1
     t1 = time.perf_counter()
-    from .compile import numpy_call
+    from symascent.io.compile import numpy_call
     jac = {}
     calls = {m: numpy_call(f) for m, f in jf.items()}
     w0 = np.zeros(NOISE.n)
@@ -320,11 +322,11 @@ def _run(cl, flight, lin, keep_maps) -> LinCovResult:
 
 def filter_covariance_history(cl: ClosedLoop, fl: simulate.Flight, C0: np.ndarray) -> dict:
     """Onboard filter covariance P̂ along the nominal (seed §3.2.1), initialised P̂(t0) = P(t0)."""
-    from .closedloop import imu_measurements
-    from .fsw.filtercov import FILTER, FILTER_NOISE, filter_covariance_function
-    from .scenario import NAV_MODELED
+    from symascent.closedloop.assembly import imu_measurements
+    from symascent.fsw.filtercov import FILTER, FILTER_NOISE, filter_covariance_function
+    from symascent.fsw.errormodel import NAV_MODELED
     sc = cl.scenario
-    from .compile import maybe_compile, numpy_call
+    from symascent.io.compile import maybe_compile, numpy_call
     f = filter_covariance_function(cl.fp.mu_m3ps2, cl.taus, cl.dt)
     # assembly: the measurements the flight computer sees at the step start feed the filter model
     zs, ts, hs = ca.SX.sym("z", STATE.n), ca.SX.sym("t"), ca.SX.sym("h")
@@ -393,7 +395,7 @@ SEED_TABLE_7_7_LC = {"burn_time_s": 4.81843, "altitude_m": 409.697, "speed_mps":
 
 
 def cmd_lincov(args, sc) -> dict:
-    from . import results
+    from symascent.io import results
     cl = ClosedLoop(sc)
     res = run(cl)
     out = summary(cl, res)
@@ -406,7 +408,7 @@ def cmd_lincov(args, sc) -> dict:
                                                                   timing=res.timing))
         if not args.no_plots:
             from pathlib import Path
-            from .plots_cov import lincov_figures
+            from symascent.plotting.covariance import lincov_figures
             lincov_figures(res, Path(args.out) / "figures", case=sc.meta.name)
     if not args.quiet and not args.json:
         print(f"case {sc.meta.name}: LinCov in {res.wall_s:.2f} s ({res.timing})")

@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-from .config import ConfigError, load, parse_value
+from symascent.config.scenario import ConfigError, load, parse_value
 
 COMMANDS = ("nominal", "lincov", "montecarlo", "compare")
 
@@ -37,7 +37,7 @@ def parser() -> argparse.ArgumentParser:
     _common(sub.add_parser("nominal", help="fly the error-free nominal ascent"))
     _common(sub.add_parser("lincov", help="linear covariance analysis about the nominal"))
     _common(sub.add_parser("budget", help="exact error budget: each source group's share of every 3σ"))
-    from .sizing import add_size_arguments
+    from symascent.design.sizing import add_size_arguments
     q = sub.add_parser("size", help="cheapest hardware grades meeting 3σ requirements (Ipopt over LinCov)")
     _common(q)
     add_size_arguments(q)
@@ -82,8 +82,9 @@ def _say(args, msg):
 
 
 def cmd_nominal(args, sc) -> dict:
-    from .closedloop import ClosedLoop, STATE
-    from . import simulate, results
+    from symascent.closedloop.assembly import ClosedLoop, STATE
+    from symascent.closedloop import flight as simulate
+    from symascent.io import results
     t0 = time.perf_counter()
     cl = ClosedLoop(sc)
     fl = simulate.nominal(cl)
@@ -99,7 +100,7 @@ def cmd_nominal(args, sc) -> dict:
         paths = results.save(args.out, "nominal", arrays, meta)
         _say(args, f"results: {paths[0]} {paths[1]}")
         if not args.no_plots:
-            from .plots import nominal_figures
+            from symascent.plotting.nominal import nominal_figures
             figs = nominal_figures(cl, fl, Path(args.out) / "figures")
             _say(args, f"figures: {len(figs)} in {Path(args.out) / 'figures'}")
     _say(args, f"case {sc.meta.name}: burn time {summ['burn_time_s']:.3f} s, MECO mass "
@@ -118,15 +119,15 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     handler = {"nominal": cmd_nominal}.get(args.command)
     if args.command == "lincov":
-        from .lincov import cmd_lincov as handler
+        from symascent.lincov.propagate import cmd_lincov as handler
     elif args.command == "budget":
-        from .budget import cmd_budget as handler
+        from symascent.lincov.budget import cmd_budget as handler
     elif args.command == "size":
-        from .sizing import cmd_size as handler
+        from symascent.design.sizing import cmd_size as handler
     elif args.command == "optimize-nominal":
-        from .optimize import cmd_optimize_nominal as handler
+        from symascent.design.trajectory import cmd_optimize_nominal as handler
     elif args.command in ("montecarlo", "compare"):
-        from . import mc_cli
+        from symascent.cli import montecarlo as mc_cli
         handler = mc_cli.cmd_montecarlo if args.command == "montecarlo" else mc_cli.cmd_compare
     try:
         out = handler(args, sc)

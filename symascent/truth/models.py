@@ -9,8 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import smath as sm
-from .. import quaternion as qt
+from symascent.math import smath as sm
+from symascent.math import quaternion as qt
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ from functools import cached_property
 
 import casadi as ca
 
-from .closedloop import ClosedLoop, MODES, NOISE, SOURCES, STATE
+from symascent.closedloop.assembly import ClosedLoop, MODES, NOISE, SOURCES, STATE
 
 
 class Linearization:

@@ -14,9 +14,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .closedloop import ClosedLoop, NOISE, STATE
-from .config import Scenario
-from . import orbit
+from symascent.closedloop.assembly import ClosedLoop, NOISE, STATE
+from symascent.config.scenario import Scenario
+from symascent.math import orbit
 
 _EPS = 1e-9
 
@@ -142,7 +142,7 @@ def fly(cl: ClosedLoop, z0: np.ndarray, noise=None, funcs=None, design=None, rec
 
 def numeric_functions(cl: ClosedLoop, compiled: bool = False) -> dict:
     """Numeric callables (numpy in, numpy out) for :func:`fly`."""
-    from .compile import maybe_compile
+    from symascent.io.compile import maybe_compile
     fs = {"step_" + m: cl.step_function(m) for m in ("vr", "po", "peg", "fc")}
     fs.update({k: cl.events[k] for k in ("peg_init", "peg_update", "fc_event")})
     if compiled:

@@ -16,9 +16,10 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from .closedloop import ClosedLoop, DESIGN, NOISE, STATE
-from .linearize import Linearization
-from . import lincov, simulate
+from symascent.closedloop.assembly import ClosedLoop, DESIGN, NOISE, STATE
+from symascent.closedloop.linearize import Linearization
+from symascent.lincov import propagate as lincov
+from symascent.closedloop import flight as simulate
 
 INSERTION = ("burn_time_s", "altitude_m", "speed_mps", "fpa_deg", "inclination_deg", "raan_deg", "propellant_kg")
 

@@ -21,13 +21,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .closedloop import ClosedLoop, NOISE, SOURCES, STATE
-from .compile import maybe_compile, numpy_call
-from .layout import quat_local_batch
-from .lincov import DISP_BLOCKS, KEY_POINTS, NAV_PAIRS, noise_variances, source_variances
-from .scenario import DEG, error_states
-from .simulate import Flight, Schedule, _EPS
-from . import orbit, simulate
+from symascent.closedloop.assembly import ClosedLoop, NOISE, SOURCES, STATE
+from symascent.io.compile import maybe_compile, numpy_call
+from symascent.math.layout import quat_local_batch
+from symascent.lincov.propagate import DISP_BLOCKS, KEY_POINTS, NAV_PAIRS, noise_variances, source_variances
+from symascent.config.units import DEG
+from symascent.truth.errors import error_states
+from symascent.closedloop.flight import Flight, Schedule, _EPS
+from symascent.math import orbit
+from symascent.closedloop import flight as simulate
 
 HIST_EVERY_S = 1.0   # decimation of the stored time histories (plots); key points are exact
 
@@ -57,7 +59,7 @@ class BatchKernels:
         self.B = B
         base = {"step_" + m: cl.step_function(m) for m in ("vr", "po", "peg", "fc")}
         base.update({k: cl.events[k] for k in ("peg_init", "peg_update", "fc_event")})
-        from .compile import compile_many
+        from symascent.io.compile import compile_many
         compiled = dict(zip(base, compile_many(list(base.values()))))
         self.single = {k: numpy_call(f) for k, f in compiled.items()}
         # a serial map: for kernels this small (1–3 µs per sample-step) CasADi's thread map costs

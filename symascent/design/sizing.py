@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import ConfigError
+from symascent.config.scenario import ConfigError
 
 #: scenario keys holding the 3σ values of each budget group (what a grade multiplies)
 GROUP_KEYS = {
@@ -136,7 +136,7 @@ def load_catalogue(path: str | Path | None = None) -> Catalogue:
         try:
             text = resources.files("symascent").joinpath("catalogue/hardware.toml").read_text()
         except (FileNotFoundError, OSError):
-            text = (Path(__file__).resolve().parent / "catalogue" / "hardware.toml").read_text()
+            text = (Path(__file__).resolve().parent.parent / "catalogue" / "hardware.toml").read_text()
         where = "built-in catalogue"
     else:
         p = Path(path)
@@ -249,7 +249,7 @@ def load_requirements(path: str | Path) -> Requirements:
     dv = data.get("design_variables", {})
     if not isinstance(dv, dict):
         raise ConfigError("design_variables: expected a table of [design_variables.NAME] tables")
-    from .design_sens import DESIGN_VARIABLES
+    from symascent.lincov.design_sens import DESIGN_VARIABLES
     for name, spec in dv.items():
         key = f"design_variables.{name}"
         if name not in DESIGN_VARIABLES:
@@ -299,13 +299,12 @@ class Budget:
 
 
 #: source files the error budget depends on (the closed-loop map, LinCov and the budget sweep)
-BUDGET_SOURCES = ("__init__.py", "budget.py", "closedloop.py", "compile.py", "config.py", "layout.py", "lincov.py",
-                  "linearize.py", "orbit.py", "quaternion.py", "scenario.py", "simulate.py", "smath.py", "fsw/*.py",
-                  "plant/*.py", "scenarios/*.toml")
+BUDGET_SOURCES = ("__init__.py", "math/*.py", "config/*.py", "truth/*.py", "fsw/*.py", "closedloop/*.py", "lincov/*.py",
+                  "io/compile.py", "scenarios/*.toml")
 
 
 def _code_hash() -> str:
-    root = Path(__file__).resolve().parent
+    root = Path(__file__).resolve().parent.parent
     h = hashlib.sha256()
     for pattern in BUDGET_SOURCES:
         for f in sorted(root.glob(pattern)):
@@ -324,7 +323,7 @@ def compute_budget(sc, cache: bool = True) -> Budget:
     """Exact variance contributions of every source group to every output (one LinCov + one adjoint
     sweep, ~10-60 s), cached on disk under the compile cache directory by a hash of the scenario and
     of the package source."""
-    from .compile import cache_dir
+    from symascent.io.compile import cache_dir
     path = cache_dir() / f"sizing_budget_{_budget_key(sc)}.json" if cache else None
     t0 = time.perf_counter()
     if path is not None and path.exists():
@@ -334,8 +333,8 @@ def compute_budget(sc, cache: bool = True) -> Budget:
                           time.perf_counter() - t0, True)
         except (ValueError, KeyError):
             pass
-    from . import budget, lincov
-    from .closedloop import ClosedLoop
+    from symascent.lincov import budget, propagate as lincov
+    from symascent.closedloop.assembly import ClosedLoop
     cl = ClosedLoop(sc)
     names, groups, V, res = budget.variance_contributions(cl)
     summ = lincov.summary(cl, res)
@@ -521,7 +520,7 @@ class DesignModel:
     budget's adjoint sweep (:mod:`symascent.design_sens`), one evaluation per design point (cached)."""
 
     def __init__(self, sc, catalogue: Catalogue, limits: dict, variables: dict):
-        from .design_sens import DESIGN_VARIABLES, DesignSensitivity
+        from symascent.lincov.design_sens import DESIGN_VARIABLES, DesignSensitivity
         self.sc, self.catalogue = sc, catalogue
         self.req_names = list(limits)
         self.limits = np.array([limits[n] for n in self.req_names], float)
@@ -801,8 +800,8 @@ def lookup(summary: dict, name: str) -> float:
 
 
 def verify_lincov(sc_sized, limits: dict) -> dict:
-    from . import lincov
-    from .closedloop import ClosedLoop
+    from symascent.lincov import propagate as lincov
+    from symascent.closedloop.assembly import ClosedLoop
     t0 = time.perf_counter()
     cl = ClosedLoop(sc_sized)
     res = lincov.run(cl)
@@ -817,7 +816,7 @@ def verify_lincov(sc_sized, limits: dict) -> dict:
 def mc_samples(stats: dict, name: str) -> np.ndarray:
     """Per-sample deviations whose 3σ about zero is the Monte Carlo value of requirement ``name``;
     for an RSS entry the per-sample norm (its second moment is the sum of the axes')."""
-    from .scenario import DEG
+    from symascent.config.units import DEG
     parts = name.split(".")
     if parts[0] == "insertion_3sigma":
         return np.asarray(stats["_insertion_dev"])[:, MC_INSERTION_COLUMNS.index(parts[1])]
@@ -836,8 +835,9 @@ def verify_montecarlo(sc_sized, limits: dict, n: int = 500, seed: int = 1, batch
     """Monte Carlo of the sized scenario; per requirement the MC 3σ, its percentile-bootstrap 95 % interval
     and met_95 = (lower bound ≤ limit): the MC does not show, at 95 % confidence, that the requirement is
     exceeded.  ``demonstrated_95`` = (upper bound ≤ limit) is the stronger statement that it is met."""
-    from . import montecarlo, simulate
-    from .closedloop import ClosedLoop
+    from symascent.montecarlo import core as montecarlo
+    from symascent.closedloop import flight as simulate
+    from symascent.closedloop.assembly import ClosedLoop
     t0 = time.perf_counter()
     data = montecarlo.run(sc_sized, n, seed, batch=batch, workers=workers, quiet=quiet)
     cl = cl or ClosedLoop(sc_sized)
@@ -862,7 +862,7 @@ def verify_montecarlo(sc_sized, limits: dict, n: int = 500, seed: int = 1, batch
 
 def _design_values(sc) -> dict:
     """The closed-loop design actually used, by design-variable name (SI)."""
-    from .design_sens import DESIGN_VARIABLES
+    from symascent.lincov.design_sens import DESIGN_VARIABLES
     return {n: float(sc.get(key)) for n, (key, _) in DESIGN_VARIABLES.items()}
 
 
@@ -877,7 +877,7 @@ def size(sc, requirements: Requirements, catalogue: Catalogue | None = None, cac
         bud = compute_budget(sc, cache=cache)
         model = Model(bud, catalogue, requirements.limits)
         return sc, bud, model, solve(model)
-    from .design_sens import DESIGN_VARIABLES
+    from symascent.lincov.design_sens import DESIGN_VARIABLES
     dm = DesignModel(sc, catalogue, requirements.limits, requirements.variables)
     t0 = time.perf_counter()
     dm.sens._kernels                                   # compile/load the kernels outside the solve time

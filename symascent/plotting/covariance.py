@@ -20,8 +20,8 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from .lincov import OUTPUTS
-from .plots import MODE_COLORS, MODE_LABELS, T_SPLIT_S, _mode_legend, _save, mode_bar, mode_spans
+from symascent.lincov.propagate import OUTPUTS
+from symascent.plotting.nominal import MODE_COLORS, MODE_LABELS, T_SPLIT_S, _mode_legend, _save, mode_bar, mode_spans
 
 _RAD2DEG = 180.0 / np.pi
 LC_COLOR = "tab:blue"
@@ -347,7 +347,7 @@ def case_comparison_figures(results: dict, outdir, *, prefix: str = "cases") -> 
 def hair_plot(fl, data: dict, outdir, res=None, case: str | None = None, n_max: int = 150) -> Path:
     """Seed Figures 7.1–7.2: planetocentric-altitude dispersions of up to ``n_max`` Monte Carlo samples
     (post-event points aligned to each sample's event) with the MC and (optionally) LC ±3σ."""
-    from .montecarlo import HIST_EVERY_S
+    from symascent.montecarlo.core import HIST_EVERY_S
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     outdir = Path(outdir)
@@ -359,7 +359,7 @@ def hair_plot(fl, data: dict, outdir, res=None, case: str | None = None, n_max: 
     th = np.append(th[th < fl.t_meco - 1e-9], fl.t_meco)[:H]
     tg = fl.times[fl.step_index()]
     zs = fl.z[fl.step_index()]
-    from .closedloop import STATE as _S
+    from symascent.closedloop.assembly import STATE as _S
     rs = Zh[:, :, _S.slice("r_i")]
     alt = np.linalg.norm(rs, axis=2)
     nom = np.array([np.linalg.norm(zs[np.argmin(np.abs(tg - t))][_S.slice("r_i")]) for t in th])

@@ -12,7 +12,7 @@ All functions go through :mod:`symascent.smath`, so they work on numpy and CasAD
 """
 from __future__ import annotations
 
-from . import smath as sm
+from symascent.math import smath as sm
 
 _SMALL = 1e-16  # threshold on |θ|² (rad²) below which series expansions are used
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
+from symascent import __version__
 
 
 def git_hash() -> str:

@@ -8,8 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .closedloop import ClosedLoop, STATE
-from . import compare, lincov, montecarlo, results, simulate
+from symascent.closedloop.assembly import ClosedLoop, STATE
+from symascent.analysis import compare
+from symascent.lincov import propagate as lincov
+from symascent.montecarlo import core as montecarlo
+from symascent.io import results
+from symascent.closedloop import flight as simulate
 
 
 def _mc(args, sc):
@@ -37,7 +41,7 @@ def _rerun(args, sc) -> dict:
     r = montecarlo.run_batch(sc, args.seed, [args.rerun], 1)
     zm = r["z_key"][0, -1]
     u = STATE.unpack(zm)
-    from . import orbit
+    from symascent.math import orbit
     return {"index": args.rerun, "seed": args.seed, "ok": bool(r["ok"][0]), "reason": str(r["reason"][0]),
             "t_fine_count_s": float(r["t_fc"][0]), "burn_time_s": float(r["t_meco"][0]),
             "meco_mass_kg": float(u["m"][0]), "insertion": orbit.insertion_dict(u["r_i"], u["v_i"], sc.planet.radius_m)}
@@ -78,7 +82,7 @@ def cmd_compare(args, sc) -> dict:
         paths = compare.write_tables(lc, mc, pd, args.out)
         (Path(args.out) / f"bootstrap99_{sc.meta.name}.json").write_text(json.dumps(boot, indent=1))
         if not args.no_plots:
-            from .plots_cov import lincov_figures, hair_plot
+            from symascent.plotting.covariance import lincov_figures, hair_plot
             ov = montecarlo.sigma_histories(fl, data)
             lincov_figures(res, Path(args.out) / "figures", overlay=ov, case=sc.meta.name, prefix="mc_vs_lc")
             hair_plot(fl, data, Path(args.out) / "figures", res=res, case=sc.meta.name)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import smath as sm
+from symascent.math import smath as sm
 
 QUANTITIES = ("altitude_m", "speed_mps", "fpa_deg", "inclination_deg", "raan_deg")
 

@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .lincov import DISP_BLOCKS, KEY_POINTS, NAV_PAIRS
-from .montecarlo import bootstrap_ci
-from .scenario import DEG
-from . import orbit
+from symascent.lincov.propagate import DISP_BLOCKS, KEY_POINTS, NAV_PAIRS
+from symascent.montecarlo.core import bootstrap_ci
+from symascent.config.units import DEG
+from symascent.math import orbit
 
 INSERTION = ("burn_time_s",) + orbit.QUANTITIES + ("propellant_kg",)
 
