@@ -12,7 +12,7 @@ once as CasADi SX expressions over a named :class:`~symascent.layout.Layout`:
 * ``peg_init(z, t)``: PEG engagement (cold start + frozen-state passes).
 * ``peg_update(z, t)``: one guidance call (v_go −= sensed Δv, one pass).
 * ``fc_event(z, t)``: the fine-count event: hold the attitude command of that instant.
-* ``psi(z, t)``: the fine-count trigger function Ψ = t_go(t) − t_fc (PEG memory only).
+* ``psi(z, t, p)``: the fine-count trigger function Ψ = t_go(t) − p, p = t_fc (PEG memory only).
 
 The white-noise input w = (η_gyro, η_acc, w_thr, w_acs, then one driver per error parameter) is held
 over a step; η ~ N(0, S/dt) for white noise of PSD S and the Gauss–Markov drivers ~ N(0, σ²(1−e^{−2dt/τ})).
@@ -200,9 +200,15 @@ class ClosedLoop:
         z["qhold_ib"] = qt.qalign(q_c, z["qh_ib"])
         return STATE.pack(z)
 
-    def psi_expr(self, zv, t):
+    def psi_expr(self, zv, t, t_fc):
+        """Fine-count trigger Ψ = t_go(t) − t_fc (PEG memory only; t_go counts down between calls)."""
         z = STATE.unpack(zv)
-        return z["tgo_call"] - (t - z["t_call"]) - self.fp.t_fc_s
+        return z["tgo_call"] - (t - z["t_call"]) - t_fc
+
+    def crossing_fc_expr(self, zv, t_fc):
+        """The exact zero of Ψ in time with the memory frozen: t_call + t_go,call − t_fc."""
+        z = STATE.unpack(zv)
+        return z["t_call"] + z["tgo_call"] - t_fc
 
     def initial_expr(self, s):
         """Initialiser: independent sources (design note §3) → initial state.
@@ -249,14 +255,17 @@ class ClosedLoop:
 
     @cached_property
     def events(self) -> dict:
-        """Discrete maps at guidance events: peg_init, peg_update, fc_event; and psi."""
+        """Discrete maps at guidance events: peg_init, peg_update, fc_event; the fine-count trigger psi(z, t, p)
+        (p = t_fc) and its closed-form crossing time crossing_fc(z, p)."""
         S = self._sym
         z, t = S["z"], S["t"]
+        p = ca.SX.sym("p", 1)
         return {
             "peg_init": ca.Function("peg_init", [z, t], [self.peg_init_expr(z, t)], ["z", "t"], ["z_next"]),
             "peg_update": ca.Function("peg_update", [z, t], [self.peg_update_expr(z, t)], ["z", "t"], ["z_next"]),
             "fc_event": ca.Function("fc_event", [z, t], [self.fc_event_expr(z, t)], ["z", "t"], ["z_next"]),
-            "psi": ca.Function("psi", [z, t], [self.psi_expr(z, t)], ["z", "t"], ["psi"]),
+            "psi": ca.Function("psi", [z, t, p], [self.psi_expr(z, t, p)], ["z", "t", "p"], ["psi"]),
+            "crossing_fc": ca.Function("crossing_fc", [z, p], [self.crossing_fc_expr(z, p)], ["z", "p"], ["t_cross"]),
         }
 
     @cached_property

@@ -1,165 +1,483 @@
-"""Flying the closed-loop map: the mode schedule and exact event times (design note §2).
+"""Walking a flight plan: the one forward walk behind the nominal, the Monte Carlo and (through the
+operation list it records) LinCov, the budget and the design sensitivities.
 
-:func:`fly` walks the discrete map from an initial state, applying the guidance events at their
-exact times: PEG engagement at t_peg, one PEG call every guidance period, the fine-count event
-inside the step where Ψ = t_go − t_fc crosses zero (found exactly: between calls t_go decreases
-linearly, so the crossing is t_call + t_go,call − t_fc), and MECO exactly t_fc later (a final
-partial step).  It records the sequence of operations so that LinCov can replay the same sequence
-with Jacobians.
+:func:`walk` steps a batch of states (one for the nominal, B for a Monte Carlo batch) through the phases
+of a :class:`~symascent.closedloop.flightplan.FlightPlan`: at each step start the time-triggered
+transitions due there, the phase's guidance call when due, then the step; a transition that falls inside
+a step (a state trigger crossing zero, a transition timed after an event, the end of the flight) splits
+that step exactly: partial step to the crossing, the jump map, the rest of the step in the next phase
+with the same noise sample.  With ``record`` it returns the operation list and the state before every
+operation (:class:`Flight`); LinCov replays that list with Jacobians.
 """
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
 
+import casadi as ca
 import numpy as np
 
 from symascent.closedloop.assembly import ClosedLoop, NOISE, STATE
-from symascent.config.scenario import Scenario
+from symascent.closedloop.flightplan import EPS_S, FlightPlan, ascent_plan
 from symascent.math import orbit
 
-_EPS = 1e-9
+_EPS = EPS_S
 
 
 @dataclass
 class Op:
-    """One operation of a flight: a (partial) step of a mode, or a discrete event map."""
-    kind: str           # "step" | "peg_init" | "peg_update" | "fc_event"
+    """One operation of a flight: a (partial) step of a mode, or a discrete map."""
+    kind: str           # "step", or the name of the map applied ("peg_init", "peg_update", "fc_event", …)
     t: float            # start time
     h: float = 0.0      # step length (steps only)
     mode: str = ""      # guidance mode of a step
     k: int = 0          # index of the noise sample (the full step this op belongs to)
+    role: str = "step"  # step | call (periodic guidance call) | jump (time-triggered) | event (state-triggered)
+    transition: str = ""   # the transition of a jump/event op
+    t_ref: str = ""     # a step starting at a transition time: that transition's name ("" = the step grid)
+    end_ref: str = ""   # a step ending at a transition time: that transition's name
 
 
 @dataclass
 class Flight:
-    """Result of one flight: the states before every op and after the last, and the op list."""
+    """One recorded flight: the operations, the state before each (and after the last), event times."""
     ops: list
     z: np.ndarray                    # (len(ops)+1, n) states: z[j] before op j
-    t_fc: float
-    t_meco: float
+    event_times: dict                # transition name -> time
+    marks: dict                      # transition name -> index into z of the state right after it
     n_steps: int
+    plan: FlightPlan | None = None
     wall_s: float = 0.0
 
     @property
+    def t_end(self) -> float:
+        return self.event_times[self.plan.transitions[-1].name] if self.plan else self.event_times["meco"]
+
+    @property
+    def t_fc(self) -> float:
+        return self.event_times["fine_count"]
+
+    @property
+    def t_meco(self) -> float:
+        return self.event_times["meco"]
+
+    @property
     def times(self) -> np.ndarray:
-        return np.array([op.t for op in self.ops] + [self.t_meco])
+        return np.array([op.t for op in self.ops] + [self.t_end])
 
     def step_index(self) -> np.ndarray:
         """Indices into z of the states at step starts (one per op of kind 'step') plus the final one."""
         idx = [j for j, op in enumerate(self.ops) if op.kind == "step"]
         return np.array(idx + [len(self.ops)])
 
+    def key_index(self) -> dict:
+        """Key point name -> index into z (seed §7.1.3: the states right after their transitions)."""
+        out = {}
+        for name, ref in self.plan.key_points:
+            out[name] = 0 if ref == "start" else (len(self.ops) if ref == "end" else self.marks[ref])
+        return out
+
+    def key_time(self, name: str) -> float:
+        ref = dict(self.plan.key_points)[name]
+        return 0.0 if ref == "start" else (self.t_end if ref == "end" else self.event_times[ref])
+
     @property
     def z_meco(self) -> np.ndarray:
         return self.z[-1]
 
 
-class Schedule:
-    """Mode schedule logic shared by the nominal, LinCov and Monte Carlo drivers."""
-
-    def __init__(self, sc: Scenario):
-        p, g = sc.profile, sc.guidance
-        self.dt = sc.sim.dt_s
-        self.t_vr = p.vertical_rise_s
-        self.t_peg = p.peg_start_s
-        self.period = g.period_s
-        self.t_fc_s = p.fine_count_s
-        self.t_max = sc.sim.t_max_s
-        self.k_vr = int(round(self.t_vr / self.dt))
-        self.k_peg = int(round(self.t_peg / self.dt))
-        self.k_period = int(round(self.period / self.dt))
-
-    def event_time(self, t_call: float, tgo_call: float) -> float | None:
-        """Fine-count trigger time if it falls before the next PEG call, else None."""
-        te = t_call + tgo_call - self.t_fc_s
-        if te < t_call + self.period - _EPS:
-            return max(te, t_call)
-        return None
+class FlightFailed(RuntimeError):
+    """A physical failure of a flight (named, with its time)."""
 
 
-def fly(cl: ClosedLoop, z0: np.ndarray, noise=None, funcs=None, design=None, record=True) -> Flight:
+# ------------------------------------------------------------------------------------------------
+# kernels: how a map is evaluated on a batch (numeric Functions for the nominal; compiled and mapped
+# kernels for the Monte Carlo, :class:`symascent.montecarlo.batch.BatchKernels`)
+
+class SingleKernels:
+    """A batch of one: numeric callables (numpy in, numpy out) by map name."""
+    B = 1
+
+    def __init__(self, funcs: dict, d: np.ndarray):
+        self.f = funcs
+        self.d = d
+
+    def step(self, mode, Z, W, t, H):
+        return self.step1(mode, Z[0], W[0], t, H[0])[None, :]
+
+    def map(self, name, Z, t):
+        return self.map1(name, Z[0], t)[None, :]
+
+    def step1(self, mode, z, w, t, h):
+        return self.f["step_" + mode](z, w, t, h, self.d)
+
+    def map1(self, name, z, t):
+        return self.f[name](z, t)
+
+    def crossing(self, name, Z, p):
+        return np.array([float(self.f[name](Z[0], p)[0])])
+
+    def trigger1(self, name, z, t, p) -> float:
+        return float(self.f[name](z, t, p)[0])
+
+
+# ------------------------------------------------------------------------------------------------
+# the walk
+
+@dataclass
+class WalkState:
+    """Per-sample bookkeeping of a batch walk."""
+    phase: np.ndarray                 # (B,) phase index
+    k_entry: np.ndarray               # (B,) step of the phase entry
+    times: dict                       # transition name -> (B,) time (NaN until it happened)
+    done: np.ndarray
+    reason: list
+    marks: dict = field(default_factory=dict)   # transition name -> (B, n) state right after it
+
+
+def _time_of(plan: FlightPlan, tr, ws: WalkState, b: int) -> float | None:
+    if tr.at_s is not None:
+        return tr.at_s
+    if tr.after is not None:
+        t0 = ws.times[tr.after][b]
+        return None if np.isnan(t0) else t0 + tr.delay_s
+    return None
+
+
+class Walker:
+    """One forward walk of a flight plan over a batch of states (see the module docstring)."""
+
+    def __init__(self, plan: FlightPlan, kern, noise, record: bool = False, observer=None, max_steps: int | None = None):
+        self.plan, self.kern, self.noise, self.record, self.observer = plan, kern, noise, record, observer
+        self.max_steps = max_steps
+        self.ops, self.zs = [], []
+
+    # recording (nominal only: a batch of one)
+    def _rec(self, op: Op, z):
+        if self.record:
+            self.ops.append(op)
+            self.zs.append(np.array(z, float))
+
+    def run(self, Z0: np.ndarray):
+        plan = self.plan
+        Z = np.array(Z0, float)
+        B = Z.shape[0]
+        ws = WalkState(np.zeros(B, int), np.zeros(B, int), {t.name: np.full(B, np.nan) for t in plan.transitions},
+                       np.zeros(B, bool), [""] * B)
+        ws.marks = {t.name: np.full((B, Z.shape[1]), np.nan) for t in plan.transitions}
+        self.ws = ws
+        self.stale = np.ones(B, bool)          # closed-form crossing times to evaluate again
+        self.cross = {}
+        end = plan.transitions[-1].name
+        k = 0
+        while not ws.done.all():
+            t = k * plan.dt_s
+            if t > plan.t_max_s or (self.max_steps is not None and k >= self.max_steps):
+                for b in np.where(~ws.done)[0]:
+                    ws.reason[b] = ws.reason[b] or (f"{'MECO' if end == 'meco' else end} not reached by "
+                                                    f"sim.t_max_s = {plan.t_max_s} s")
+                    ws.done[b] = True
+                break
+            Z = self.step(k, t, Z)
+            k += 1
+        self.n_steps = k
+        return Z
+
+    def step(self, k: int, t: float, Z: np.ndarray) -> np.ndarray:
+        plan, kern, ws = self.plan, self.kern, self.ws
+        t_end = (k + 1) * plan.dt_s
+        act = ~ws.done
+        Wk = self.noise(k)
+        self._grid_transitions(k, t, Z, act)
+        self._calls(k, t, Z, act)
+        t_cross = self._crossings(t, t_end, Z, act)
+        Znew = Z.copy()
+        special = np.zeros(len(Z), bool)
+        for b in np.where(act)[0]:
+            special[b] = self._due_inside(b, t, t_end, t_cross)
+        for i, ph in enumerate(plan.phases):
+            sel = (ws.phase == i) & act & ~special
+            if sel.any():
+                if self.record:
+                    self._rec(Op("step", t, plan.dt_s, ph.mode, k), Z[0])
+                Znew[sel] = kern.step(ph.mode, Z, Wk, t, np.full(len(Z), plan.dt_s))[sel]
+        # generic state triggers without a closed form: a sign change over the full step
+        for b in np.where(act & ~special)[0]:
+            if self._bracketed(b, t, t_end, Z[b], Znew[b], t_cross):
+                special[b] = True
+        for b in np.where(special & act)[0]:
+            Znew[b] = self._split_step(b, k, t, t_end, Z[b], Wk[b], t_cross)
+        bad = act & ~np.all(np.isfinite(Znew), axis=1)
+        for b in np.where(bad)[0]:
+            ws.reason[b] = ws.reason[b] or f"non-finite state at t = {t:.1f} s"
+            ws.done[b] = True
+        if self.observer is not None:
+            self.observer(k, t, t_end, Z, Znew, act, ws)
+        return Znew
+
+    # -- pieces of a step ---------------------------------------------------------------------------
+    def _grid_transitions(self, k, t, Z, act):
+        """Time-triggered transitions due at this step start (a chain of them is applied in order)."""
+        plan, ws = self.plan, self.ws
+        for _ in range(len(plan.transitions)):
+            fired = False
+            for i, ph in enumerate(plan.phases):
+                sel = (ws.phase == i) & act
+                if not sel.any():
+                    continue
+                for tr in plan.leaving(ph.name):
+                    if tr.state_triggered or tr.target is None:
+                        continue
+                    if tr.at_s is not None:
+                        due = sel if abs(tr.at_s - t) < _EPS else np.zeros_like(sel)
+                    else:
+                        ts = ws.times[tr.after] + tr.delay_s
+                        due = sel & (np.abs(ts - t) < _EPS)
+                    if due.any():
+                        self._apply(tr, due, k, t, Z)
+                        fired = True
+            if not fired:
+                return
+
+    def _apply(self, tr, sel, k, t, Z):
+        """A transition at a step start for the selected samples (jump map, phase switch, time, mark)."""
+        ws = self.ws
+        if tr.jump is not None:
+            if self.record:
+                self._rec(Op(tr.jump, t, k=k, role="jump", transition=tr.name), Z[0])
+            Zj = self.kern.map(tr.jump, Z, t)
+            Z[sel] = Zj[sel]
+        self.stale |= sel
+        ws.phase[sel] = self.plan.phase_index(tr.target)
+        ws.k_entry[sel] = k
+        ws.times[tr.name][sel] = t
+        ws.marks[tr.name][sel] = Z[sel]
+
+    def _calls(self, k, t, Z, act):
+        plan, ws = self.plan, self.ws
+        for i, ph in enumerate(plan.phases):
+            if ph.call is None:
+                continue
+            kp = plan.call_steps(ph)
+            need = (ws.phase == i) & act & (k > ws.k_entry) & ((k - ws.k_entry) % kp == 0)
+            if need.any():
+                if self.record:
+                    self._rec(Op(ph.call, t, k=k, role="call"), Z[0])
+                Zu = self.kern.map(ph.call, Z, t)
+                Z[need] = Zu[need]
+                self.stale |= need
+
+    def _crossings(self, t, t_end, Z, act) -> dict:
+        """Closed-form crossing times of the state triggers leaving each sample's phase (NaN: none).
+
+        A closed form is valid while the state it reads is frozen (between guidance calls and jumps), so it
+        is evaluated again only after a call, a jump or a phase entry (``self.stale``)."""
+        plan, ws = self.plan, self.ws
+        out = {}
+        for tr in plan.events:
+            if tr.crossing is None:
+                continue
+            sel = (ws.phase == plan.phase_index(tr.source)) & act
+            te = np.full(len(Z), np.nan)
+            if sel.any():
+                cache = self.cross.setdefault(tr.name, np.full(len(Z), np.nan))
+                if (self.stale & sel).any():
+                    tc = self.kern.crossing(tr.crossing, Z, np.array(tr.params, float))
+                    upd = self.stale & sel
+                    cache[upd] = tc[upd]
+                tc = cache
+                due = sel & (tc < t_end - _EPS)
+                te[due] = np.maximum(tc[due], t)
+            out[tr.name] = te
+        self.stale[:] = False
+        return out
+
+    def _due_inside(self, b, t, t_end, t_cross) -> bool:
+        """Whether a transition falls inside this step for sample b (closed-form triggers and times)."""
+        ph = self.plan.phases[self.ws.phase[b]]
+        for tr in self.plan.leaving(ph.name):
+            if tr.state_triggered:
+                if tr.name in t_cross and not np.isnan(t_cross[tr.name][b]):
+                    return True
+                continue
+            T = _time_of(self.plan, tr, self.ws, b)
+            if T is None:
+                continue
+            if tr.target is None and T < t_end + _EPS:
+                return True
+            if t + _EPS < T < t_end - _EPS:
+                return True
+        return False
+
+    def _bracketed(self, b, t, t_end, z0, z1, t_cross) -> bool:
+        ph = self.plan.phases[self.ws.phase[b]]
+        for tr in self.plan.leaving(ph.name):
+            if tr.state_triggered and tr.crossing is None:
+                p = np.array(tr.params, float)
+                if self.kern.trigger1(tr.trigger, z0, t, p) > 0 >= self.kern.trigger1(tr.trigger, z1, t_end, p):
+                    return True
+        return False
+
+    def _next_transition(self, b, t0, ts, t_end, z, w, t_cross):
+        """The first transition of sample b's phase in (ts, t_end]: (transition, time) or (None, None)."""
+        plan, ws = self.plan, self.ws
+        ph = plan.phases[ws.phase[b]]
+        best = (None, None)
+        for tr in plan.leaving(ph.name):
+            if tr.state_triggered:
+                if tr.crossing is not None:
+                    tc = t_cross.get(tr.name)
+                    te = tc[b] if tc is not None and not np.isnan(tc[b]) else None
+                    if te is None and ts > t0:            # phase entered inside this step: evaluate it now
+                        tcb = float(self.kern.crossing(tr.crossing, z[None, :], np.array(tr.params, float))[0])
+                        te = max(tcb, ts) if tcb < t_end - _EPS else None
+                else:
+                    te = self._secant(tr, ph.mode, z, w, ts, t_end)
+                if te is not None and (best[1] is None or te < best[1]):
+                    best = (tr, te)
+                continue
+            T = _time_of(plan, tr, ws, b)
+            if T is None:
+                continue
+            lim = t_end + _EPS if tr.target is None else t_end - _EPS
+            if T < lim and T > ts - _EPS and (best[1] is None or T < best[1]):
+                best = (tr, T)
+        return best
+
+    def _secant(self, tr, mode, z, w, ts, t_end, tol_s: float = 1e-12, iters: int = 60):
+        """Crossing time of a trigger inside [ts, t_end] by the Illinois (bracketed secant) method on the
+        partial step (a root finder, not a derivative)."""
+        kern, p = self.kern, np.array(tr.params, float)
+
+        def psi(tau):
+            zz = z if tau == 0.0 else kern.step1(mode, z, w, ts, tau)
+            return kern.trigger1(tr.trigger, zz, ts + tau, p)
+
+        a, b = 0.0, t_end - ts
+        fa, fb = psi(a), psi(b)
+        if not (fa > 0 >= fb):
+            return None
+        side = 0
+        for _ in range(iters):
+            c = (a * fb - b * fa) / (fb - fa)
+            fc = psi(c)
+            if abs(fc) == 0.0 or (b - a) < tol_s:
+                break
+            if fc > 0:
+                a, fa = c, fc
+                if side == 1:
+                    fb /= 2
+                side = 1
+            else:
+                b, fb = c, fc
+                if side == -1:
+                    fa /= 2
+                side = -1
+        return ts + c
+
+    def _split_step(self, b, k, t, t_end, z, w, t_cross):
+        """The step of sample b cut at every transition inside it (partial steps, jump maps)."""
+        plan, kern, ws = self.plan, self.kern, self.ws
+        ts, ref = t, ""
+        while True:
+            tr, te = self._next_transition(b, t, ts, t_end, z, w, t_cross)
+            mode = plan.phases[ws.phase[b]].mode
+            if tr is None:
+                if self.record:
+                    self._rec(Op("step", ts, t_end - ts, mode, k, t_ref=ref), z)
+                return kern.step1(mode, z, w, ts, t_end - ts)
+            if self.record:
+                self._rec(Op("step", ts, te - ts, mode, k, t_ref=ref, end_ref=tr.name), z)
+            z = kern.step1(mode, z, w, ts, te - ts)
+            ws.times[tr.name][b] = te
+            if tr.target is None:
+                ws.marks[tr.name][b] = z
+                ws.done[b] = True
+                return z
+            if self.record:
+                self._rec(Op(tr.jump or "identity", te, k=k, role="event" if tr.state_triggered else "jump",
+                             transition=tr.name), z)
+            if tr.jump is not None:
+                z = kern.map1(tr.jump, z, te)
+            ws.marks[tr.name][b] = z
+            ws.phase[b] = plan.phase_index(tr.target)
+            ws.k_entry[b] = k
+            self.stale[b] = True
+            ts, ref = te, tr.name
+
+
+# ------------------------------------------------------------------------------------------------
+# the nominal (a batch of one)
+
+def fly(cl: ClosedLoop, z0: np.ndarray, noise=None, funcs=None, design=None, record=True,
+        plan: FlightPlan | None = None) -> Flight:
     """Fly one trajectory.  ``noise(k)`` gives the noise sample of step k (default: none).
 
-    ``funcs`` maps names ('step_vr', ..., 'peg_init', 'peg_update', 'fc_event') to numeric callables
-    returning numpy; by default the CasADi Functions of ``cl`` are used."""
+    ``funcs`` maps map names ('step_vr', ..., 'peg_init', 'peg_update', 'fc_event', ...) to numeric
+    callables returning numpy; by default the plan's CasADi Functions are used."""
     t_wall = time.perf_counter()
-    sc = cl.scenario
-    S = Schedule(sc)
-    if funcs is None:
-        funcs = numeric_functions(cl)
+    plan = plan or ascent_plan(cl)
+    funcs = dict(numeric_functions(plan)) | dict(funcs or {})
     d = cl.design0() if design is None else np.asarray(design, float)
-    w0 = np.zeros(NOISE.n)
-    sl_call, sl_tgo = STATE.slice("t_call"), STATE.slice("tgo_call")
-    z = np.asarray(z0, float).copy()
-    ops, zs = [], []
-
-    def apply(op: Op, w=None):
-        nonlocal z
-        if record:
-            zs.append(z.copy())
-            ops.append(op)
-        if op.kind == "step":
-            z = funcs["step_" + op.mode](z, w, op.t, op.h, d)
-        else:
-            z = funcs[op.kind](z, op.t)
-
-    mode, k = "vr", 0
-    t_event = t_meco = None
-    while True:
-        t = k * S.dt
-        if t > S.t_max:
-            raise RuntimeError(f"MECO not reached by sim.t_max_s = {S.t_max} s")
-        w = w0 if noise is None else noise(k)
-        if mode == "vr" and k >= S.k_vr:
-            mode = "po"
-        if mode == "po" and k >= S.k_peg:
-            apply(Op("peg_init", t, k=k))
-            mode = "peg"
-            t_event = S.event_time(float(z[sl_call][0]), float(z[sl_tgo][0]))
-        elif mode == "peg" and t_event is None and (k - S.k_peg) % S.k_period == 0:
-            apply(Op("peg_update", t, k=k))
-            t_event = S.event_time(float(z[sl_call][0]), float(z[sl_tgo][0]))
-        t_end = (k + 1) * S.dt
-        if mode == "peg" and t_event is not None and t_event < t_end - _EPS:
-            apply(Op("step", t, t_event - t, "peg", k), w)
-            apply(Op("fc_event", t_event, k=k))
-            mode, t_meco = "fc", t_event + S.t_fc_s
-            if t_meco < t_end - _EPS:  # pragma: no cover - t_fc shorter than a step
-                apply(Op("step", t_event, t_meco - t_event, "fc", k), w)
-                break
-            apply(Op("step", t_event, t_end - t_event, "fc", k), w)
-        elif mode == "fc" and t_meco < t_end + _EPS:
-            apply(Op("step", t, t_meco - t, "fc", k), w)
-            break
-        else:
-            apply(Op("step", t, S.dt, mode, k), w)
-        k += 1
-    zs.append(z.copy())
-    return Flight(ops, np.array(zs) if record else z[None, :], t_event, t_meco, k + 1,
-                  time.perf_counter() - t_wall)
+    w0 = np.zeros((1, NOISE.n))
+    nz = (lambda k: w0) if noise is None else (lambda k: np.asarray(noise(k), float).reshape(1, -1))
+    wk = Walker(plan, SingleKernels(funcs, d), nz, record=record)
+    Z = wk.run(np.asarray(z0, float).reshape(1, -1))
+    ws = wk.ws
+    if ws.reason[0]:
+        raise FlightFailed(ws.reason[0])
+    zs = wk.zs + [Z[0].copy()]
+    times = {n: float(v[0]) for n, v in ws.times.items()}
+    marks = {}
+    if record:
+        marks = _marks(wk.ops, plan)
+    return Flight(wk.ops, np.array(zs) if record else Z, times, marks, wk.n_steps, plan, time.perf_counter() - t_wall)
 
 
-def numeric_functions(cl: ClosedLoop, compiled: bool = False) -> dict:
-    """Numeric callables (numpy in, numpy out) for :func:`fly`."""
+def _marks(ops: list, plan: FlightPlan) -> dict:
+    """Index of the state right after each transition in a recorded op list."""
+    out = {}
+    for j, op in enumerate(ops):
+        if op.transition:
+            out[op.transition] = j + 1
+        if op.end_ref and plan.transition(op.end_ref).target is None:
+            out[op.end_ref] = j + 1
+    # transitions without a jump at a step start: the state before the first op at their time
+    for tr in plan.transitions:
+        if tr.name not in out and tr.jump is None and tr.at_s is not None:
+            out[tr.name] = next(j for j, op in enumerate(ops) if op.t >= tr.at_s - _EPS)
+    return out
+
+
+def numeric_functions(plan_or_cl, compiled: bool = False) -> dict:
+    """Numeric callables (numpy in, numpy out) of a plan's maps, for :func:`fly`."""
     from symascent.io.compile import maybe_compile
-    fs = {"step_" + m: cl.step_function(m) for m in ("vr", "po", "peg", "fc")}
-    fs.update({k: cl.events[k] for k in ("peg_init", "peg_update", "fc_event")})
+    plan = plan_or_cl if isinstance(plan_or_cl, FlightPlan) else ascent_plan(plan_or_cl)
+    fs = dict(plan.maps)
     if compiled:
-        fs = {k: maybe_compile(f) for k, f in fs.items()}
-    return {k: _wrap(f) for k, f in fs.items()}
+        fs = {k: (maybe_compile(f) if k.startswith("step_") or k in ("peg_init", "peg_update", "fc_event") else f)
+              for k, f in fs.items()}
+    return {k: wrap(f) for k, f in fs.items()}
 
 
-def _wrap(f):
+def wrap(f):
+    """numpy in, flat numpy out, through CasADi's zero-copy buffer (the same evaluation as ``f(*args)``)."""
+    from symascent.io.compile import numpy_call
+    dense = ca.Function(f.name(), [f.sx_in(i) if f.is_a("SXFunction") else f.mx_in(i) for i in range(f.n_in())],
+                        [ca.densify(o) for o in f.call([f.sx_in(i) if f.is_a("SXFunction") else f.mx_in(i)
+                                                         for i in range(f.n_in())])])
+    call1 = numpy_call(dense)
+
     def call(*args):
-        return np.asarray(f(*args)).ravel()
+        return call1(*args)[0].ravel(order="F")
     return call
 
 
-def nominal(cl: ClosedLoop, compiled: bool = False) -> Flight:
+def nominal(cl: ClosedLoop, compiled: bool = False, plan: FlightPlan | None = None) -> Flight:
     """The error-free, noise-free reference flight."""
     z0 = np.asarray(cl.initial(np.zeros(cl.initial.size1_in(0)))).ravel()
-    return fly(cl, z0, funcs=numeric_functions(cl, compiled))
+    plan = plan or ascent_plan(cl)
+    return fly(cl, z0, funcs=numeric_functions(plan, compiled), plan=plan)
 
 
 def summary(cl: ClosedLoop, fl: Flight) -> dict:

@@ -1,0 +1,168 @@
+"""The flight plan: phases of a flight and the transitions between them (design note §7).
+
+A **phase** is an interval in which one guidance mode runs (its step map ``step_<mode>``) and, optionally,
+a guidance-call map at a fixed period.  A **transition** ends a phase:
+
+* time-triggered, at an absolute time (``at_s``) or a delay after another transition (``after``,
+  ``delay_s``);
+* state-triggered, when a trigger function Ψ(z, t, p) of the whole state crosses zero from above.  Its
+  crossing time is found exactly inside the step: from a closed-form ``crossing(z, p)`` when Ψ is affine
+  in time with the state frozen (the fine count: t_go counts down between guidance calls), else by a
+  bracketed secant search on the partial step.
+
+Each transition has an optional **jump map** (z, t) → z applied at its instant.  In LinCov a
+state-triggered transition is an *event*: the covariance is shaped at the nominal crossing with the AD
+gradient of Ψ (seed §5.4, generalised to the whole state), clock-aligned (``align_clock``: post-event
+dispersions at equal time since the event, seed §7.1.1) or at equal absolute time.
+
+Fine count and MECO are two declarations of :func:`ascent_plan`; adding an event is declaring one
+more transition (see :meth:`FlightPlan.with_transition`).  All maps are CasADi Functions held by name
+in :attr:`FlightPlan.maps`; every analysis (nominal, Monte Carlo, LinCov, budget, design
+sensitivities) walks the plan through :mod:`symascent.closedloop.flight` and the operation list it
+yields.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import casadi as ca
+
+from symascent.config.scenario import ConfigError
+
+EPS_S = 1e-9     # time tolerance of the event logic (s)
+
+
+@dataclass(frozen=True)
+class Phase:
+    """An interval of one guidance mode, with an optional periodic guidance call."""
+    name: str
+    mode: str                          # steps use the map ``step_<mode>``
+    call: str | None = None            # guidance-call map name, applied at step starts every period
+    call_period_s: float = 0.0         # call period (a whole number of steps); first call one period after entry
+
+
+@dataclass(frozen=True)
+class Transition:
+    """The end of phase ``source``: time- or state-triggered, with an optional jump map."""
+    name: str
+    source: str
+    target: str | None                 # None: the end of the flight (a final partial step ends there)
+    jump: str | None = None            # map (z, t) -> z at the transition instant
+    at_s: float | None = None          # time-triggered at an absolute time ...
+    after: str | None = None           # ... or ``delay_s`` after the transition named here
+    delay_s: float = 0.0
+    trigger: str | None = None         # state-triggered: Ψ(z, t, p) Function name (fires when Ψ crosses 0 from above)
+    crossing: str | None = None        # optional closed-form crossing time (z, p) -> t (Ψ affine in t, state frozen)
+    params: tuple = ()                 # p of the trigger (e.g. the fine-count duration)
+    align_clock: bool = False          # clock-aligned shaping (statistics at equal time since the event)
+
+    @property
+    def state_triggered(self) -> bool:
+        return self.trigger is not None
+
+
+@dataclass(frozen=True)
+class FlightPlan:
+    """Phases, transitions and the named maps they use.  Constructing stores; :mod:`flight` walks it."""
+    phases: tuple
+    transitions: tuple
+    maps: dict = field(compare=False)          # name -> ca.Function
+    key_points: tuple = ()                     # (key-point name, transition name | "start" | "end")
+    dt_s: float = 0.1
+    t_max_s: float = 600.0
+
+    def __post_init__(self):
+        names = {p.name for p in self.phases}
+        known = {t.name for t in self.transitions}
+        for tr in self.transitions:
+            if tr.source not in names:
+                raise ConfigError(f"flight plan: transition '{tr.name}' leaves unknown phase '{tr.source}'")
+            if tr.target is not None and tr.target not in names:
+                raise ConfigError(f"flight plan: transition '{tr.name}' enters unknown phase '{tr.target}'")
+            timed = tr.at_s is not None or tr.after is not None
+            if timed == tr.state_triggered:
+                raise ConfigError(f"flight plan: transition '{tr.name}' needs exactly one of a time (at_s/after) "
+                                  "or a trigger")
+            if tr.after is not None and tr.after not in known:
+                raise ConfigError(f"flight plan: transition '{tr.name}' follows unknown transition '{tr.after}'")
+            if tr.after is not None:
+                ref = self.transition(tr.after)
+                if ref.state_triggered and not ref.align_clock:
+                    raise ConfigError(f"flight plan: transition '{tr.name}' is timed after '{tr.after}', a state-"
+                                      "triggered event without a clock-aligned shaping (its time would be random)")
+            for m in (tr.jump, tr.trigger, tr.crossing):
+                if m is not None and m not in self.maps:
+                    raise ConfigError(f"flight plan: transition '{tr.name}' uses unknown map '{m}'")
+        for ph in self.phases:
+            if "step_" + ph.mode not in self.maps:
+                raise ConfigError(f"flight plan: phase '{ph.name}' has no step map 'step_{ph.mode}'")
+            if ph.call is not None and ph.call not in self.maps:
+                raise ConfigError(f"flight plan: phase '{ph.name}' calls unknown map '{ph.call}'")
+
+    # -- queries ------------------------------------------------------------------------------------
+    def phase(self, name: str) -> Phase:
+        return next(p for p in self.phases if p.name == name)
+
+    def phase_index(self, name: str) -> int:
+        return next(i for i, p in enumerate(self.phases) if p.name == name)
+
+    def transition(self, name: str) -> Transition:
+        return next(t for t in self.transitions if t.name == name)
+
+    def leaving(self, phase: str) -> list:
+        return [t for t in self.transitions if t.source == phase]
+
+    @property
+    def events(self) -> list:
+        """The state-triggered transitions (LinCov shapes the covariance at each)."""
+        return [t for t in self.transitions if t.state_triggered]
+
+    @property
+    def aligned_event(self) -> Transition | None:
+        """The last clock-aligned event (Monte Carlo statistics after it are aligned to each sample's own
+        crossing time, seed §7.1.1)."""
+        al = [t for t in self.transitions if t.state_triggered and t.align_clock]
+        return al[-1] if al else None
+
+    def call_steps(self, phase: Phase) -> int:
+        return int(round(phase.call_period_s / self.dt_s))
+
+    # -- declaring more ---------------------------------------------------------------------------
+    def with_transition(self, tr: Transition, maps: dict | None = None, *, split: Phase | None = None) -> "FlightPlan":
+        """A plan with one more transition.  With ``split``, the transition ends ``tr.source`` and enters a
+        new phase ``split`` that inherits every transition leaving the source (so the rest of the flight is
+        unchanged, e.g. a jettison inside powered flight)."""
+        maps = dict(self.maps) | dict(maps or {})
+        phases, trans = list(self.phases), list(self.transitions)
+        if split is not None:
+            phases.insert(self.phase_index(tr.source) + 1, split)
+            trans = [dataclasses.replace(t, source=split.name) if t.source == tr.source else t for t in trans]
+        return dataclasses.replace(self, phases=tuple(phases), transitions=tuple(trans + [tr]), maps=maps)
+
+
+def ascent_plan(cl) -> FlightPlan:
+    """The seed's flight (§6.2): vertical rise, pitch-over, PEG (engaged by a cold start, then one call
+    every guidance period), fine count when t_go reaches t_fc (state-triggered, clock-aligned), MECO t_fc
+    later (time-triggered after the fine count, a final partial step)."""
+    sc = cl.scenario
+    p, g = sc.profile, sc.guidance
+    maps = {"step_" + m: cl.step_function(m) for m in ("vr", "po", "peg", "fc")}
+    maps.update({k: cl.events[k] for k in ("peg_init", "peg_update", "fc_event")})
+    maps["psi_fc"] = cl.events["psi"]
+    maps["crossing_fc"] = cl.events["crossing_fc"]
+    phases = (Phase("vertical_rise", "vr"), Phase("pitch_over", "po"),
+              Phase("peg", "peg", call="peg_update", call_period_s=g.period_s), Phase("fine_count", "fc"))
+    trans = (Transition("pitch_over", "vertical_rise", "pitch_over", at_s=p.vertical_rise_s),
+             Transition("peg_engage", "pitch_over", "peg", jump="peg_init", at_s=p.peg_start_s),
+             Transition("fine_count", "peg", "fine_count", jump="fc_event", trigger="psi_fc", crossing="crossing_fc",
+                        params=(p.fine_count_s,), align_clock=True),
+             Transition("meco", "fine_count", None, after="fine_count", delay_s=p.fine_count_s))
+    kp = (("t0", "start"), ("t_po", "pitch_over"), ("t_peg", "peg_engage"), ("t_fc", "fine_count"), ("t_meco", "meco"))
+    return FlightPlan(phases, trans, maps, kp, sc.sim.dt_s, sc.sim.t_max_s)
+
+
+def trigger_function(name: str, z: ca.SX, t: ca.SX, expr, n_params: int = 1) -> ca.Function:
+    """A trigger Ψ(z, t, p) Function from an expression builder ``expr(z, t, p)``."""
+    p = ca.SX.sym("p", n_params)
+    return ca.Function(name, [z, t, p], [expr(z, t, p)], ["z", "t", "p"], ["psi"])
