@@ -119,9 +119,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     handler = {"nominal": cmd_nominal}.get(args.command)
     if args.command == "lincov":
-        from symascent.lincov.propagate import cmd_lincov as handler
+        from symascent.cli.lincov import cmd_lincov as handler
     elif args.command == "budget":
-        from symascent.lincov.budget import cmd_budget as handler
+        from symascent.cli.budget import cmd_budget as handler
     elif args.command == "size":
         from symascent.design.sizing import cmd_size as handler
     elif args.command == "optimize-nominal":

@@ -55,19 +55,36 @@ class Linearization:
 
     @cached_property
     def events(self) -> dict:
-        """Jacobians of the event maps: (z_next, A, G_t) with G_t = ∂(·)/∂t in tangent coordinates."""
-        S = self._sym
-        z, dz, t = S["z"], S["dz"], S["t"]
-        dt = ca.SX.sym("dt_ev")
-        out = {}
-        for name in ("peg_init", "peg_update", "fc_event"):
-            E = self.cl.events[name]
+        """Jacobians of the seed flight's discrete maps (peg_init, peg_update, fc_event): see :meth:`map_jacobian`."""
+        return {name: self.map_jacobian(name, self.cl.events[name]) for name in ("peg_init", "peg_update", "fc_event")}
+
+    def map_jacobian(self, name: str, E: ca.Function) -> ca.Function:
+        """(z_next, A, G_t) of a discrete map E(z, t), G_t = ∂(·)/∂t, in tangent coordinates (memoised by name)."""
+        memo = self.__dict__.setdefault("_map_jac", {})
+        if name not in memo:
+            S = self._sym
+            z, dz, t = S["z"], S["dz"], S["t"]
+            dt = ca.SX.sym("dt_ev")
             zn = E(z, t)
             g = STATE.local(E(STATE.retract(z, dz), t + dt), zn)
             A = ca.densify(self._zero(self._zero(ca.jacobian(g, dz), dz), dt))
             Gt = ca.densify(self._zero(self._zero(ca.jacobian(g, dt), dz), dt))
-            out[name] = ca.Function(f"jac_{name}", [z, t], [zn, A, Gt], ["z", "t"], ["z_next", "A", "G_t"])
-        return out
+            memo[name] = ca.Function(f"jac_{name}", [z, t], [zn, A, Gt], ["z", "t"], ["z_next", "A", "G_t"])
+        return memo[name]
+
+    def trigger_gradient(self, name: str, psi: ca.Function) -> ca.Function:
+        """Ψ, ∂Ψ/∂δz, ∂Ψ/∂t and ∂Ψ/∂p of a trigger Ψ(z, t, p) (memoised by name)."""
+        memo = self.__dict__.setdefault("_trig_grad", {})
+        if name not in memo:
+            S = self._sym
+            z, dz, t = S["z"], S["dz"], S["t"]
+            p = ca.SX.sym("p", psi.size1_in(2))
+            g = psi(STATE.retract(z, dz), t, p)
+            memo[name] = ca.Function(f"grad_{name}", [z, t, p],
+                                     [psi(z, t, p), self._zero(ca.jacobian(g, dz), dz),
+                                      self._zero(ca.jacobian(g, t), dz), self._zero(ca.jacobian(g, p), dz)],
+                                     ["z", "t", "p"], ["psi", "dpsi_dz", "dpsi_dt", "dpsi_dp"])
+        return memo[name]
 
     @cached_property
     def rate(self) -> ca.Function:
@@ -82,14 +99,8 @@ class Linearization:
 
     @cached_property
     def psi_gradient(self) -> ca.Function:
-        """∂Ψ/∂δz and ∂Ψ/∂t of the fine-count trigger."""
-        S = self._sym
-        z, dz, t = S["z"], S["dz"], S["t"]
-        psi = self.cl.events["psi"]
-        g = psi(STATE.retract(z, dz), t)
-        return ca.Function("psi_grad", [z, t], [psi(z, t), self._zero(ca.jacobian(g, dz), dz),
-                                                self._zero(ca.jacobian(g, t), dz)],
-                           ["z", "t"], ["psi", "dpsi_dz", "dpsi_dt"])
+        """∂Ψ/∂δz, ∂Ψ/∂t (and ∂Ψ/∂p) of the fine-count trigger Ψ(z, t, p)."""
+        return self.trigger_gradient("psi_fc", self.cl.events["psi"])
 
     @cached_property
     def initial(self) -> ca.Function:

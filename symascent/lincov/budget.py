@@ -12,16 +12,16 @@ with λ the adjoint row of the output.  Contributions are grouped as in Tables 7
 """
 from __future__ import annotations
 
-import csv
-import json
-from pathlib import Path
-
 import numpy as np
 
-from symascent.closedloop.assembly import ClosedLoop, NOISE, SOURCES, STATE
+from dataclasses import dataclass
+
+from symascent.closedloop.assembly import NOISE, SOURCES, ClosedLoop
+from symascent.closedloop.outputs import KEY_POINTS, nav_error_matrix
 from symascent.config.units import DEG
-from symascent.truth.errors import error_states, white_noises
 from symascent.lincov import propagate as lincov
+from symascent.lincov.propagate import LinCovResult
+from symascent.truth.errors import error_states, white_noises
 
 R2D2 = (1 / DEG) ** 2
 
@@ -51,12 +51,11 @@ def noise_groups(sc) -> list[str]:
     return g
 
 
-def _outputs(res) -> tuple[list[str], list[tuple[int, np.ndarray, float]]]:
-    """Named outputs as (probe state index, row, unit factor); RSS outputs are sums of rows."""
-    L = res.linear
-    na = len(L["act"])
-    di = L["disp_idx"]
-    E = L["E"]
+def output_rows(res: LinCovResult) -> tuple[list[str], list[tuple[int, list, float]]]:
+    """Named outputs as (probe state index, rows, unit factor); RSS outputs are sums of rows."""
+    na = len(res.act)
+    di = res.disp_index()
+    E = nav_error_matrix()[:, res.act]
     rows, names = [], []
 
     def unit_row(sl, k):
@@ -68,15 +67,16 @@ def _outputs(res) -> tuple[list[str], list[tuple[int, np.ndarray, float]]]:
         names.append(name)
         rows.append((idx, np.array(rlist), f))
 
-    j, brow = L["burn_row"]
-    add("insertion_3sigma.burn_time_s", j, [brow], 1.0)
-    H = L["H_meco"]
-    end = L["probes"]["t_meco"]
+    tr, j = res.end_event()
+    add("insertion_3sigma.burn_time_s", j, [res.propagator.ops[j].time_row()], 1.0)
+    H = res.H_end()
+    probes = res.probes
+    end = probes["t_meco"]
     for i, q in enumerate(("altitude_m", "speed_mps", "fpa_deg", "inclination_deg", "raan_deg")):
         add(f"insertion_3sigma.{q}", end, [H[i]], 1.0)
     add("insertion_3sigma.propellant_kg", end, [unit_row(di["m"], 0)], 1.0)
-    for kp in lincov.KEY_POINTS:
-        idx = L["probes"][kp]
+    for kp in KEY_POINTS:
+        idx = probes[kp]
         for q, b in (("position_m", "r_i"), ("velocity_mps", "v_i"), ("attitude_deg", "q_ib"),
                      ("angular_velocity_dps", "omega_b")):
             f = R2D2 if b in ("q_ib", "omega_b") else 1.0
@@ -88,138 +88,56 @@ def _outputs(res) -> tuple[list[str], list[tuple[int, np.ndarray, float]]]:
     return names, rows
 
 
-def variance_contributions(cl: ClosedLoop, res=None):
-    """(output names, group names, V[output, group]) of exact variance contributions (SI/deg units of
-    the output, variances of the 1σ; 3σ² = 9 V)."""
-    sc = cl.scenario
-    res = res or lincov.run(cl, keep_maps=True)
-    L = res.linear
-    names, outs = _outputs(res)
-    # stack all output rows into one adjoint matrix, remembering which rows belong to which output
-    allrows, owner, inject = [], [], {}
-    for o, (idx, R, f) in enumerate(outs):
-        for r in R:
-            inject.setdefault(idx, []).append((len(allrows), r * np.sqrt(f)))
-            allrows.append(r)
-            owner.append(o)
-    m = len(allrows)
-    na = len(L["act"])
-    Lam = np.zeros((m, na))
-    nwc = np.zeros((m, NOISE.n))
-    maps = L["maps"]
-    Q = L["Q"]
-    for j in range(len(maps), -1, -1):
-        for row, r in inject.get(j, []):          # outputs defined on the state with index j
-            Lam[row] += r
-        if j == 0:
-            break
-        M, B = maps[j - 1]
-        if B is not None:
-            nwc += (Lam @ B) ** 2 * Q
-        Lam = Lam @ M
-    src = (Lam @ L["G0"]) ** 2 * L["S0"]
+@dataclass
+class Budget:
+    """Exact variance contributions V[output, group] (1σ², output units; 3σ² = 9 V)."""
+    case: str
+    names: list
+    groups: list
+    V: np.ndarray
+    lincov: LinCovResult | None = None
+
+    def table(self) -> dict:
+        tot = self.V.sum(axis=1)
+        out = {}
+        for i, n in enumerate(self.names):
+            out[n] = {"total_3sigma": float(3 * np.sqrt(tot[i])),
+                      "contributions_3sigma": {g: float(3 * np.sqrt(max(self.V[i, k], 0))) for k, g in enumerate(self.groups)},
+                      "variance_fraction": {g: float(self.V[i, k] / tot[i]) if tot[i] > 0 else 0.0
+                                            for k, g in enumerate(self.groups)}}
+        return out
+
+    def to_json(self) -> dict:
+        return {"case": self.case, "groups": self.groups, "outputs": self.table()}
+
+
+def group_sum(sc, src: np.ndarray, nwc: np.ndarray) -> tuple[list, np.ndarray]:
+    """Per-group sums of per-source (m, n_sources) and per-noise-channel (m, nw) contributions."""
     groups = sorted(set(source_groups(sc)) | set(noise_groups(sc)))
     gi = {g: i for i, g in enumerate(groups)}
-    Vrow = np.zeros((m, len(groups)))
+    Vrow = np.zeros((src.shape[0], len(groups)))
     for c, g in enumerate(source_groups(sc)):
         Vrow[:, gi[g]] += src[:, c]
     for c, g in enumerate(noise_groups(sc)):
         Vrow[:, gi[g]] += nwc[:, c]
+    return groups, Vrow
+
+
+def variance_contributions(cl: ClosedLoop, res: LinCovResult | None = None) -> Budget:
+    """The exact budget from one forward LinCov and one adjoint sweep through the same maps."""
+    sc = cl.scenario
+    res = res or lincov.run(cl)
+    names, outs = output_rows(res)
+    # stack all output rows into one adjoint matrix, remembering which rows belong to which output
+    inject, owner = {}, []
+    for o, (idx, R, f) in enumerate(outs):
+        for r in R:
+            inject.setdefault(idx, []).append((len(owner), r * np.sqrt(f)))
+            owner.append(o)
+    Lam, nwc = res.propagator.adjoint(inject, len(owner), res.Q)
+    src = (Lam @ res.G0) ** 2 * res.S0
+    groups, Vrow = group_sum(sc, src, nwc)
     V = np.zeros((len(names), len(groups)))
     for row, o in enumerate(owner):
         V[o] += Vrow[row]
-    return names, groups, V, res
-
-
-def budget_table(cl: ClosedLoop, res=None) -> dict:
-    names, groups, V, res = variance_contributions(cl, res)
-    tot = V.sum(axis=1)
-    table = {}
-    for i, n in enumerate(names):
-        table[n] = {"total_3sigma": float(3 * np.sqrt(tot[i])),
-                    "contributions_3sigma": {g: float(3 * np.sqrt(max(V[i, k], 0))) for k, g in enumerate(groups)},
-                    "variance_fraction": {g: float(V[i, k] / tot[i]) if tot[i] > 0 else 0.0 for k, g in enumerate(groups)}}
-    return {"case": cl.scenario.meta.name, "groups": groups, "outputs": table, "_V": V, "_names": names, "_res": res}
-
-
-def write(bt: dict, outdir) -> list[Path]:
-    d = Path(outdir)
-    d.mkdir(parents=True, exist_ok=True)
-    groups, names = bt["groups"], bt["_names"]
-    js = d / f"budget_{bt['case']}.json"
-    js.write_text(json.dumps({"case": bt["case"], "groups": groups, "outputs": bt["outputs"]}, indent=1))
-    cp = d / f"budget_{bt['case']}.csv"
-    with cp.open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["output", "total_3sigma"] + groups)
-        for n in names:
-            o = bt["outputs"][n]
-            w.writerow([n, o["total_3sigma"]] + [o["contributions_3sigma"][g] for g in groups])
-    md = d / f"budget_{bt['case']}.md"
-    lines = [f"# Error budget — {bt['case']}", "", "Variance fractions (%) of each output's 3σ² by source group.", "",
-             "| output | 3σ | " + " | ".join(groups) + " |", "|---|---|" + "---|" * len(groups)]
-    for n in names:
-        o = bt["outputs"][n]
-        lines.append(f"| {n} | {o['total_3sigma']:.4g} | " +
-                     " | ".join(f"{100 * o['variance_fraction'][g]:.1f}" for g in groups) + " |")
-    md.write_text("\n".join(lines) + "\n")
-    return [js, cp, md]
-
-
-def stacked_bars(bt: dict, outdir) -> list[Path]:
-    """One stacked bar per output quantity (variance fractions by group), insertion entries and the
-    key-point RSS values on separate figures."""
-    from matplotlib.figure import Figure
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    d = Path(outdir)
-    d.mkdir(parents=True, exist_ok=True)
-    groups, names = bt["groups"], bt["_names"]
-    V = bt["_V"]
-    frac = V / np.maximum(V.sum(axis=1, keepdims=True), 1e-300)
-    colors = [f"C{i % 10}" for i in range(len(groups))]
-    hatches = ["", "//", "..", "xx"]
-    paths = []
-    for stem, sel in (("insertion", [i for i, n in enumerate(names) if n.startswith("insertion")]),
-                      ("key_points", [i for i, n in enumerate(names) if n.startswith("key_points")])):
-        fig = Figure(figsize=(max(8, 0.35 * len(sel) + 4), 6))
-        FigureCanvasAgg(fig)
-        ax = fig.add_subplot(111)
-        bottom = np.zeros(len(sel))
-        for k, g in enumerate(groups):
-            ax.bar(range(len(sel)), 100 * frac[sel, k], bottom=bottom, color=colors[k],
-                   hatch=hatches[(k // 10) % 4], label=g, edgecolor="white", linewidth=0.3)
-            bottom += 100 * frac[sel, k]
-        ax.set_xticks(range(len(sel)))
-        ax.set_xticklabels([names[i].replace("insertion_3sigma.", "").replace("key_points.", "")
-                            .replace("dispersion_3sigma.", "δx ").replace("nav_error_3sigma.", "δe ")
-                            for i in sel], rotation=75, ha="right", fontsize=7)
-        ax.set_ylabel("share of 3σ² (variance), %")
-        ax.set_title(f"Error budget ({bt['case']}): {stem.replace('_', ' ')}")
-        ax.legend(fontsize=6, ncol=2, bbox_to_anchor=(1.01, 1), loc="upper left")
-        fig.tight_layout()
-        p = d / f"budget_{bt['case']}_{stem}.png"
-        fig.savefig(p, dpi=110)
-        fig.clear()
-        paths.append(p)
-    return paths
-
-
-def cmd_budget(args, sc) -> dict:
-    import time
-    t0 = time.perf_counter()
-    cl = ClosedLoop(sc)
-    bt = budget_table(cl)
-    out = {"case": sc.meta.name, "wall_s": time.perf_counter() - t0, "groups": bt["groups"], "outputs": bt["outputs"]}
-    if args.out:
-        write(bt, args.out)
-        if not args.no_plots:
-            stacked_bars(bt, Path(args.out) / "figures")
-    if not args.json and not args.quiet:
-        print(f"case {sc.meta.name}: error budget in {out['wall_s']:.1f} s")
-        for n in bt["_names"]:
-            if n.startswith("insertion"):
-                o = bt["outputs"][n]
-                top = sorted(o["variance_fraction"].items(), key=lambda kv: -kv[1])[:3]
-                print(f"  {n:34s} 3σ {o['total_3sigma']:.4g}: " +
-                      ", ".join(f"{g} {100 * f:.0f} %" for g, f in top))
-    return out
+    return Budget(sc.meta.name, names, groups, V, res)

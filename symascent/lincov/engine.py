@@ -1,0 +1,182 @@
+"""The one linear propagation engine: the operation interface of a nominal flight and its sweeps.
+
+The nominal flight (:func:`symascent.closedloop.flight.nominal`) records its operation list once.  Each
+operation gives its tangent maps about the nominal — a step (A, B) from the compiled step-Jacobian
+kernels, a guidance call or time-triggered jump A, a state-triggered event its clock-aligned (or
+absolute-time) covariance shaping from the AD gradient of its trigger Ψ (seed §5.4):
+
+    δz⁺ = [G + (G f⁻ + G_t − [f⁺]) (−∂Ψ/∂z)/Ψ̇] δz⁻,   δt_e = −(∂Ψ/∂z δz⁻)/Ψ̇,   Ψ̇ = ∂Ψ/∂z f⁻ + ∂Ψ/∂t
+
+(the bracketed f⁺ term only for an event shaped at equal absolute time, ``align_clock = False``).
+Three analyses use these maps and nothing else: the square-root forward sweep (LinCov,
+:mod:`symascent.lincov.propagate`), the adjoint sweep (the error budget) and its tangent (the design
+sensitivities) — :meth:`Propagator.forward` and :meth:`Propagator.adjoint`.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from symascent.closedloop.assembly import MODES, NOISE, STATE, ClosedLoop
+from symascent.closedloop.linearize import Linearization
+from symascent.fsw.errormodel import NAV_MODELED
+
+
+def active_coordinates() -> np.ndarray:
+    """Tangent coordinates LinCov propagates.  The filter's error-parameter estimates p̂ start at zero,
+    are driven by no noise and decay only through themselves, so their dispersions are identically
+    zero in every flight: dropping them is exact (and ~2.5x cheaper)."""
+    pruned = set(STATE.tindex(["h_" + n for n in NAV_MODELED]).tolist())
+    return np.array([i for i in range(STATE.nt) if i not in pruned])
+
+
+def row_variances(M: np.ndarray) -> np.ndarray:
+    """Diagonal of M Mᵀ as row sums of squares (M = L, E L or H L of a factor C = L Lᵀ)."""
+    return (M * M).sum(axis=1)
+
+
+@dataclass
+class LinOp:
+    """The tangent map of one operation on the active coordinates."""
+    A: np.ndarray                      # (na, na): the map, or an event's shaping matrix
+    B: np.ndarray | None = None        # (na, nw): noise input of a step
+    event: str = ""                    # transition name of a state-triggered event
+    dpsi: np.ndarray | None = None     # its ∂Ψ/∂δz⁻ (active coordinates)
+    psidot: float = 0.0                # and Ψ̇
+
+    def time_row(self) -> np.ndarray:
+        """ρ with σ²(t_e) = ρ C⁻ ρᵀ (sign dropped: δt_e = −ρ δz⁻ sgn Ψ̇)."""
+        return self.dpsi / abs(self.psidot)
+
+
+class Propagator:
+    """The linear maps of one nominal flight (built once, lazily) and the sweeps over them."""
+
+    def __init__(self, cl: ClosedLoop, flight, lin: Linearization | None = None, d=None):
+        self.cl, self.fl = cl, flight
+        self.lin = lin or Linearization(cl)
+        self.plan = flight.plan
+        self.act = active_coordinates()
+        self.d = cl.design0() if d is None else np.asarray(d, float)
+        self.timing = {}
+
+    @cached_property
+    def ops(self) -> list:
+        """One :class:`LinOp` per operation of the flight (index-aligned with ``flight.ops``)."""
+        from symascent.io.compile import compile_many, numpy_call
+        fl, lin, act = self.fl, self.lin, self.act
+        t1 = time.perf_counter()
+        jf = dict(zip(MODES, compile_many([lin.step_jacobian(m) for m in MODES])))
+        # guidance-call and jump Jacobians stay in the CasADi virtual machine: peg_update is cheap there
+        # through the zero-copy buffer (0.12 ms a call) but takes minutes to compile
+        maps = {}
+        self.timing["compile_s"] = time.perf_counter() - t1
+        t1 = time.perf_counter()
+        steps = {m: numpy_call(f) for m, f in jf.items()}
+        w0 = np.zeros(NOISE.n)
+        ix = np.ix_(act, act)
+        out = []
+        for j, op in enumerate(fl.ops):
+            if op.role == "step":
+                _, A, B = steps[op.mode](fl.z[j], w0, op.t, op.h, self.d)
+                out.append(LinOp(A[ix], B[act]))
+            elif op.role in ("call", "jump"):
+                if op.kind not in maps:
+                    maps[op.kind] = numpy_call(lin.map_jacobian(op.kind, self.plan.maps[op.kind]))
+                _, A, _ = maps[op.kind](fl.z[j], op.t)
+                out.append(LinOp(A[ix]))
+            else:
+                out.append(self._event(j, op))
+        self.timing["jacobians_s"] = time.perf_counter() - t1
+        return out
+
+    def _event(self, j: int, op) -> LinOp:
+        """The shaping of a state-triggered event at the nominal crossing (see the module docstring)."""
+        plan, lin, act, fl = self.plan, self.lin, self.act, self.fl
+        tr = plan.transition(op.transition)
+        zm, te = fl.z[j], op.t
+        na = len(act)
+        if tr.jump is not None:
+            _, G, Gt = (np.asarray(x) for x in lin.map_jacobian(tr.jump, plan.maps[tr.jump])(zm, te))
+            G, Gt = G[np.ix_(act, act)], Gt.ravel()[act]
+        else:
+            G, Gt = np.eye(na), np.zeros(na)
+        src = plan.phase(tr.source).mode
+        f_minus = np.asarray(lin.rate(zm, te, self.d)[MODES.index(src)]).ravel()[act]
+        p = np.array(tr.params, float)
+        _, dpsi, dpsi_dt, _ = (np.asarray(x) for x in lin.trigger_gradient(tr.trigger, plan.maps[tr.trigger])(zm, te, p))
+        dpsi = dpsi.ravel()[act]
+        psidot = float(dpsi @ f_minus + dpsi_dt.ravel()[0])
+        jump_rate = G @ f_minus + Gt.ravel()
+        if not tr.align_clock and tr.target is not None:
+            zp = fl.z[j + 1]
+            f_plus = np.asarray(lin.rate(zp, te, self.d)[MODES.index(plan.phase(tr.target).mode)]).ravel()[act]
+            jump_rate = jump_rate - f_plus
+        shaping = G + np.outer(jump_rate, -dpsi / psidot)
+        return LinOp(shaping, event=tr.name, dpsi=dpsi, psidot=psidot)
+
+    # -- the sweeps ---------------------------------------------------------------------------------
+    def forward(self, L: np.ndarray, Q: np.ndarray, visit=None) -> np.ndarray:
+        """Square-root forward sweep C = L Lᵀ: a step L ← [A L, B Q^½] (QR-compressed once the factor has
+        grown by two steps' noise columns), a map or an event L ← A L.  ``visit(j, L, lop)`` sees the
+        factor of the state before op j (``lop`` None at the end)."""
+        sqQ = np.sqrt(Q)
+        nzq = np.flatnonzero(Q > 0)
+        for j, lop in enumerate(self.ops):
+            if visit is not None:
+                visit(j, L, lop)
+            if lop.B is not None:
+                L = compress(np.hstack([lop.A @ L, lop.B[:, nzq] * sqQ[nzq]]), len(nzq))
+            else:
+                L = lop.A @ L
+        if visit is not None:
+            visit(len(self.ops), L, None)
+        return L
+
+    def adjoint(self, inject: dict, m: int, Q: np.ndarray, tangent=None, nd: int = 0):
+        """Adjoint sweep of m output rows λ (row vectors on the active coordinates), backward through the
+        same maps: λ ← λ A, with the noise contribution (λ B)² Q of every step.  ``inject[j]`` lists
+        (row index, row[, d row per direction]) defined on the state before op j (len(ops) = the end).
+
+        With ``tangent(j, lop) -> [(dA, dB) | None per direction]`` (None: the map does not move along that
+        direction) the tangent sweep runs alongside: λ̇ ← λ̇ A + λ Ȧ, d[(λB)²Q] = 2 (λB)(λ̇B + λḂ) Q.
+        Returns (λ₀ (m, na), noise contributions (m, nw)[, λ̇₀ (nd, m, na), their tangents (nd, m, nw)])."""
+        na = len(self.act)
+        Lam = np.zeros((m, na))
+        nwc = np.zeros((m, NOISE.n))
+        dLam = np.zeros((nd, m, na))
+        dnwc = np.zeros((nd, m, NOISE.n))
+        ops = self.ops
+        for j in range(len(ops), -1, -1):
+            for item in inject.get(j, []):
+                Lam[item[0]] += item[1]
+                for p in range(nd):
+                    if len(item) > 2:
+                        dLam[p, item[0]] += item[2][p]
+            if j == 0:
+                break
+            lop = ops[j - 1]
+            tans = tangent(j - 1, lop) if tangent is not None else [None] * nd
+            if lop.B is not None:
+                b = Lam @ lop.B
+                for p in range(nd):
+                    db = dLam[p] @ lop.B if tans[p] is None else dLam[p] @ lop.B + Lam @ tans[p][1]
+                    dnwc[p] += 2 * b * db * Q
+                nwc += b ** 2 * Q
+            for p in range(nd):
+                dLam[p] = dLam[p] @ lop.A if tans[p] is None else dLam[p] @ lop.A + Lam @ tans[p][0]
+            Lam = Lam @ lop.A
+        if tangent is None and nd == 0:
+            return Lam, nwc
+        return Lam, nwc, dLam, dnwc
+
+
+def compress(M: np.ndarray, n_noise: int) -> np.ndarray:
+    """n × m → n × n factor of M Mᵀ by a QR of Mᵀ (Householder, backward stable), done once the factor has
+    grown by two steps' noise columns (one QR per two steps is ~35 % cheaper)."""
+    if M.shape[1] <= M.shape[0] + n_noise:
+        return M
+    return np.linalg.qr(M.T, mode="r").T
