@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from symascent.lincov.propagate import DISP_BLOCKS, KEY_POINTS, NAV_PAIRS
-from symascent.montecarlo.core import bootstrap_ci
+from symascent.closedloop.outputs import DISP_BLOCKS, KEY_POINTS, NAV_PAIRS
+from symascent.montecarlo.statistics import bootstrap_ci
 from symascent.config.units import DEG
 from symascent.math import orbit
 

@@ -10,10 +10,21 @@ import numpy as np
 
 from symascent.closedloop.assembly import ClosedLoop, STATE
 from symascent.analysis import compare
-from symascent.lincov import propagate as lincov
-from symascent.montecarlo import core as montecarlo
+from symascent import lincov
+from symascent import montecarlo
 from symascent.io import results
 from symascent.closedloop import flight as simulate
+
+
+def progress_bar(done: int, total: int, t0: float) -> None:
+    """One progress line on stderr, rewritten in place."""
+    el = time.perf_counter() - t0
+    eta = el / max(done, 1) * (total - done)
+    bar = "#" * int(30 * done / total)
+    sys.stderr.write(f"\rmontecarlo [{bar:<30s}] {done}/{total} samples  {el:6.1f} s elapsed  ETA {eta:6.1f} s")
+    sys.stderr.flush()
+    if done == total:
+        sys.stderr.write("\n")
 
 
 def _mc(args, sc):
@@ -21,7 +32,8 @@ def _mc(args, sc):
         raise ValueError("--resume: needs --out DIR (where the interrupted run wrote its batches)")
     t0 = time.perf_counter()
     data = montecarlo.run(sc, args.samples, args.seed, batch=args.batch, workers=args.workers,
-                          scheduler=args.scheduler, out=args.out, resume=args.resume, quiet=args.quiet or args.json)
+                          scheduler=args.scheduler, out=args.out, resume=args.resume,
+                          progress=None if args.quiet or args.json else progress_bar)
     cl = ClosedLoop(sc)
     fl = simulate.nominal(cl)
     st = montecarlo.statistics(cl, fl, data, args.seed)

@@ -148,6 +148,9 @@ class Walker:
     """One forward walk of a flight plan over a batch of states (see the module docstring)."""
 
     def __init__(self, plan: FlightPlan, kern, noise, record: bool = False, observer=None, max_steps: int | None = None):
+        """``kern``: how maps are evaluated (:class:`SingleKernels` or a batch); ``noise(k)`` → (B, nw);
+        ``observer``: an object with ``before(k, t, Z, act, ws)`` and ``after(k, t, t_end, Z, Znew, act, ws)``
+        called around every step (Monte Carlo histories)."""
         self.plan, self.kern, self.noise, self.record, self.observer = plan, kern, noise, record, observer
         self.max_steps = max_steps
         self.ops, self.zs = [], []
@@ -188,6 +191,8 @@ class Walker:
         t_end = (k + 1) * plan.dt_s
         act = ~ws.done
         Wk = self.noise(k)
+        if self.observer is not None:
+            self.observer.before(k, t, Z, act, ws)
         self._grid_transitions(k, t, Z, act)
         self._calls(k, t, Z, act)
         t_cross = self._crossings(t, t_end, Z, act)
@@ -212,7 +217,7 @@ class Walker:
             ws.reason[b] = ws.reason[b] or f"non-finite state at t = {t:.1f} s"
             ws.done[b] = True
         if self.observer is not None:
-            self.observer(k, t, t_end, Z, Znew, act, ws)
+            self.observer.after(k, t, t_end, Z, Znew, act, ws)
         return Znew
 
     # -- pieces of a step ---------------------------------------------------------------------------

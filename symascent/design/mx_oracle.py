@@ -18,7 +18,7 @@ import numpy as np
 
 from symascent.closedloop.assembly import ClosedLoop, DESIGN, NOISE, STATE
 from symascent.closedloop.linearize import Linearization
-from symascent.lincov import propagate as lincov
+from symascent import lincov
 from symascent.closedloop import flight as simulate
 
 INSERTION = ("burn_time_s", "altitude_m", "speed_mps", "fpa_deg", "inclination_deg", "raan_deg", "propellant_kg")

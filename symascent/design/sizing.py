@@ -800,7 +800,7 @@ def lookup(summary: dict, name: str) -> float:
 
 
 def verify_lincov(sc_sized, limits: dict) -> dict:
-    from symascent.lincov import propagate as lincov
+    from symascent import lincov
     from symascent.closedloop.assembly import ClosedLoop
     t0 = time.perf_counter()
     cl = ClosedLoop(sc_sized)
@@ -835,7 +835,7 @@ def verify_montecarlo(sc_sized, limits: dict, n: int = 500, seed: int = 1, batch
     """Monte Carlo of the sized scenario; per requirement the MC 3σ, its percentile-bootstrap 95 % interval
     and met_95 = (lower bound ≤ limit): the MC does not show, at 95 % confidence, that the requirement is
     exceeded.  ``demonstrated_95`` = (upper bound ≤ limit) is the stronger statement that it is met."""
-    from symascent.montecarlo import core as montecarlo
+    from symascent import montecarlo
     from symascent.closedloop import flight as simulate
     from symascent.closedloop.assembly import ClosedLoop
     t0 = time.perf_counter()

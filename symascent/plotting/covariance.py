@@ -20,7 +20,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from symascent.lincov.propagate import OUTPUTS
+from symascent.closedloop.outputs import OUTPUTS
 from symascent.plotting.nominal import MODE_COLORS, MODE_LABELS, T_SPLIT_S, _mode_legend, _save, mode_bar, mode_spans
 
 _RAD2DEG = 180.0 / np.pi
@@ -347,7 +347,7 @@ def case_comparison_figures(results: dict, outdir, *, prefix: str = "cases") -> 
 def hair_plot(fl, data: dict, outdir, res=None, case: str | None = None, n_max: int = 150) -> Path:
     """Seed Figures 7.1–7.2: planetocentric-altitude dispersions of up to ``n_max`` Monte Carlo samples
     (post-event points aligned to each sample's event) with the MC and (optionally) LC ±3σ."""
-    from symascent.montecarlo.core import HIST_EVERY_S
+    from symascent.montecarlo.batch import HIST_EVERY_S
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     outdir = Path(outdir)

@@ -1,0 +1,105 @@
+"""Running Monte Carlo batches: serial, local processes, or a Dask cluster (same numbers in every case),
+with every finished batch written atomically so that an interrupted run resumes."""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from symascent.closedloop import flight as simulate
+from symascent.closedloop.assembly import ClosedLoop
+from symascent.montecarlo.batch import BatchKernels, fly_batch
+
+
+_CACHE: dict = {}
+
+
+def _context(sc, B: int):
+    key = (json.dumps(sc.to_dict(), sort_keys=True), B)
+    if key not in _CACHE:
+        cl = ClosedLoop(sc)
+        _CACHE.clear()
+        _CACHE[key] = (cl, BatchKernels(cl, B), simulate.nominal(cl))
+    return _CACHE[key]
+
+
+def run_batch(sc, root_seed: int, indices, B: int, force_fail=()) -> dict:
+    """Worker entry point: fly samples ``indices`` (≤ B; padded) and return plain arrays."""
+    cl, kern, nom = _context(sc, B)
+    idx = list(indices)
+    pad = idx + [idx[-1]] * (B - len(idx))
+    r = fly_batch(cl, kern, nom, root_seed, pad, force_fail)
+    n = len(idx)
+    return {"indices": np.asarray(idx), "ok": r.ok[:n], "reason": np.array(r.reason[:n], dtype="U80"),
+            "sources": r.sources[:n], "t_fc": r.t_fc[:n], "t_meco": r.t_meco[:n],
+            "z_key": r.z_key[:n], "z_hist": r.z_hist[:n]}
+
+
+def run(sc, n: int, seed: int, batch: int = 50, workers: int = 1, scheduler: str | None = None,
+        out: str | Path | None = None, resume: bool = False, progress=None, force_fail=()) -> dict:
+    """Run n samples; returns the merged per-sample arrays.  With ``out``, every finished batch is
+    written at once to ``out/mc_batches/`` and ``resume`` skips batches already there.  ``progress(done,
+    total, t0)`` is called as samples finish (the CLI's progress bar)."""
+    B = min(batch, n)
+    chunks = [list(range(i, min(i + B, n))) for i in range(0, n, B)]
+    bdir = Path(out) / "mc_batches" if out else None
+    if bdir:
+        bdir.mkdir(parents=True, exist_ok=True)
+        stamp = {"n": n, "seed": seed, "batch": B, "scenario": sc.to_dict()}
+        sf = bdir / "run.json"
+        if resume and sf.exists() and json.loads(sf.read_text()) != json.loads(json.dumps(stamp)):
+            raise ValueError(f"--resume: {bdir} holds a different run (n, seed, batch or scenario differ)")
+        sf.write_text(json.dumps(stamp))
+    results: dict[int, dict] = {}
+    todo = []
+    for j, ch in enumerate(chunks):
+        f = bdir / f"batch_{j:05d}.npz" if bdir else None
+        if resume and f is not None and f.exists():
+            with np.load(f, allow_pickle=False) as d:
+                results[j] = {k: d[k] for k in d.files}
+        else:
+            todo.append(j)
+    t0 = time.perf_counter()
+    done = sum(len(chunks[j]) for j in results)
+    if progress:
+        progress(done, n, t0)
+
+    def finish(j, r):
+        nonlocal done
+        results[j] = r
+        if bdir:
+            tmp = bdir / f"batch_{j:05d}.tmp.npz"
+            np.savez(tmp, **r)
+            tmp.replace(bdir / f"batch_{j:05d}.npz")
+        done += len(chunks[j])
+        if progress:
+            progress(done, n, t0)
+
+    ff = tuple(force_fail)
+    if scheduler:
+        try:
+            from dask.distributed import Client, as_completed
+        except ImportError as exc:  # pragma: no cover
+            raise ValueError("--scheduler: Dask is not installed (pip install 'symascent[distributed]')") from exc
+        client = Client(scheduler) if isinstance(scheduler, str) and scheduler != "local" else Client(
+            processes=True, n_workers=max(workers, 1), threads_per_worker=1)
+        try:
+            futs = {client.submit(run_batch, sc, seed, chunks[j], B, ff, pure=False): j for j in todo}
+            for fut in as_completed(futs):
+                finish(futs[fut], fut.result())
+        finally:
+            client.close()
+    elif workers > 1:
+        from concurrent.futures import ProcessPoolExecutor, as_completed as as_done
+        import multiprocessing as mp
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as ex:
+            futs = {ex.submit(run_batch, sc, seed, chunks[j], B, ff): j for j in todo}
+            for fut in as_done(futs):
+                finish(futs[fut], fut.result())
+    else:
+        for j in todo:
+            finish(j, run_batch(sc, seed, chunks[j], B, ff))
+    keys = results[0].keys()
+    return {k: np.concatenate([results[j][k] for j in range(len(chunks))]) for k in keys}
