@@ -21,7 +21,8 @@ def sens():
 
 def test_budget_at_the_scenario_design_is_the_lincov_budget(sens):
     sc, ds, r = sens
-    names, groups, V, _ = budget.variance_contributions(ClosedLoop(sc))
+    bt = budget.variance_contributions(ClosedLoop(sc))
+    names, groups, V = bt.names, bt.groups, bt.V
     assert groups == r.groups
     ref = V[[names.index(n) for n in r.names]]
     rel = np.abs(r.V - ref).max(axis=1) / ref.sum(axis=1)

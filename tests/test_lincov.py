@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from symascent.config import scenario as config
-from symascent.lincov import propagate as lincov
+from symascent import lincov
 from symascent.closedloop import flight as simulate
 from symascent.closedloop.assembly import ClosedLoop, STATE
 from symascent.closedloop.linearize import Linearization

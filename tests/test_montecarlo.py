@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from symascent.config import scenario as config
-from symascent.lincov import propagate as lincov
-from symascent.montecarlo import core as montecarlo
+from symascent import lincov
+from symascent import montecarlo
 from symascent.closedloop import flight as simulate
 from symascent.cli.main import main
 from symascent.closedloop.assembly import ClosedLoop, SOURCES, STATE, imu_measurements

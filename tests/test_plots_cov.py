@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from symascent.config import scenario as config
-from symascent.lincov import propagate as lincov
+from symascent import lincov
 from symascent.closedloop.assembly import ClosedLoop
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

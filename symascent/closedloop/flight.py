@@ -422,7 +422,8 @@ def fly(cl: ClosedLoop, z0: np.ndarray, noise=None, funcs=None, design=None, rec
     callables returning numpy; by default the plan's CasADi Functions are used."""
     t_wall = time.perf_counter()
     plan = plan or ascent_plan(cl)
-    funcs = dict(numeric_functions(plan)) | dict(funcs or {})
+    funcs = dict(funcs or {})
+    funcs.update({k: wrap(f) for k, f in plan.maps.items() if k not in funcs})
     d = cl.design0() if design is None else np.asarray(design, float)
     w0 = np.zeros((1, NOISE.n))
     nz = (lambda k: w0) if noise is None else (lambda k: np.asarray(noise(k), float).reshape(1, -1))
@@ -468,9 +469,8 @@ def numeric_functions(plan_or_cl, compiled: bool = False) -> dict:
 def wrap(f):
     """numpy in, flat numpy out, through CasADi's zero-copy buffer (the same evaluation as ``f(*args)``)."""
     from symascent.io.compile import numpy_call
-    dense = ca.Function(f.name(), [f.sx_in(i) if f.is_a("SXFunction") else f.mx_in(i) for i in range(f.n_in())],
-                        [ca.densify(o) for o in f.call([f.sx_in(i) if f.is_a("SXFunction") else f.mx_in(i)
-                                                         for i in range(f.n_in())])])
+    ins = [f.sx_in(i) if f.is_a("SXFunction") else f.mx_in(i) for i in range(f.n_in())]
+    dense = ca.Function(f.name(), ins, [ca.densify(o) for o in f.call(ins)])
     call1 = numpy_call(dense)
 
     def call(*args):

@@ -128,6 +128,11 @@ class FlightPlan:
     def call_steps(self, phase: Phase) -> int:
         return int(round(phase.call_period_s / self.dt_s))
 
+    def replace_transition(self, name: str, **changes) -> "FlightPlan":
+        """The same plan with fields of one transition changed (values only: the maps stay)."""
+        trans = tuple(dataclasses.replace(t, **changes) if t.name == name else t for t in self.transitions)
+        return dataclasses.replace(self, transitions=trans)
+
     # -- declaring more ---------------------------------------------------------------------------
     def with_transition(self, tr: Transition, maps: dict | None = None, *, split: Phase | None = None) -> "FlightPlan":
         """A plan with one more transition.  With ``split``, the transition ends ``tr.source`` and enters a

@@ -34,8 +34,12 @@ import casadi as ca
 import numpy as np
 
 from symascent.closedloop.assembly import DESIGN, NOISE, STATE, ClosedLoop
+from symascent.closedloop.flightplan import ascent_plan
 from symascent.closedloop.linearize import Linearization
-from symascent.lincov import budget, propagate as lincov
+from symascent.closedloop.sources import noise_variances, source_variances
+from symascent.lincov import budget
+from symascent.lincov.engine import Propagator
+from symascent import lincov
 from symascent.closedloop import flight as simulate
 
 #: design variables: name → (scenario key, index into the map's design vector d or None)
@@ -197,7 +201,7 @@ class DesignSensitivity:
         def pieces(zz, tt, ddd):
             _, G, Gt = lin.events["fc_event"](zz, tt)
             f = lin.rate(zz, tt, ddd)[2]
-            _, dpsi, dpsi_dt = lin.psi_gradient(zz, tt)
+            _, dpsi, dpsi_dt, _ = lin.psi_gradient(zz, tt, self.sc.profile.fine_count_s)
             dpsi = ca.reshape(dpsi, STATE.nt, 1)[act]
             G, Gt, f = G[act, act], Gt[act], f[act]
             psidot = ca.dot(dpsi, f) + dpsi_dt
@@ -260,42 +264,22 @@ class DesignSensitivity:
 
         # -- nominal flight at d ------------------------------------------------------------------
         t1 = time.perf_counter()
-        cl_d = ClosedLoop(sc_d)
-        funcs = {"step_" + m: simulate._wrap(f) for m, f in K["step"].items()}
-        funcs.update({k: simulate._wrap(self.cl.events[k]) for k in ("peg_init", "peg_update", "fc_event")})
+        plan = ascent_plan(self.cl)
+        if t_fc != sc.profile.fine_count_s:
+            plan = plan.replace_transition("fine_count", params=(t_fc,)).replace_transition("meco", delay_s=t_fc)
+        funcs = {"step_" + m: simulate.wrap(f) for m, f in K["step"].items()}
         z0 = np.asarray(self.cl.initial(np.zeros(self.cl.initial.size1_in(0)))).ravel()
-        fl = simulate.fly(cl_d, z0, funcs=funcs, design=d)
+        fl = simulate.fly(self.cl, z0, funcs=funcs, design=d, plan=plan)
         timing["nominal_s"] = time.perf_counter() - t1
+        # how each transition's parameters and delay move along the design directions
+        pdot = {tr.name: (dTfc[None, :] if tr.name == "fine_count" else np.zeros((len(tr.params), P)))
+                for tr in plan.transitions}
+        delay_dot = {tr.name: (dTfc if tr.name == "meco" else np.zeros(P)) for tr in plan.transitions}
 
-        # -- forward tangent of the nominal -------------------------------------------------------
+        # -- forward tangent of the nominal through the op list -----------------------------------
         t1 = time.perf_counter()
+        Zd, seeds, te_dot = self._forward_tangent(plan, fl, d, dD, pdot, delay_dot, P)
         ops, Z = fl.ops, fl.z
-        nops = len(ops)
-        i_call, i_tgo = STATE.tslice("t_call").start, STATE.tslice("tgo_call").start
-        Zd = np.zeros((nops + 1, STATE.nt, P))
-        seeds = [None] * nops                      # per step op: (ṫ, ḣ) per direction
-        te_dot = np.zeros(P)
-        for j, op in enumerate(ops):
-            Zj = Zd[j]
-            if op.kind == "step":
-                tdot, hdot = np.zeros(P), np.zeros(P)
-                post = j > 0 and ops[j - 1].kind == "fc_event"
-                last = j == nops - 1
-                if j + 1 < nops and ops[j + 1].kind == "fc_event":
-                    hdot = te_dot.copy()                              # split step up to the event
-                if post:
-                    tdot = te_dot.copy()
-                    hdot = -te_dot.copy()
-                if last:                                              # exact MECO: t_meco = t_e + t_fc
-                    hdot = dTfc.copy() if post else te_dot + dTfc
-                seeds[j] = (tdot, hdot)
-                (Zd[j + 1],) = K["jvp"][op.mode](Z[j], op.t, op.h, d, Zj, tdot[None, :], hdot[None, :], dD)
-            elif op.kind in ("peg_init", "peg_update"):
-                (Zd[j + 1],) = K["ev_jvp"][op.kind](Z[j], op.t, Zj)
-                te_dot = Zd[j + 1][i_call] + Zd[j + 1][i_tgo] - dTfc
-            elif op.kind == "fc_event":
-                _, G, Gt = K["ev"]["fc_event"](Z[j], op.t)
-                Zd[j + 1] = G @ Zj + Gt.reshape(-1, 1) * te_dot[None, :]
         timing["forward_s"] = time.perf_counter() - t1
 
         # -- output rows and their tangents ---------------------------------------------------------
@@ -343,89 +327,119 @@ class DesignSensitivity:
                 f = r2d2 if n == 2 else 1.0
                 for k in range(3):
                     rows_meco.append((o, E[3 * n + k], zero, f))
-        ncol = len(rows_meco) + len(rows_ev)
-        col_owner = [r[0] for r in rows_meco] + rows_ev
-        Lam = np.zeros((na, ncol))
-        dLam = np.zeros((nd, na, ncol))
-        for c, (o, r, dr, f) in enumerate(rows_meco):
-            Lam[:, c] = r * np.sqrt(f)
-            for p in range(nd):
-                dLam[p, :, c] = dr[p] * np.sqrt(f)
-
-        # -- backward sweep with its tangent --------------------------------------------------------
+        # -- backward sweep with its tangent: the engine's adjoint sweep over the same linear maps --------
         t1 = time.perf_counter()
-        Q = lincov.noise_variances(sc)
-        nz = np.flatnonzero(Q > 0)
-        q = Q[nz][:, None]
-        Vn = np.zeros((len(nz), ncol))
-        dVn = np.zeros((nd, len(nz), ncol))
-        w0 = np.zeros(NOISE.n)
+        eng = Propagator(self.cl, fl, self.lin, d)
+        Q = noise_variances(sc)
         dd_cols = [dD[:, p] for p in range(nd)]
-        for j in range(nops - 1, -1, -1):
+        inject = {len(ops): [(c, r * np.sqrt(f), [dr[p] * np.sqrt(f) for p in range(nd)])
+                             for c, (o, r, dr, f) in enumerate(rows_meco)]}
+        ev_op = next(j for j, op in enumerate(ops) if op.role == "event" and op.transition == "fine_count")
+        ev_p = self._event_tangents(plan, fl, ev_op, d, Zd, te_dot, pdot, dd_cols, nd)
+        inject.setdefault(ev_op, []).extend(
+            (c, ev_p["rho"], ev_p["drho"]) for c in range(len(rows_meco), len(rows_meco) + len(rows_ev)))
+
+        def tangent(j, lop):
             op = ops[j]
-            if op.kind == "step":
-                _, A, B = K["jac"][op.mode](Z[j], w0, op.t, op.h, d)
-                A, B = A[np.ix_(act, act)], B[act][:, nz]
-                b = B.T @ Lam
+            if op.role == "step":
                 tdot, hdot = seeds[j]
-                Lnew = A.T @ Lam
+                out = []
                 for p in range(nd):
                     if not (np.any(Zd[j][:, p]) or tdot[p] or hdot[p] or np.any(dd_cols[p])):
-                        dVn[p] += 2 * q * b * (B.T @ dLam[p])        # Ȧ = Ḃ = 0 along this direction here
-                        dLam[p] = A.T @ dLam[p]
+                        out.append(None)                 # Ȧ = Ḃ = 0 along this direction here
                         continue
                     dA, dB = K["tan"][op.mode](Z[j], op.t, op.h, d, Zd[j][:, p], tdot[p], hdot[p], dd_cols[p])
-                    dB = dB[:, nz]
-                    dVn[p] += 2 * q * b * (dB.T @ Lam + B.T @ dLam[p])
-                    dLam[p] = dA.T @ Lam + A.T @ dLam[p]
-                Vn += q * b * b
-                Lam = Lnew
-            elif op.kind in ("peg_init", "peg_update"):
-                _, A, _ = K["ev"][op.kind](Z[j], op.t)
-                A = A[np.ix_(act, act)]
-                for p in range(nd):
-                    if np.any(Zd[j][:, p]):
-                        (dA,) = K["ev_tan"][op.kind](Z[j], op.t, Zd[j][:, p])
-                        dLam[p] = dA.T @ Lam + A.T @ dLam[p]
-                    else:
-                        dLam[p] = A.T @ dLam[p]
-                Lam = A.T @ Lam
-            elif op.kind == "fc_event":
-                dirs = [(Zd[j][:, p], te_dot[p], dd_cols[p]) for p in range(nd)] or \
-                    [(np.zeros(STATE.nt), 0.0, np.zeros(len(DESIGN)))]
-                ev = [[np.asarray(x).ravel() for x in self._event_pieces(Z[j], op.t, d, *dr)] for dr in dirs]
-                S, rho = ev[0][0][:na * na].reshape(na, na, order="F"), ev[0][0][na * na:]
-                dS = [e[1][:na * na].reshape(na, na, order="F") for e in ev[:nd]]
-                drho = [e[1][na * na:] for e in ev[:nd]]
-                for p in range(nd):
-                    dLam[p] = dS[p].T @ Lam + S.T @ dLam[p]
-                Lam = S.T @ Lam
-                for c in range(len(rows_meco), ncol):      # burn-time rows live on the state before the event
-                    Lam[:, c] += rho
-                    for p in range(nd):
-                        dLam[p, :, c] += drho[p]
+                    out.append((dA, dB))
+                return out
+            if op.role in ("call", "jump"):
+                return [(K["ev_tan"][op.kind](Z[j], op.t, Zd[j][:, p])[0], None) if np.any(Zd[j][:, p]) else None
+                        for p in range(nd)]
+            return [(ev_p["dS"][p], None) for p in range(nd)]
+
+        ncol = len(rows_meco) + len(rows_ev)
+        col_owner = [r[0] for r in rows_meco] + rows_ev
+        Lam, nwc, dLam, dnwc = eng.adjoint(inject, ncol, Q, tangent=tangent, nd=nd)
         timing["backward_s"] = time.perf_counter() - t1
 
         # -- initial sources, grouping ------------------------------------------------------------
         G0 = np.asarray(self.lin.initial()["G0"])[act]
-        S0 = lincov.source_variances(sc)
-        s = G0.T @ Lam
-        Vs = S0[:, None] * s * s
-        dVs = np.stack([2 * S0[:, None] * s * (G0.T @ dLam[p]) for p in range(nd)]) if nd else np.zeros((0,) + Vs.shape)
-        sg, ng = budget.source_groups(sc), budget.noise_groups(sc)
-        groups = sorted(set(sg) | set(ng))
-        gi = {g: i for i, g in enumerate(groups)}
+        S0 = source_variances(sc)
+        s_ = Lam @ G0
+        src = S0 * s_ * s_
+        groups, Vrow = budget.group_sum(sc, src, nwc)
+        dVrow = [budget.group_sum(sc, 2 * S0 * s_ * (dLam[p] @ G0), dnwc[p])[1] for p in range(nd)]
         V = np.zeros((len(self.outputs), len(groups)))
         dV = np.zeros((len(self.outputs), len(groups), nd))
         for c in range(ncol):
             o = col_owner[c]
-            for si, g in enumerate(sg):
-                V[o, gi[g]] += Vs[si, c]
-                dV[o, gi[g]] += dVs[:, si, c]
-            for k, ci in enumerate(nz):
-                g = ng[ci]
-                V[o, gi[g]] += Vn[k, c]
-                dV[o, gi[g]] += dVn[:, k, c]
+            V[o] += Vrow[c]
+            for p in range(nd):
+                dV[o, :, p] += dVrow[p][c]
         return Sensitivity(list(self.outputs), groups, list(self.design[:nd]), vals, V, dV,
                            time.perf_counter() - t_wall, timing)
 
+    def _forward_tangent(self, plan, fl, d, dD, pdot, delay_dot, P):
+        """Ż_j = dz̄_j/dd along P directions through every op: steps by the JVP kernels with their start and
+        length tangents (ṫ, ḣ) from the moving transition times; calls and jumps by their JVPs; at a state-
+        triggered event ṫ_e = −(∂Ψ/∂z Ż⁻ + ∂Ψ/∂p ṗ)/Ψ̇ (Ż⁻ with the event at its nominal time), then the step up
+        to it again with ḣ including ṫ_e, and Ż⁺ = G Ż⁻ + G_t ṫ_e."""
+        K, lin = self._kernels, self.lin
+        ops, Z = fl.ops, fl.z
+        nops = len(ops)
+        Zd = np.zeros((nops + 1, STATE.nt, P))
+        seeds = [None] * nops
+        tdot_ev = {}
+
+        def time_dot(name):
+            if not name:
+                return np.zeros(P)
+            tr = plan.transition(name)
+            if tr.after:
+                return time_dot(tr.after) + delay_dot[name]
+            return tdot_ev.get(name, np.zeros(P))
+
+        for j, op in enumerate(ops):
+            Zj = Zd[j]
+            if op.role == "step":
+                tdot = time_dot(op.t_ref)
+                end = plan.transition(op.end_ref) if op.end_ref else None
+                if end is not None and end.state_triggered:
+                    (z0d,) = K["jvp"][op.mode](Z[j], op.t, op.h, d, Zj, tdot[None, :], -tdot[None, :], dD)
+                    tdot_ev[end.name] = self._crossing_dot(plan, end, Z[j + 1], ops[j + 1].t, d, z0d, pdot)
+                hdot = time_dot(op.end_ref) - tdot if op.end_ref else -tdot
+                seeds[j] = (tdot, hdot)
+                (Zd[j + 1],) = K["jvp"][op.mode](Z[j], op.t, op.h, d, Zj, tdot[None, :], hdot[None, :], dD)
+            elif op.role in ("call", "jump"):
+                (Zd[j + 1],) = K["ev_jvp"][op.kind](Z[j], op.t, Zj)
+            else:
+                tr = plan.transition(op.transition)
+                if tr.jump is None:
+                    Zd[j + 1] = Zj
+                else:
+                    _, G, Gt = (np.asarray(x) for x in lin.map_jacobian(tr.jump, plan.maps[tr.jump])(Z[j], op.t))
+                    Zd[j + 1] = G @ Zj + Gt.reshape(-1, 1) * tdot_ev[tr.name][None, :]
+        return Zd, seeds, tdot_ev
+
+    def _crossing_dot(self, plan, tr, zm, te, d, z0d, pdot) -> np.ndarray:
+        """ṫ_e of a state-triggered transition from the tangent of the state at its nominal crossing."""
+        from symascent.closedloop.assembly import MODES
+        p = np.array(tr.params, float)
+        _, dpsi, dpsi_dt, dpsi_dp = (np.asarray(x) for x in
+                                     self.lin.trigger_gradient(tr.trigger, plan.maps[tr.trigger])(zm, te, p))
+        f = np.asarray(self.lin.rate(zm, te, d)[MODES.index(plan.phase(tr.source).mode)]).ravel()
+        psidot = float(dpsi.ravel() @ f + dpsi_dt.ravel()[0])
+        return -(dpsi.ravel() @ z0d + dpsi_dp.ravel() @ pdot[tr.name]) / psidot
+
+    def _event_tangents(self, plan, fl, j, d, Zd, te_dot, pdot, dd_cols, nd) -> dict:
+        """The burn-time row ρ of the event op j and the tangents of its shaping and of ρ per direction."""
+        op = fl.ops[j]
+        tr = plan.transition(op.transition)
+        na = len(self.act)
+        P = Zd.shape[2]
+        dirs = [(Zd[j][:, p], te_dot[tr.name][p], dd_cols[p]) for p in range(nd)] or \
+            [(np.zeros(STATE.nt), 0.0, np.zeros(len(DESIGN)))]
+        ev = [[np.asarray(x).ravel() for x in self._event_pieces(fl.z[j], op.t, d, *dr)] for dr in dirs]
+        del P
+        return {"rho": ev[0][0][na * na:],
+                "dS": [e[1][:na * na].reshape(na, na, order="F") for e in ev[:nd]],
+                "drho": [e[1][na * na:] for e in ev[:nd]]}
