@@ -13,8 +13,8 @@ from pathlib import Path
 
 from symascent.analysis import compare
 from symascent.config import scenario as config
-from symascent.lincov import propagate as lincov
-from symascent.montecarlo import core as montecarlo
+from symascent import lincov
+from symascent import montecarlo
 from symascent.closedloop import flight as simulate
 from symascent.closedloop.assembly import ClosedLoop
 

@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 from symascent.config import scenario as config
-from symascent.lincov import propagate as lincov
+from symascent import lincov
 from symascent.closedloop.assembly import ClosedLoop
 from symascent.design.mx_oracle import INSERTION, DesignLinCov
 

@@ -144,6 +144,11 @@ class Propagator:
         With ``tangent(j, lop) -> [(dA, dB) | None per direction]`` (None: the map does not move along that
         direction) the tangent sweep runs alongside: λ̇ ← λ̇ A + λ Ȧ, d[(λB)²Q] = 2 (λB)(λ̇B + λḂ) Q.
         Returns (λ₀ (m, na), noise contributions (m, nw)[, λ̇₀ (nd, m, na), their tangents (nd, m, nw)])."""
+        from threadpoolctl import threadpool_limits
+        with threadpool_limits(limits=1, user_api="blas"):     # small matmuls: one BLAS thread is 2–4x faster
+            return self._adjoint(inject, m, Q, tangent, nd)
+
+    def _adjoint(self, inject, m, Q, tangent, nd):
         na = len(self.act)
         Lam = np.zeros((m, na))
         nwc = np.zeros((m, NOISE.n))
