@@ -2,7 +2,8 @@
 import numpy as np
 import pytest
 
-from symascent.lincov import budget, propagate as lincov
+from symascent import lincov
+from symascent.lincov import budget
 from symascent.config import scenario as config
 from symascent.cli.main import main
 from symascent.closedloop.assembly import ClosedLoop
@@ -11,7 +12,7 @@ from symascent.closedloop.assembly import ClosedLoop
 @pytest.fixture(scope="module")
 def bt():
     cl = ClosedLoop(config.load("baseline"))
-    return cl, budget.budget_table(cl)
+    return cl, budget.variance_contributions(cl)
 
 
 def _lincov_value(summary, name):
@@ -24,10 +25,10 @@ def _lincov_value(summary, name):
 
 def test_contributions_add_up_to_the_lincov_variance(bt):
     cl, t = bt
-    s = lincov.summary(cl, t["_res"])
+    s = lincov.summary(cl, t.lincov)
     worst = 0.0
-    for i, n in enumerate(t["_names"]):
-        total_var = t["_V"][i].sum()
+    for i, n in enumerate(t.names):
+        total_var = t.V[i].sum()
         ref = (_lincov_value(s, n) / 3) ** 2
         if ref == 0:
             assert total_var == pytest.approx(0, abs=1e-30)
@@ -40,22 +41,22 @@ def test_contributions_add_up_to_the_lincov_variance(bt):
 
 def test_every_quantity_adds_up_to_1e9(bt):
     cl, t = bt
-    s = lincov.summary(cl, t["_res"])
-    for i, n in enumerate(t["_names"]):
+    s = lincov.summary(cl, t.lincov)
+    for i, n in enumerate(t.names):
         ref = (_lincov_value(s, n) / 3) ** 2
         if ref > 0:
-            assert t["_V"][i].sum() == pytest.approx(ref, rel=1e-9), n
+            assert t.V[i].sum() == pytest.approx(ref, rel=1e-9), n
 
 
 def test_groups_follow_the_seed_tables(bt):
     _, t = bt
-    g = set(t["groups"])
+    g = set(t.groups)
     for need in ("gyro.scale_factor", "gyro.misalignment", "gyro.bias", "gyro.noise", "accelerometer.bias",
                  "thruster.misalignment", "acs.noise", "slosh.rotational", "initial.position", "initial.mass",
                  "knowledge.attitude"):
         assert need in g
     # initial mass dominates the propellant 3σ (seed: 60 kg initial mass 3σ → 44 kg at MECO)
-    prop = t["outputs"]["insertion_3sigma.propellant_kg"]["variance_fraction"]
+    prop = t.table()["insertion_3sigma.propellant_kg"]["variance_fraction"]
     assert max(prop, key=prop.get) == "initial.mass"
 
 

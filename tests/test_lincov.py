@@ -129,7 +129,8 @@ def test_shaping_against_retriggered_nonlinear_run():
     dte = fl2.t_fc - fl.t_fc
     # linear prediction of δt_e from the pre-event dispersion propagated linearly = nonlinear difference
     dz_pre = np.asarray(STATE.local(fl2.z[next(i for i, op in enumerate(fl2.ops) if op.kind == "fc_event")], fl.z[j])).ravel()
-    _, dpsi, dpsi_dt = (np.asarray(x) for x in lin.psi_gradient(fl.z[j], fl.ops[j].t))
+    _, dpsi, dpsi_dt, _ = (np.asarray(x) for x in lin.psi_gradient(fl.z[j], fl.ops[j].t,
+                                                                   cl.scenario.profile.fine_count_s))
     # the dispersed flight's pre-event state is taken at its own trigger; bring it back to the nominal time
     f_minus = np.asarray(lin.rate(fl.z[j], fl.ops[j].t, cl.design0())[2]).ravel()
     dz_nom_time = dz_pre - f_minus * dte
@@ -157,9 +158,8 @@ def test_linearisation_second_order_over_whole_trajectory_with_event():
     from symascent.closedloop.assembly import SOURCES
     cl = ClosedLoop(config.load("baseline"))
     fl = simulate.nominal(cl)
-    res = lincov.run(cl, fl, keep_maps=True)
-    L = res.linear
-    act = L["act"]
+    res = lincov.run(cl, fl)
+    act = res.act
     rng = np.random.default_rng(3)
     xi = rng.standard_normal(SOURCES.n) * np.sqrt(lincov.source_variances(cl.scenario))
     out = []
@@ -167,9 +167,9 @@ def test_linearisation_second_order_over_whole_trajectory_with_event():
         s = eps * xi
         fl2 = simulate.fly(cl, np.asarray(cl.initial(s)).ravel())
         d_nl = np.asarray(STATE.local(fl2.z[-1], fl.z[-1])).ravel()[act]
-        d = L["G0"] @ s
-        for M, _ in L["maps"]:
-            d = M @ d
+        d = res.G0 @ s
+        for lop in res.propagator.ops:
+            d = lop.A @ d
         truth = np.concatenate([np.arange(STATE.tslice(b).start, STATE.tslice(b).stop)
                                 for b in ("r_i", "v_i", "q_ib", "omega_b", "m")])
         sel = np.isin(act, truth)

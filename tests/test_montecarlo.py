@@ -12,6 +12,7 @@ import pytest
 from symascent.config import scenario as config
 from symascent import lincov
 from symascent import montecarlo
+from symascent.truth import errors as truth_errors
 from symascent.closedloop import flight as simulate
 from symascent.cli.main import main
 from symascent.closedloop.assembly import ClosedLoop, SOURCES, STATE, imu_measurements
@@ -73,7 +74,7 @@ def test_drawn_accelerometer_bias_reaches_the_measurements():
     # by about σ·sqrt(2 t/τ) (0.26 % of σ at MECO) from its drawn initial value
     r = montecarlo.run_batch(SC, 4, [7], 1)
     zb = r["z_key"][0, -1][STATE.slice("acc_bias")]
-    es = next(e for e in montecarlo.error_states(SC) if e.name == "acc_bias")
+    es = next(e for e in truth_errors.error_states(SC) if e.name == "acc_bias")
     walk = es.sigma * np.sqrt(2 * r["t_meco"][0] / es.tau_s)
     assert np.all(np.abs(zb - b) <= 5 * walk)
     assert np.all(np.abs(zb - b) < 0.05 * np.abs(b))
