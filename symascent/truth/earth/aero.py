@@ -1,0 +1,97 @@
+"""Aerodynamics: coefficient tables, air-relative angles, dynamic pressure, forces and moments.
+
+Tables are CasADi interpolants (they evaluate on floats, numpy, SX and MX, with exact derivatives).
+Method ``'linear'`` reproduces a DAVE-ML gridded table exactly (S-119 specifies linear
+interpolation) and is what the NESC validation uses; its derivative exists everywhere except on the
+breakpoints, where it jumps.  Method ``'bspline'`` is CasADi's interpolating cubic B-spline: it
+passes through every table point and is C², so Jacobians are continuous — use it for gradient-based
+design and linearisation (it can overshoot between points with corners, e.g. C_D at α = 0).
+Inputs are clamped to the table range (DAVE-ML ``extrapolate="neither"``), so the derivative with
+respect to an input outside the range is zero.
+
+Body axes: x forward (nose), y right, z down.  α = atan2(w, u), β = atan2(v, √(u² + w²)) of the
+air-relative velocity in body axes; total angle of attack α_T = atan2(√(v² + w²), u).
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from symascent import smath as sm
+
+
+class Table:
+    """Gridded table y(x1, …, xn) on breakpoints, clamped to its range, as a CasADi interpolant."""
+
+    def __init__(self, name, breakpoints, values, method="linear"):
+        self.breakpoints = [np.asarray(b, dtype=float) for b in breakpoints]
+        shape = tuple(len(b) for b in self.breakpoints)
+        vals = np.asarray(values, dtype=float).reshape(shape)   # row major, last index fastest
+        self.values = vals
+        self.method = method
+        # CasADi wants column-major (first index fastest) flattened data
+        self.fn = ca.interpolant(name, method, [list(b) for b in self.breakpoints],
+                                 vals.ravel(order="F").tolist())
+
+    @property
+    def ndim(self):
+        return len(self.breakpoints)
+
+    def __call__(self, *x):
+        xs = [sm.fmin(sm.fmax(xi, float(b[0])), float(b[-1])) for xi, b in zip(x, self.breakpoints)]
+        if sm.is_casadi(*xs):
+            return self.fn(sm.vec(*xs))
+        shapes = np.broadcast(*[np.asarray(xi, dtype=float) for xi in xs]).shape
+        if shapes == ():
+            return float(self.fn(np.array(xs, dtype=float)))
+        pts = np.vstack([np.broadcast_to(np.asarray(xi, dtype=float), shapes).ravel() for xi in xs])
+        return np.asarray(self.fn.map(pts.shape[1])(pts)).reshape(shapes)
+
+
+def air_angles(v_air_b_mps):
+    """(speed, α, β, α_T) of the air-relative velocity in body axes (rad)."""
+    u, v, w = v_air_b_mps[0], v_air_b_mps[1], v_air_b_mps[2]
+    speed = sm.norm(v_air_b_mps)
+    alpha = sm.atan2(w, u)
+    beta = sm.atan2(v, sm.sqrt(u * u + w * w))
+    alpha_t = sm.atan2(sm.sqrt(v * v + w * w), u)
+    return speed, alpha, beta, alpha_t
+
+
+def dynamic_pressure(rho_kgpm3, speed_mps):
+    return 0.5 * rho_kgpm3 * speed_mps * speed_mps
+
+
+def mach(speed_mps, sound_speed_mps):
+    return speed_mps / sound_speed_mps
+
+
+def v_air_b(T_i2b, T_ned2i, v_rel_i_mps, v_wind_ned_mps):
+    """Air-relative velocity in body axes from the Earth-relative velocity (inertial axes) and
+    the wind (NED): T_i2b (v_rel − T_ned2i v_wind)."""
+    return sm.mtimes(T_i2b, v_rel_i_mps - sm.mtimes(T_ned2i, v_wind_ned_mps))
+
+
+def force_b(rho_kgpm3, v_air_b_mps, s_ref_m2, cd, cl=0.0, cy=0.0):
+    """Aerodynamic force in body axes: q S (−C_D û + C_L ℓ̂ + C_Y ŷ_b).
+
+    Drag is along −û (û = air-relative velocity direction), lift ⊥ û in the body x–z plane,
+    positive up (ℓ̂ = [sin α, 0, −cos α]), side force along body y.  The drag is written
+    ½ρ S C_D |V| V, which is C¹ at zero airspeed (a dropped body starts at rest)."""
+    speed, alpha, _, _ = air_angles(v_air_b_mps)
+    half_rho_s = 0.5 * rho_kgpm3 * s_ref_m2
+    qs = half_rho_s * speed * speed
+    lift_dir = sm.vec(sm.sin(alpha), 0.0 * alpha, -sm.cos(alpha))
+    side_dir = sm.vec(0.0 * alpha, 1.0 + 0.0 * alpha, 0.0 * alpha)
+    return -half_rho_s * cd * speed * v_air_b_mps + qs * (cl * lift_dir + cy * side_dir)
+
+
+def moment_ref_b(qbar_pa, s_ref_m2, b_ref_m, c_ref_m, cl_roll=0.0, cm=0.0, cn=0.0):
+    """Aerodynamic moment about the moment reference centre, body axes (q S [b C_l, c C_m, b C_n])."""
+    return qbar_pa * s_ref_m2 * sm.vec(b_ref_m * cl_roll, c_ref_m * cm, b_ref_m * cn)
+
+
+def transfer_moment(m_ref_b, f_b, r_cm_wrt_ref_b):
+    """Moment about the centre of mass: M_cm = M_ref + (r_ref − r_cm) × F = M_ref − d × F,
+    d = position of the c.m. relative to the moment reference centre (body axes)."""
+    return m_ref_b - sm.cross(r_cm_wrt_ref_b, f_b)
