@@ -1,0 +1,169 @@
+"""NESC atmospheric check cases: definitions, the sphere vehicle, flying a case and the metric.
+
+Case definitions are in ``symascent/scenarios/nesc_atmos.toml`` (US customary, as NESC gives
+them); this module is their single conversion point to SI.  The reference data directory defaults
+to ``/work/shared/reference/nesc`` and can be overridden with ``SYMASCENT_NESC_DIR``.
+
+Metric (issue 11): for every column that the tools report, our worst |difference| against each
+tool (our history interpolated at that tool's times) and the tools' spread (largest difference
+between two tools over the case, on the first tool's time grid).  A column passes when
+ours ≤ spread, or ours ≤ 1e-6 × max|value| where the tools agree better than that.
+"""
+from __future__ import annotations
+
+import glob
+import os
+import time
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from symascent import smath as sm
+
+from . import dml, geodesy, sixdof, winds
+from .units import FT_M, PSF_PA, RANKINE_PER_K, SLUG_KG, SLUGFT2_KGM2, SLUGFT3_KGM3
+
+NESC_DIR = Path(os.environ.get("SYMASCENT_NESC_DIR", "/work/shared/reference/nesc"))
+CASES_TOML = Path(__file__).resolve().parents[2] / "scenarios" / "nesc_atmos.toml"
+DEG = np.pi / 180.0
+REL_FLOOR = 1e-6
+
+# NESC column -> (our output name, factor from our SI value to the NESC unit)
+COLUMNS = {
+    "altitudeMsl_ft": ("alt_m", 1.0 / FT_M),
+    "latitude_deg": ("lat_rad", 1.0 / DEG),
+    "longitude_deg": ("lon_rad", 1.0 / DEG),
+    "feVelocity_ft_s_X": ("v_north_mps", 1.0 / FT_M),
+    "feVelocity_ft_s_Y": ("v_east_mps", 1.0 / FT_M),
+    "feVelocity_ft_s_Z": ("v_down_mps", 1.0 / FT_M),
+    "airDensity_slug_ft3": ("rho_kgpm3", 1.0 / SLUGFT3_KGM3),
+    "ambientPressure_lbf_ft2": ("p_pa", 1.0 / PSF_PA),
+    "ambientTemperature_dgR": ("t_k", RANKINE_PER_K),
+    "speedOfSound_ft_s": ("a_mps", 1.0 / FT_M),
+}
+
+
+@dataclass(frozen=True)
+class Sphere:
+    """Constant-coefficient sphere (NESC cannonball): drag only, no moments, constant mass."""
+    mass_kg: float
+    inertia_kgm2: tuple
+    s_ref_m2: float
+    cd: float
+
+    def loads(self, ctx):
+        from . import aero
+        f_b = aero.force_b(ctx.air.density_kgpm3, ctx.v_air_b_mps, self.s_ref_m2, self.cd)
+        return f_b, 0.0 * f_b, 0.0
+
+    def inertia_b(self, ctx):
+        return np.diag(np.asarray(self.inertia_kgm2, dtype=float))
+
+
+def sphere_from_dml(models_dir: Path = NESC_DIR / "models", cd_override: float = -1.0) -> Sphere:
+    """The cannonball of ``cannonball_aero.dml`` and ``cannonball_inertia.dml`` in SI."""
+    a = dml.load(str(models_dir / "cannonball_aero.dml")).evaluate({})
+    m = dml.load(str(models_dir / "cannonball_inertia.dml")).evaluate({})
+    cd = a["CD"] if cd_override < 0 else cd_override
+    inertia = tuple(m[k] * SLUGFT2_KGM2 for k in ("XIXX", "XIYY", "XIZZ"))
+    return Sphere(m["XMASS"] * SLUG_KG, inertia, a["SWING"] * FT_M ** 2, float(cd))
+
+
+def load_cases(path: Path = CASES_TOML) -> dict:
+    with open(path, "rb") as fh:
+        raw = tomllib.load(fh)
+    out = {}
+    for cid, c in raw["cases"].items():
+        d = dict(raw["defaults"])
+        d.update(c)
+        out[cid] = d
+    return out
+
+
+def environment(case: dict) -> sixdof.Environment:
+    r_m = case["round_radius_ft"] * FT_M
+    earth = {"wgs84": geodesy.WGS84, "round_fixed": geodesy.round_fixed(r_m),
+             "round_rotating": geodesy.round_rotating(r_m)}[case["earth"]]
+    wind = None
+    if case["wind"] == "steady":
+        w = np.asarray(case["wind_ned_ftps"], float) * FT_M
+
+        def wind(alt_m, w=w):
+            return sm.vec(*(float(x) + 0.0 * alt_m for x in w))
+    elif case["wind"] == "nesc08":
+        wind = winds.nesc08_shear_ned
+    return sixdof.Environment(earth, case["gravity"], case["atmosphere"], wind)
+
+
+def initial_state(case: dict, vehicle: Sphere, env: sixdof.Environment) -> np.ndarray:
+    return sixdof.initial_state(case["lat_deg"] * DEG, case["lon_deg"] * DEG,
+                                case["alt_ft"] * FT_M, np.asarray(case["v_ned_ftps"]) * FT_M,
+                                np.asarray(case["euler_ypr_deg"]) * DEG,
+                                np.asarray(case["omega_b_dps"]) * DEG, vehicle.mass_kg, env.earth)
+
+
+def fly(case: dict, h_s: float = 0.01):
+    """Fly one case; returns (t, X, outputs dict in SI, wall time of the flight in s)."""
+    env = environment(case)
+    veh = sphere_from_dml(cd_override=case["cd_override"])
+    x0 = initial_state(case, veh, env)
+    t0 = time.perf_counter()
+    t, X = sixdof.simulate(env, veh, x0, case["t_end_s"], h_s)
+    y = sixdof.evaluate_outputs(env, t, X)
+    return t, X, y, time.perf_counter() - t0
+
+
+def read_tools(case: dict) -> dict:
+    """{tool name: structured array} of the case's CSV files."""
+    files = sorted(glob.glob(str(NESC_DIR / "checkcases" / case["dir"] / "*.csv")))
+    return {Path(f).stem.split("_sim_")[-1]: np.genfromtxt(f, delimiter=",", names=True)
+            for f in files}
+
+
+def _interp(t_src, y_src, t_dst):
+    return CubicSpline(t_src, y_src)(t_dst)
+
+
+@dataclass
+class ColumnResult:
+    column: str
+    ours_worst: float              # max over tools of max |ours − tool|
+    ours_by_tool: dict
+    spread: float
+    scale: float
+    tools: tuple
+
+    @property
+    def threshold(self) -> float:
+        return max(self.spread, REL_FLOOR * self.scale)
+
+    @property
+    def passed(self) -> bool:
+        return self.ours_worst <= self.threshold
+
+
+def compare(t, y, tools: dict) -> list[ColumnResult]:
+    """Metric of every validated column present in at least two tools."""
+    res = []
+    for col, (name, k) in COLUMNS.items():
+        have = {s: d for s, d in tools.items() if col in d.dtype.names}
+        if len(have) < 2:
+            continue
+        ours = y[name] * k
+        by_tool = {s: float(np.max(np.abs(_interp(t, ours, d["time"]) - d[col])))
+                   for s, d in have.items()}
+        names = sorted(have)
+        spread = 0.0
+        for i, a in enumerate(names):
+            ta, ya = have[a]["time"], have[a][col]
+            for b in names[i + 1:]:
+                tb, yb = have[b]["time"], have[b][col]
+                m = (ta >= tb[0] - 1e-9) & (ta <= tb[-1] + 1e-9)
+                spread = max(spread, float(np.max(np.abs(_interp(tb, yb, ta[m]) - ya[m]))))
+        scale = max(float(np.max(np.abs(d[col]))) for d in have.values())
+        res.append(ColumnResult(col, max(by_tool.values()), by_tool, spread, scale,
+                                tuple(names)))
+    return res
