@@ -119,7 +119,7 @@ def step_function(env, vehicle, h_s: float, name="earth6dof_step") -> ca.Functio
 
 def simulate(env, vehicle, x0, t_end_s: float, h_s: float):
     """Fixed-step history: (t (N+1,), X (N+1, 14)).  One ``mapaccum`` call over all steps."""
-    n = int(round(t_end_s / h_s))
+    n = round(t_end_s / h_s)
     if abs(n * h_s - t_end_s) > 1e-9 * max(1.0, t_end_s):
         raise ValueError("t_end_s must be a whole number of steps")
     step = step_function(env, vehicle, h_s)
