@@ -4,7 +4,8 @@ Tables are CasADi interpolants (they evaluate on floats, numpy, SX and MX, with 
 Method ``'linear'`` reproduces a DAVE-ML gridded table exactly (S-119 specifies linear
 interpolation) and is what the NESC validation uses; its derivative exists everywhere except on the
 breakpoints, where it jumps.  Method ``'bspline'`` is CasADi's interpolating cubic B-spline: it
-passes through every table point and is C², so Jacobians are continuous — use it for gradient-based
+passes through every table point and is C² (degree min(3, n−1) per axis: a 3-point axis
+is quadratic), so Jacobians are continuous — use it for gradient-based
 design and linearisation (it can overshoot between points with corners, e.g. C_D at α = 0).
 Inputs are clamped to the table range (DAVE-ML ``extrapolate="neither"``), so the derivative with
 respect to an input outside the range is zero.
@@ -30,8 +31,11 @@ class Table:
         self.values = vals
         self.method = method
         # CasADi wants column-major (first index fastest) flattened data
+        opts = {}
+        if method == "bspline":   # cubic where the grid allows it (needs ≥ 4 points), else lower
+            opts["degree"] = [min(3, len(b) - 1) for b in self.breakpoints]
         self.fn = ca.interpolant(name, method, [list(b) for b in self.breakpoints],
-                                 vals.ravel(order="F").tolist())
+                                 vals.ravel(order="F").tolist(), opts)
 
     @property
     def ndim(self):
