@@ -172,3 +172,12 @@ def initial_state(lat_rad, lon_rad, alt_m, v_ned_mps, euler_ypr_rad, omega_b_rad
     T_i2b = T_ned2b_euler(*euler_ypr_rad) @ T_i2ned
     q = sm.dense(qt.dcm_to_q(T_i2b))
     return np.concatenate([r_i, v_i, q, np.asarray(omega_b_radps, float), [mass_kg]])
+
+
+def step_function_h(env, vehicle, name="earth6dof_step_h") -> ca.Function:
+    """CasADi Function (x, t, h) -> x⁺ of one RK4 step of variable length h (for events)."""
+    x = ca.SX.sym("x", NX)
+    t = ca.SX.sym("t")
+    h = ca.SX.sym("h")
+    return ca.Function(name, [x, t, h], [rk4_step(x, t, h, env, vehicle)], ["x", "t", "h"],
+                       ["x_next"])

@@ -1,0 +1,89 @@
+"""NESC atmospheric case 17: the open-loop two-stage rocket to orbit.
+
+Flies ``twostage_{aero,inertia,prop}.dml`` with the symascent Earth 6-DOF: sea level on the equator
+heading east, pitch 55.220° above the horizontal, 0.1 ft/s along body x, zero rate w.r.t. the
+launch site; stage-1 burn to depletion (state event, exact crossing by the secant method on the
+partial step), 96.79 s coast, stage drop (mass and c.m./MRC jump), stage-2 burn to depletion.
+Reports event times, the final orbit (perigee/apogee altitude, inclination), max dynamic pressure,
+and writes ``case17.json`` and ``case17.png`` to ``--out`` (default ``out/nesc``).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from symascent.truth.earth import geodesy, gravity, sixdof, twostage
+from symascent.truth.earth.units import FT_M
+
+ROUND_R_M = 20902255.199 * FT_M
+
+
+def environment(earth: str) -> tuple[sixdof.Environment, float]:
+    """(environment, reference radius for orbit altitudes)."""
+    if earth == "round":
+        return sixdof.Environment(geodesy.round_rotating(ROUND_R_M), "point", "us76"), ROUND_R_M
+    return sixdof.Environment(geodesy.WGS84, "j2", "us76"), geodesy.A_WGS84_M
+
+
+def run(earth="round", h_s=0.01):
+    env, r_ref = environment(earth)
+    t0 = time.perf_counter()
+    res = twostage.fly_case17(env, h_s)
+    wall = time.perf_counter() - t0
+    x = res["x_final"]
+    oe = twostage.orbit_elements(x[0:3], x[3:6], gravity.MU_WGS84_M3PS2, r_ref)
+    qmax, t_qmax = twostage.max_dynamic_pressure(env, res["phases"])
+    out = {"earth": earth, "step_s": h_s, "wall_s": wall,
+           "t_stage1_burnout_s": float(res["t_stage1_burnout_s"]),
+           "t_staging_s": float(res["t_staging_s"]),
+           "t_stage2_burnout_s": float(res["t_stage2_burnout_s"]),
+           "max_qbar_pa": qmax, "t_max_qbar_s": t_qmax,
+           **{k: float(v) for k, v in oe.items()}}
+    return out, res, env
+
+
+def figure(res, env, path: Path):
+    fig = Figure(figsize=(10, 7))
+    axs = [fig.add_subplot(2, 2, k + 1) for k in range(4)]
+    for veh, T, X in res["phases"]:
+        y = sixdof.evaluate_outputs(env, T, X)
+        v = np.sqrt(y["v_north_mps"] ** 2 + y["v_east_mps"] ** 2 + y["v_down_mps"] ** 2)
+        gam = np.degrees(np.arctan2(-y["v_down_mps"], np.hypot(y["v_north_mps"], y["v_east_mps"])))
+        axs[0].plot(T, y["alt_m"] / 1e3, label=veh.phase.name)
+        axs[1].plot(T, v / 1e3)
+        axs[2].plot(T, gam)
+        axs[3].plot(T, X[:, 13] / 1e3)
+    for ax, lab in zip(axs, ("altitude, km", "Earth-relative speed, km/s",
+                             "flight-path angle, deg", "mass, t")):
+        ax.set_ylabel(lab)
+        ax.set_xlabel("t, s")
+    axs[0].legend(fontsize=8)
+    fig.suptitle("NESC case 17, two-stage rocket (open loop)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default="out/nesc", help="output directory (default out/nesc)")
+    ap.add_argument("--earth", choices=("round", "wgs84"), default="round",
+                    help="round rotating Earth with 1/R² gravity (NESC's statement) or WGS-84 + J2")
+    ap.add_argument("--step", type=float, default=0.01, help="RK4 step in s (default 0.01)")
+    a = ap.parse_args(argv)
+    out_dir = Path(a.out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    out, res, env = run(a.earth, a.step)
+    for k, v in out.items():
+        print(f"{k:22s} {v}")
+    (out_dir / "case17.json").write_text(json.dumps(out, indent=1))
+    figure(res, env, out_dir / "case17.png")
+
+
+if __name__ == "__main__":
+    main()

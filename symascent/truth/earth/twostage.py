@@ -1,0 +1,155 @@
+"""NESC case 17 vehicle: the two-stage rocket of ``twostage_{aero,inertia,prop}.dml``.
+
+The three DAVE-ML models are evaluated on the symbolic state inside the 6-DOF rates.  A phase
+fixes the discrete inputs (``stagedFlag``, ``stg1firing``, ``stg2firing``); the fuel consumed is
+the mass drop from the phase's reference mass (314 000 kg lift-off, 99 000 kg second-stage
+ignition), so the state mass m carries the propellant.  Aerodynamic forces and moments are computed
+about the moment reference centre and transferred to the c.m. with the DAVE-ML
+``bodyPositionOfCmWrtMrc`` (+fwd, +right, +down = body axes).  Thrust acts along body x through
+the c.m. (the model's thrust moments are zero).  Chosen: the J̇ω term of the variable-mass Euler
+equation (jet damping) is neglected, as the NESC model defines no such effect.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from symascent import smath as sm
+
+from . import aero, dml
+from .nesc import NESC_DIR
+
+RAD2DEG = 180.0 / np.pi
+
+
+@dataclass(frozen=True)
+class Phase:
+    name: str
+    staged: float          # 0 before, 1 after dropping stage 1
+    firing1: float
+    firing2: float
+
+
+LIFTOFF = Phase("stage 1 burn", 0.0, 1.0, 0.0)
+COAST = Phase("coast", 0.0, 0.0, 0.0)
+STAGE2 = Phase("stage 2 burn", 1.0, 0.0, 1.0)
+
+
+class TwoStage:
+    """Vehicle with ``loads(ctx)`` and ``inertia_b(ctx)`` for :func:`sixdof.rates`."""
+
+    def __init__(self, phase: Phase, models_dir=NESC_DIR / "models", method="linear"):
+        self.phase = phase
+        self.aero = dml.load(str(models_dir / "twostage_aero.dml"), method)
+        self.inertia = dml.load(str(models_dir / "twostage_inertia.dml"), method)
+        self.prop = dml.load(str(models_dir / "twostage_prop.dml"), method)
+        c = self.inertia.evaluate({"stagedFlag": 0.0, "stg1fuelUsed": 0.0, "stg2fuelUsed": 0.0},
+                                  ["stg1igniteMass", "stg1burnoutMass", "stg2igniteMass",
+                                   "stg2burnoutMass"])
+        self.m_liftoff_kg = c["stg1igniteMass"]
+        self.m_stage1_burnout_kg = c["stg1burnoutMass"]
+        self.m_stage2_ignition_kg = c["stg2igniteMass"]
+        self.m_stage2_burnout_kg = c["stg2burnoutMass"]
+
+    def mass_properties(self, m_kg):
+        ph = self.phase
+        used1 = (self.m_liftoff_kg - m_kg) if ph.staged == 0.0 else \
+            self.m_liftoff_kg - self.m_stage1_burnout_kg
+        used2 = 0.0 * m_kg if ph.staged == 0.0 else self.m_stage2_ignition_kg - m_kg
+        return self.inertia.evaluate({"stagedFlag": ph.staged, "stg1fuelUsed": used1,
+                                      "stg2fuelUsed": used2})
+
+    def inertia_b(self, ctx):
+        mp = self.mass_properties(ctx.m_kg)
+        return sm.diag(sm.vec(mp["XIXX"], mp["XIYY"], mp["XIZZ"]))
+
+    def aero_loads(self, ctx, mp):
+        """(F_b, M_cm_b, q̄) of the aerodynamics about the current c.m."""
+        speed, alpha, beta, _ = aero.air_angles(ctx.v_air_b_mps)
+        c = self.aero.evaluate({"alpha": alpha * RAD2DEG, "beta": beta * RAD2DEG})
+        rho = ctx.air.density_kgpm3
+        f_b = aero.force_b(rho, ctx.v_air_b_mps, c["sref"], c["totalCoefficientOfDrag"],
+                           c["totalCoefficientOfLift"], c["aeroBodyForceCoefficient_Y"])
+        qbar = aero.dynamic_pressure(rho, speed)
+        m_ref = aero.moment_ref_b(qbar, c["sref"], c["bspan"], c["cbar"],
+                                  c["aeroBodyMomentCoefficient_Roll"],
+                                  c["aeroBodyMomentCoefficient_Pitch"],
+                                  c["aeroBodyMomentCoefficient_Yaw"])
+        d_b = sm.vec(mp["DXCG"], mp["DYCG"], mp["DZCG"])
+        return f_b, aero.transfer_moment(m_ref, f_b, d_b), qbar
+
+    def loads(self, ctx):
+        mp = self.mass_properties(ctx.m_kg)
+        f_a, m_a, _ = self.aero_loads(ctx, mp)
+        p = self.prop.evaluate({"stg1firing": self.phase.firing1,
+                                "stg2firing": self.phase.firing2})
+        f_t = sm.vec(p["thrust"], p["thrustY"], p["thrustZ"])
+        m_t = sm.vec(p["thrustll"], p["thrustlm"], p["thrustln"])
+        return f_a + f_t, m_a + m_t, p["mdot"]
+
+
+COAST_S = 96.79          # NESC: coast between stage-1 depletion and staging
+
+
+def orbit_elements(r_i, v_i, mu, r_ref_m):
+    """Perigee/apogee altitude above r_ref_m, inclination (deg), semi-major axis, eccentricity."""
+    r, v = np.linalg.norm(r_i), np.linalg.norm(v_i)
+    h = np.cross(r_i, v_i)
+    a = 1.0 / (2.0 / r - v * v / mu)
+    e_vec = np.cross(v_i, h) / mu - r_i / r
+    e = np.linalg.norm(e_vec)
+    return {"perigee_alt_m": a * (1 - e) - r_ref_m, "apogee_alt_m": a * (1 + e) - r_ref_m,
+            "inclination_deg": float(np.degrees(np.arccos(h[2] / np.linalg.norm(h)))),
+            "sma_m": a, "ecc": e}
+
+
+def initial_state(env, vehicle, pitch_deg=55.220, v_body_ftps=0.1):
+    """Sea level, equator, heading east, pitch 55.22°, 0.1 ft/s along body x (Earth-relative),
+    zero rate w.r.t. the launch site (ω_b = Earth rate in body axes)."""
+    from . import sixdof
+    from .units import FT_M
+    th = np.radians(pitch_deg)
+    v_ned = v_body_ftps * FT_M * np.array([0.0, np.cos(th), -np.sin(th)])
+    T_ned2b = sixdof.T_ned2b_euler(np.pi / 2, th, 0.0)
+    w_ned = np.array([env.earth.omega_radps, 0.0, 0.0])     # Earth rate at the equator, NED
+    return sixdof.initial_state(0.0, 0.0, 0.0, v_ned, (np.pi / 2, th, 0.0), T_ned2b @ w_ned,
+                                vehicle.m_liftoff_kg, env.earth)
+
+
+def fly_case17(env, h_s=0.01, models_dir=NESC_DIR / "models"):
+    """Fly NESC case 17: stage-1 burn to depletion, 96.79 s coast, staging, stage-2 burn to
+    depletion.  Returns a dict with the events, the history and the vehicles per phase."""
+    from . import events, sixdof
+    v1, vc, v2 = (TwoStage(p, models_dir) for p in (LIFTOFF, COAST, STAGE2))
+    x0 = initial_state(env, v1)
+    s1 = sixdof.step_function_h(env, v1)
+    t_bo1, x_bo1, T1, X1 = events.until_event(
+        s1, x0, 0.0, h_s, lambda x: x[13] - v1.m_stage1_burnout_kg, 1000.0)
+    t_stg, x_stg, T2, X2 = events.for_duration(sixdof.step_function_h(env, vc), x_bo1, t_bo1,
+                                               h_s, COAST_S)
+    x_ign = x_stg.copy()
+    x_ign[13] = v2.m_stage2_ignition_kg             # stage drop: mass (and c.m./MRC) jump
+    t_bo2, x_bo2, T3, X3 = events.until_event(
+        sixdof.step_function_h(env, v2), x_ign, t_stg, h_s,
+        lambda x: x[13] - v2.m_stage2_burnout_kg, 2000.0)
+    return {"t_stage1_burnout_s": t_bo1, "t_staging_s": t_stg, "t_stage2_burnout_s": t_bo2,
+            "phases": [(v1, T1, X1), (vc, T2, X2), (v2, T3, X3)], "x_final": x_bo2}
+
+
+def max_dynamic_pressure(env, phases):
+    """(max q̄ in Pa, time) over the sampled history of all phases."""
+    import casadi as ca
+
+    from . import sixdof
+    best = (0.0, 0.0)
+    for veh, T, X in phases:
+        x, t = ca.SX.sym("x", sixdof.NX), ca.SX.sym("t")
+        ctx = sixdof.context(x, t, env)
+        q = aero.dynamic_pressure(ctx.air.density_kgpm3, sm.norm(ctx.v_air_b_mps))
+        f = ca.Function("q", [x, t], [q]).map(len(T))
+        qs = np.asarray(f(X.T, T.reshape(1, -1))).ravel()
+        k = int(np.argmax(qs))
+        if qs[k] > best[0]:
+            best = (float(qs[k]), float(T[k]))
+    return best
