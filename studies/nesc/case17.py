@@ -30,15 +30,15 @@ def environment(earth: str) -> tuple[sixdof.Environment, float]:
     return sixdof.Environment(geodesy.WGS84, "j2", "us76"), geodesy.A_WGS84_M
 
 
-def run(earth="round", h_s=0.01):
+def run(earth="round", h_s=0.01, lift_scale=1.0):
     env, r_ref = environment(earth)
     t0 = time.perf_counter()
-    res = twostage.fly_case17(env, h_s)
+    res = twostage.fly_case17(env, h_s, lift_scale=lift_scale)
     wall = time.perf_counter() - t0
     x = res["x_final"]
     oe = twostage.orbit_elements(x[0:3], x[3:6], gravity.MU_WGS84_M3PS2, r_ref)
     qmax, t_qmax = twostage.max_dynamic_pressure(env, res["phases"])
-    out = {"earth": earth, "step_s": h_s, "wall_s": wall,
+    out = {"earth": earth, "step_s": h_s, "lift_scale": lift_scale, "wall_s": wall,
            "t_stage1_burnout_s": float(res["t_stage1_burnout_s"]),
            "t_staging_s": float(res["t_staging_s"]),
            "t_stage2_burnout_s": float(res["t_stage2_burnout_s"]),
@@ -75,10 +75,12 @@ def main(argv=None):
     ap.add_argument("--earth", choices=("round", "wgs84"), default="round",
                     help="round rotating Earth with 1/R² gravity (NESC's statement) or WGS-84 + J2")
     ap.add_argument("--step", type=float, default=0.01, help="RK4 step in s (default 0.01)")
+    ap.add_argument("--lift-scale", type=float, default=1.0,
+                    help="diagnostic only: scale the model's C_L (default 1 = the model)")
     a = ap.parse_args(argv)
     out_dir = Path(a.out)
     out_dir.mkdir(parents=True, exist_ok=True)
-    out, res, env = run(a.earth, a.step)
+    out, res, env = run(a.earth, a.step, a.lift_scale)
     for k, v in out.items():
         print(f"{k:22s} {v}")
     (out_dir / "case17.json").write_text(json.dumps(out, indent=1))

@@ -39,8 +39,10 @@ STAGE2 = Phase("stage 2 burn", 1.0, 0.0, 1.0)
 class TwoStage:
     """Vehicle with ``loads(ctx)`` and ``inertia_b(ctx)`` for :func:`sixdof.rates`."""
 
-    def __init__(self, phase: Phase, models_dir=NESC_DIR / "models", method="linear"):
+    def __init__(self, phase: Phase, models_dir=NESC_DIR / "models", method="linear",
+                 lift_scale: float = 1.0):
         self.phase = phase
+        self.lift_scale = lift_scale     # 1: the model; other values only for diagnostics
         self.aero = dml.load(str(models_dir / "twostage_aero.dml"), method)
         self.inertia = dml.load(str(models_dir / "twostage_inertia.dml"), method)
         self.prop = dml.load(str(models_dir / "twostage_prop.dml"), method)
@@ -70,7 +72,8 @@ class TwoStage:
         c = self.aero.evaluate({"alpha": alpha * RAD2DEG, "beta": beta * RAD2DEG})
         rho = ctx.air.density_kgpm3
         f_b = aero.force_b(rho, ctx.v_air_b_mps, c["sref"], c["totalCoefficientOfDrag"],
-                           c["totalCoefficientOfLift"], c["aeroBodyForceCoefficient_Y"])
+                           self.lift_scale * c["totalCoefficientOfLift"],
+                           c["aeroBodyForceCoefficient_Y"])
         qbar = aero.dynamic_pressure(rho, speed)
         m_ref = aero.moment_ref_b(qbar, c["sref"], c["bspan"], c["cbar"],
                                   c["aeroBodyMomentCoefficient_Roll"],
@@ -117,11 +120,11 @@ def initial_state(env, vehicle, pitch_deg=55.220, v_body_ftps=0.1):
                                 vehicle.m_liftoff_kg, env.earth)
 
 
-def fly_case17(env, h_s=0.01, models_dir=NESC_DIR / "models"):
+def fly_case17(env, h_s=0.01, models_dir=NESC_DIR / "models", lift_scale=1.0):
     """Fly NESC case 17: stage-1 burn to depletion, 96.79 s coast, staging, stage-2 burn to
     depletion.  Returns a dict with the events, the history and the vehicles per phase."""
     from . import events, sixdof
-    v1, vc, v2 = (TwoStage(p, models_dir) for p in (LIFTOFF, COAST, STAGE2))
+    v1, vc, v2 = (TwoStage(p, models_dir, lift_scale=lift_scale) for p in (LIFTOFF, COAST, STAGE2))
     x0 = initial_state(env, v1)
     s1 = sixdof.step_function_h(env, v1)
     t_bo1, x_bo1, T1, X1 = events.until_event(
