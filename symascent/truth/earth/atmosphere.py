@@ -103,8 +103,8 @@ def us76(alt_m) -> AirState:
 
 def exponential(alt_m, rho0_kgpm3=1.225, scale_height_m=7200.0, t_k=288.15) -> AirState:
     """Isothermal exponential atmosphere ρ = ρ0 exp(−h/H_s) (documented defaults: ρ0 = US 1976 sea
-    level, H_s = 7.2 km, a compromise scale height that fits US 1976 density within ±25 % to
-    40 km); temperature is constant and the pressure follows from the gas law."""
+    level, H_s = 7.2 km, a compromise scale height: measured −27 % / +19 % of the US 1976 density
+    from 0 to 40 km); temperature is constant and the pressure follows from the gas law."""
     rho = rho0_kgpm3 * sm.exp(-alt_m / scale_height_m)
     t = t_k + 0.0 * alt_m
     return AirState(t, rho * R_AIR * t, rho, sm.sqrt(GAMMA * R_AIR * t))
