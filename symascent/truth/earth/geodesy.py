@@ -7,8 +7,8 @@ north-east-down frame at the geodetic latitude/longitude of the current position
 Geodetic coordinates from Earth-fixed position use Bowring's (1976) method with a FIXED number of
 iterations of the reduced-latitude update (3 by default): no data-dependent loop, smooth
 everywhere except on the spin axis and at the centre.  One iteration is already within 1.3e-11 rad
-for −5 km < h < 100 km (measured); three reach double-precision round-off (3e-16 rad).  For a round Earth (f = 0) the same formulas
-give the geocentric latitude and h = |r| − R exactly.
+for −5 km < h < 100 km (measured); three reach double-precision round-off (3e-16 rad).  For a
+round Earth (f = 0) the same formulas give the geocentric latitude and h = |r| − R exactly.
 """
 from __future__ import annotations
 
