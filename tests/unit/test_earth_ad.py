@@ -155,6 +155,38 @@ def test_sixdof_rates(cid):
            np.r_[[1.0] * 3, [1e-3] * 3, [1e-6] * 4, [1e-6] * 3, 1e-4])
 
 
+def _mach_alpha_model(method):
+    mach = np.array([0.0, 0.8, 1.2, 2.0, 4.0])
+    al = np.array([0.0, 2.0, 4.0, 8.0, 12.0])
+    M, A = np.meshgrid(mach, al, indexing="ij")
+    ca_t = 0.3 + 0.2 * np.exp(-((M - 1.1) / 0.4) ** 2) + 0.002 * A
+    cn_t = (2.0 + 0.3 * M) * np.radians(A) + 0.5 * np.radians(A) ** 2
+    cm_t = -0.5 * cn_t
+    return aero.MachAlphaAero(mach, al, ca_t, cn_t, cm_t, 10.0, 3.7, method)
+
+
+@pytest.mark.parametrize("method", ["linear", "bspline"])
+@pytest.mark.parametrize("k", range(3))
+def test_aero_mach_alpha_tables(method, k):
+    model = _mach_alpha_model(method)
+    while True:
+        speed = RNG.uniform(50.0, 1200.0)
+        a_t = RNG.uniform(0.3, 11.5)
+        m = speed / 300.0
+        if min(abs(m - b) for b in (0.8, 1.2, 2.0)) > 0.02 and \
+                min(abs(a_t - b) for b in (2.0, 4.0, 8.0)) > 0.1:
+            break
+    phi = RNG.uniform(0, 2 * np.pi)
+    at = np.radians(a_t)
+    v_b = speed * np.array([np.cos(at), np.sin(at) * np.sin(phi), np.sin(at) * np.cos(phi)])
+
+    def build(x):
+        f, mom, *_ = model.loads(x[3], 300.0, x[0:3])
+        return ca.vertcat(f, mom)
+    _check(f"aero.mach_alpha.{method}", build, np.r_[v_b, RNG.uniform(0.05, 1.2)],
+           np.r_[[1e-3] * 3, 1e-6])
+
+
 def test_report_worst():
     """Prints the worst relative error per model (run with -s to see it)."""
     for k, v in sorted(WORST.items()):

@@ -145,3 +145,21 @@ def test_table_clamps_and_bspline_interpolates():
     lin = aero.Table("l", [[0.0, 1.0], [0.0, 10.0, 20.0]], [[0, 1, 2], [3, 4, 5]])
     assert lin(0.5, 15.0) == pytest.approx(3.0)
     assert np.allclose(lin(np.array([0.0, 1.0]), np.array([0.0, 20.0])), [0.0, 5.0])
+
+
+def test_mach_alpha_aero_directions():
+    mach = [0.0, 1.0, 2.0, 3.0]
+    al = [0.0, 5.0, 10.0, 15.0]
+    ones = np.ones((4, 4))
+    cn = np.outer(np.ones(4), al) / 10.0
+    model = aero.MachAlphaAero(mach, al, 0.3 * ones, cn, -0.5 * cn, 2.0, 1.0, "linear")
+    v = np.array([300.0, 0.0, 300.0 * np.tan(np.radians(5.0))])    # α = 5° in the pitch plane
+    f, m, q, mach_n, a_t = model.loads(1.0, 340.0, v)
+    assert mach_n == pytest.approx(np.linalg.norm(v) / 340.0)
+    assert f[0] < 0 and f[2] < 0 and abs(f[1]) < 1e-12          # axial aft, normal force "up"
+    assert m[1] < 0 and abs(m[0]) < 1e-12                       # restoring (nose down)
+    assert np.degrees(a_t) == pytest.approx(5.0)
+    assert f[2] == pytest.approx(-q * 2.0 * 0.5)                # C_N(5°) = 0.5
+    # the same crossflow rolled by 90° gives the same loads rotated into y
+    f2, m2, *_ = model.loads(1.0, 340.0, np.array([v[0], v[2], 0.0]))
+    assert np.allclose([f2[1], m2[2]], [f[2], -m[1]])

@@ -99,3 +99,37 @@ def transfer_moment(m_ref_b, f_b, r_cm_wrt_ref_b):
     """Moment about the centre of mass: M_cm = M_ref + (r_ref − r_cm) × F = M_ref − d × F,
     d = position of the c.m. relative to the moment reference centre (body axes)."""
     return m_ref_b - sm.cross(r_cm_wrt_ref_b, f_b)
+
+
+_EPS_CROSSFLOW_MPS = 1e-9   # regularises the crossflow direction at α_T = 0 (effect < 1e-18 N)
+
+
+class MachAlphaAero:
+    """Launch-vehicle body-axis aerodynamics: C_A, C_N, C_m tables in (Mach, α_T in deg).
+
+    Axial force −q S C_A along x_b; normal force −q S C_N along the crossflow direction
+    ĉ = (0, v, w)/√(v² + w²) (in the plane of x_b and the air-relative velocity, so it acts in any
+    roll orientation of an axisymmetric body); pitching moment q S c C_m about the MRC around
+    ĉ × x̂_b (positive nose toward the wind).  Tables are :class:`Table` objects (``'bspline'`` for
+    C² derivatives, ``'linear'`` to reproduce a table exactly)."""
+
+    def __init__(self, mach_bp, alpha_t_bp_deg, ca, cn, cm, s_ref_m2, c_ref_m, method="bspline"):
+        bp = [mach_bp, alpha_t_bp_deg]
+        self.ca = Table("CA", bp, ca, method)
+        self.cn = Table("CN", bp, cn, method)
+        self.cm = Table("Cm", bp, cm, method)
+        self.s_ref_m2, self.c_ref_m = s_ref_m2, c_ref_m
+
+    def loads(self, rho_kgpm3, sound_speed_mps, v_air_b_mps):
+        """(F_b, M_ref_b, q̄, Mach, α_T in rad) at the moment reference centre."""
+        speed, _, _, alpha_t = air_angles(v_air_b_mps)
+        m = mach(speed, sound_speed_mps)
+        a_deg = alpha_t * (180.0 / np.pi)
+        qs = dynamic_pressure(rho_kgpm3, speed) * self.s_ref_m2
+        v, w = v_air_b_mps[1], v_air_b_mps[2]
+        cross = sm.sqrt(v * v + w * w + _EPS_CROSSFLOW_MPS ** 2)
+        c_hat = sm.vec(0.0 * v, v / cross, w / cross)
+        x_hat = sm.vec(1.0 + 0.0 * v, 0.0 * v, 0.0 * v)
+        f_b = -qs * self.ca(m, a_deg) * x_hat - qs * self.cn(m, a_deg) * c_hat
+        m_b = qs * self.c_ref_m * self.cm(m, a_deg) * sm.cross(c_hat, x_hat)
+        return f_b, m_b, qs / self.s_ref_m2, m, alpha_t
