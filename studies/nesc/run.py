@@ -38,7 +38,7 @@ def overlay(cid, case, t, y, tools, out: Path):
             ax.legend(fontsize=7)
             axd.legend(fontsize=7)
     fig.suptitle(f"NESC atmospheric case {cid} ({case['dir']})")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.98))
     fig.savefig(out / f"case{cid}.png", dpi=80)
 
 

@@ -23,7 +23,7 @@ from scipy.interpolate import CubicSpline
 
 from symascent import smath as sm
 
-from . import dml, geodesy, sixdof, winds
+from . import aero, dml, geodesy, sixdof, winds
 from .units import FT_M, PSF_PA, RANKINE_PER_K, SLUG_KG, SLUGFT2_KGM2, SLUGFT3_KGM3
 
 NESC_DIR = Path(os.environ.get("SYMASCENT_NESC_DIR", "/work/shared/reference/nesc"))
@@ -55,7 +55,6 @@ class Sphere:
     cd: float
 
     def loads(self, ctx):
-        from . import aero
         f_b = aero.force_b(ctx.air.density_kgpm3, ctx.v_air_b_mps, self.s_ref_m2, self.cd)
         return f_b, 0.0 * f_b, 0.0
 
