@@ -13,7 +13,7 @@ Supported (everything the NESC cannonball, brick and two-stage models use):
 
 Anything else inside a calculation or function raises :class:`DmlError` naming the element.
 Models evaluate on floats, numpy and CasADi symbols alike (``DmlModel.evaluate``); tables are
-:class:`symascent.truth.earth.aero.Table` interpolants (linear, as S-119 specifies, or 'bspline').
+:class:`symascent.truth.earth.tables.Table` interpolants (linear, as S-119 specifies, or 'bspline').
 """
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 from symascent import smath as sm
 
-from .aero import Table
+from .tables import Table
 
 _NUM = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
 

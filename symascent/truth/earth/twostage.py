@@ -142,17 +142,11 @@ def fly_case17(env, h_s=0.01, models_dir=NESC_DIR / "models", lift_scale=1.0):
 
 def max_dynamic_pressure(env, phases):
     """(max q̄ in Pa, time) over the sampled history of all phases."""
-    import casadi as ca
-
     from . import sixdof
     best = (0.0, 0.0)
-    for veh, T, X in phases:
-        x, t = ca.SX.sym("x", sixdof.NX), ca.SX.sym("t")
-        ctx = sixdof.context(x, t, env)
-        q = aero.dynamic_pressure(ctx.air.density_kgpm3, sm.norm(ctx.v_air_b_mps))
-        f = ca.Function("q", [x, t], [q]).map(len(T))
-        qs = np.asarray(f(X.T, T.reshape(1, -1))).ravel()
-        k = int(np.argmax(qs))
-        if qs[k] > best[0]:
-            best = (float(qs[k]), float(T[k]))
+    for _, T, X in phases:
+        q = sixdof.evaluate_outputs(env, T, X)["qbar_pa"]
+        k = int(np.argmax(q))
+        if q[k] > best[0]:
+            best = (float(q[k]), float(T[k]))
     return best
