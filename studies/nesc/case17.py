@@ -30,15 +30,20 @@ def environment(earth: str) -> tuple[sixdof.Environment, float]:
     return sixdof.Environment(geodesy.WGS84, "j2", "us76"), geodesy.A_WGS84_M
 
 
-def run(earth="round", h_s=0.01, lift_scale=1.0):
+def run(earth="round", h_s=0.01, lift_scale=1.0, pitch_deg=55.220):
     env, r_ref = environment(earth)
     t0 = time.perf_counter()
-    res = twostage.fly_case17(env, h_s, lift_scale=lift_scale)
+    res = twostage.fly_case17(env, h_s, lift_scale=lift_scale, pitch_deg=pitch_deg)
     wall = time.perf_counter() - t0
     x = res["x_final"]
     oe = twostage.orbit_elements(x[0:3], x[3:6], gravity.MU_WGS84_M3PS2, r_ref)
     qmax, t_qmax = twostage.max_dynamic_pressure(env, res["phases"])
-    out = {"earth": earth, "step_s": h_s, "lift_scale": lift_scale, "wall_s": wall,
+    _, T1, X1 = res["phases"][0]
+    y1 = sixdof.evaluate_outputs(env, T1[-1:], X1[-1:])
+    gam1 = np.degrees(np.arctan2(-y1["v_down_mps"][0], np.hypot(y1["v_north_mps"][0],
+                                                                  y1["v_east_mps"][0])))
+    out = {"earth": earth, "step_s": h_s, "lift_scale": lift_scale, "pitch_deg": pitch_deg,
+           "wall_s": wall, "fpa_stage1_burnout_deg": float(gam1),
            "t_stage1_burnout_s": float(res["t_stage1_burnout_s"]),
            "t_staging_s": float(res["t_staging_s"]),
            "t_stage2_burnout_s": float(res["t_stage2_burnout_s"]),
@@ -75,6 +80,8 @@ def main(argv=None):
     ap.add_argument("--earth", choices=("round", "wgs84"), default="round",
                     help="round rotating Earth with 1/R² gravity (NESC's statement) or WGS-84 + J2")
     ap.add_argument("--step", type=float, default=0.01, help="RK4 step in s (default 0.01)")
+    ap.add_argument("--sweep", type=float, nargs="*", default=None, metavar="PITCH_DEG",
+                    help="diagnostic only: also fly these initial pitch angles (deg)")
     ap.add_argument("--lift-scale", type=float, default=1.0,
                     help="diagnostic only: scale the model's C_L (default 1 = the model)")
     a = ap.parse_args(argv)
@@ -83,6 +90,14 @@ def main(argv=None):
     out, res, env = run(a.earth, a.step, a.lift_scale)
     for k, v in out.items():
         print(f"{k:22s} {v}")
+    if a.sweep:
+        out["sweep"] = []
+        print("pitch_deg  fpa_bo1_deg  perigee_km  apogee_km")
+        for p in a.sweep:
+            o, _, _ = run(a.earth, a.step, a.lift_scale, p)
+            out["sweep"].append(o)
+            print(f"{p:9.3f}  {o['fpa_stage1_burnout_deg']:11.2f}  {o['perigee_alt_m'] / 1e3:10.1f}"
+                  f"  {o['apogee_alt_m'] / 1e3:9.1f}")
     (out_dir / "case17.json").write_text(json.dumps(out, indent=1))
     figure(res, env, out_dir / "case17.png")
 

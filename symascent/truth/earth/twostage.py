@@ -120,12 +120,13 @@ def initial_state(env, vehicle, pitch_deg=55.220, v_body_ftps=0.1):
                                 vehicle.m_liftoff_kg, env.earth)
 
 
-def fly_case17(env, h_s=0.01, models_dir=NESC_DIR / "models", lift_scale=1.0):
+def fly_case17(env, h_s=0.01, models_dir=NESC_DIR / "models", lift_scale=1.0,
+               pitch_deg=55.220):
     """Fly NESC case 17: stage-1 burn to depletion, 96.79 s coast, staging, stage-2 burn to
     depletion.  Returns a dict with the events, the history and the vehicles per phase."""
     from . import events, sixdof
     v1, vc, v2 = (TwoStage(p, models_dir, lift_scale=lift_scale) for p in (LIFTOFF, COAST, STAGE2))
-    x0 = initial_state(env, v1)
+    x0 = initial_state(env, v1, pitch_deg)
     s1 = sixdof.step_function_h(env, v1)
     t_bo1, x_bo1, T1, X1 = events.until_event(
         s1, x0, 0.0, h_s, lambda x: x[13] - v1.m_stage1_burnout_kg, 1000.0)
