@@ -9,8 +9,9 @@ Measured shortfalls are marked ``xfail(strict=True)`` with the numbers (ours / s
 nearest tool).  Every one of them is our difference to sim_02 exceeding sim_02's difference to the
 other tools by a small margin (we lie just outside the tools' envelope, on the sim_04 side), or a
 float-noise tie on a quantity that is zero to 1e-13; in every column we agree with the nearest tool
-better than the tools' spread, by a factor 3.7 (speed of sound, case 01) to > 1e6 (second test).  Strict xfail means any change in these
-numbers that makes a column pass turns the test red, so the list must be kept exact.
+better than the tools' spread, by a factor 3.7 (speed of sound, case 01) to > 1e6 (second test).
+Strict xfail means any change in these numbers that makes a column pass turns the test red, so
+the list must be kept exact.
 """
 from __future__ import annotations
 
