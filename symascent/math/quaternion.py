@@ -8,7 +8,7 @@
 * Small rotations: ``δq(δθ) ≈ [-δθ/2, 1]`` so ``T(δq) ≈ I - [δθ×]``; the retraction applies an error
   on the body side: ``q = δq(δθ) ⊗ q̄``.
 
-All functions go through :mod:`symascent.smath`, so they work on numpy and CasADi alike.
+All functions go through :mod:`symascent.math.smath`, so they work on numpy and CasADi alike.
 """
 from __future__ import annotations
 

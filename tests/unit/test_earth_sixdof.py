@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from symascent import quaternion as qt
+from symascent.math import quaternion as qt
 from symascent.truth.earth import geodesy, nesc, sixdof
 
 

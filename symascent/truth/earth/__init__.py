@@ -7,5 +7,5 @@ Modules: :mod:`units` (US customary conversions, used only at the edges), :mod:`
 :mod:`dml` (DAVE-ML reader), :mod:`eom` (6-DOF equations of motion), :mod:`sixdof` (RK4 step as a
 CasADi Function), :mod:`events` (event-terminated flight), :mod:`nesc` (check cases 01–10) and
 :mod:`twostage` (case 17).  Everything is SI inside and evaluates on floats, numpy
-and CasADi through :mod:`symascent.smath`.  See ``docs/earth.md``.
+and CasADi through :mod:`symascent.math.smath`.  See ``docs/earth.md``.
 """

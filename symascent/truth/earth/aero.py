@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from symascent import smath as sm
+from symascent.math import smath as sm
 
 from .tables import Table
 

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from symascent import smath as sm
+from symascent.math import smath as sm
 
 # US 1976 constants (Table 2 / §1.2 of the standard)
 G0_MPS2 = 9.80665            # standard gravity

@@ -21,7 +21,7 @@ import re
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 
-from symascent import smath as sm
+from symascent.math import smath as sm
 
 from .tables import Table
 

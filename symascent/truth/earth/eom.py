@@ -18,8 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from symascent import quaternion as qt
-from symascent import smath as sm
+from symascent.math import quaternion as qt
+from symascent.math import smath as sm
 
 from . import aero, atmosphere, geodesy, gravity
 

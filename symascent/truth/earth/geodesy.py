@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from symascent import smath as sm
+from symascent.math import smath as sm
 
 OMEGA_WGS84_RADPS = 7.292115e-5
 A_WGS84_M = 6378137.0

@@ -7,7 +7,7 @@ changes only x and y, which the J2 term sees through ρ² = x² + y² alone.  No
 """
 from __future__ import annotations
 
-from symascent import smath as sm
+from symascent.math import smath as sm
 
 MU_WGS84_M3PS2 = 3.986004418e14   # WGS-84 (G) μ including the atmosphere
 J2_WGS84 = 1.08262668e-3          # NESC check-case J2 (unnormalised; = −√5 C̄20 of WGS-84)

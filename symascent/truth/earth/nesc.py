@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from symascent import smath as sm
+from symascent.math import smath as sm
 
 from . import aero, dml, geodesy, sixdof, winds
 from .units import FT_M, PSF_PA, RANKINE_PER_K, SLUG_KG, SLUGFT2_KGM2, SLUGFT3_KGM3

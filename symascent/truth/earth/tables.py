@@ -12,7 +12,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from symascent import smath as sm
+from symascent.math import smath as sm
 
 
 class Table:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from symascent import smath as sm
+from symascent.math import smath as sm
 
 from . import aero, dml
 from .nesc import NESC_DIR

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from symascent import smath as sm
+from symascent.math import smath as sm
 
 from .units import FT_M
 
