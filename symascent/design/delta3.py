@@ -1,0 +1,300 @@
+"""Betts' Delta III launch to GTO (Betts 2010, Example 6.15) on :mod:`symascent.design.multiphase`.
+
+Four phases (6 boosters + stage 1, 3 boosters + stage 1, stage 1, stage 2 with free duration);
+state x = (r, v, m) in an Earth-centred inertial frame, control the thrust direction û (|û| = 1);
+dynamics from :mod:`symascent.truth.earth.exponential`.  Mass jumps by the jettisoned inert masses.
+Terminal orbit: the five elements a, e, i, Ω, ω as the smooth equalities h(r, v) = h* (angular
+momentum vector: p, i, Ω) and e(r, v)·P̂* = e*, e(r, v)·Q̂* = 0 (eccentricity vector in the target
+perifocal frame: e, ω), so no atan2/acos branch enters the NLP.  Objective: maximum final mass.
+
+Units: length R_e, speed √(μ/R_e), time √(R_e³/μ) (806.8 s), mass the lift-off mass.
+
+The initial guess (:func:`honest_guess`) uses none of the solution: Betts' strategy of interpolating
+between the pad and a point on the target orbit, here the target's perigee (the natural place to
+raise the apogee), with the radius interpolated linearly and the direction along the great circle
+(so the guess never goes underground), the velocity linear, the exact mass history (no throttle)
+and the thrust along the mean acceleration required minus gravity; stage 2 burns its full 700 s.
+"""
+from __future__ import annotations
+
+import time
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from ..config import ConfigError
+from ..truth.earth import exponential as ex
+from . import multiphase as mp
+
+DEFAULT_CASE = Path(__file__).resolve().parents[1] / "scenarios" / "delta3_gto.toml"
+DEG = np.pi / 180.0
+
+_SCHEMA = {
+    "meta": {"name": str, "source": str},
+    "earth": {k: float for k in ("mu_m3ps2", "radius_m", "omega_radps", "rho0_kgpm3",
+                                 "scale_height_m", "g0_mps2")},
+    "vehicle": {"cd": float, "area_m2": float, "payload_kg": float, "booster": dict, "stage1": dict,
+                "stage2": dict},
+    "launch": {"latitude_deg": float},
+    "target": {k: float for k in ("semi_major_axis_m", "eccentricity", "inclination_deg",
+                                  "raan_deg", "arg_perigee_deg")},
+    "reference": {"final_mass_kg": float, "asset_final_mass_kg": float},
+}
+_ENGINE = {"thrust_n": float, "isp_s": float, "mass_kg": float, "propellant_kg": float, "burn_s": float}
+_PHASE = {"name": str, "boosters": int, "stage": int, "duration_s": float}
+
+
+def _typed(table: dict, schema: dict, where: str, required=True) -> dict:
+    """Check a TOML table against {key: type}: unknown, missing and mistyped keys are named."""
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where}: expected a table")
+    for k in table:
+        if k not in schema:
+            raise ConfigError(f"{where}.{k}: unknown key (expected one of {', '.join(schema)})")
+    out = {}
+    for k, typ in schema.items():
+        if k not in table:
+            if required and not (where == "phases" and k == "duration_s"):
+                raise ConfigError(f"{where}.{k}: missing")
+            continue
+        v = table[k]
+        ok = isinstance(v, typ) or (typ is float and isinstance(v, int) and not isinstance(v, bool))
+        if not ok or isinstance(v, bool):
+            raise ConfigError(f"{where}.{k}: expected {typ.__name__}, got {v!r}")
+        if typ is float and not float(v) > 0 and k not in ("raan_deg", "arg_perigee_deg", "latitude_deg"):
+            raise ConfigError(f"{where}.{k}: must be positive, got {v!r}")
+        out[k] = float(v) if typ is float else v
+    return out
+
+
+def load_case(path: str | Path | None = None) -> dict:
+    """Read and validate the Delta III scenario TOML; every error names the key at fault."""
+    p = Path(path) if path is not None else DEFAULT_CASE
+    try:
+        data = tomllib.loads(p.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"case: cannot read {p}: {exc}") from None
+    allowed = set(_SCHEMA) | {"phases"}
+    for k in data:
+        if k not in allowed:
+            raise ConfigError(f"{k}: unknown table (expected one of {', '.join(sorted(allowed))})")
+    case = {k: _typed(data.get(k), s, k) for k, s in _SCHEMA.items()}
+    for e in ("booster", "stage1", "stage2"):
+        case["vehicle"][e] = _typed(case["vehicle"][e], _ENGINE | ({"count": int} if e == "booster" else {}),
+                                    f"vehicle.{e}")
+        eng = case["vehicle"][e]
+        mdot = eng["thrust_n"] / (eng["isp_s"] * case["earth"]["g0_mps2"])
+        if abs(mdot * eng["burn_s"] - eng["propellant_kg"]) > 1e-3 * eng["propellant_kg"]:
+            raise ConfigError(f"vehicle.{e}: thrust/(Isp g0) × burn_s = {mdot * eng['burn_s']:.1f} kg "
+                              f"differs from propellant_kg = {eng['propellant_kg']} by more than 0.1 %")
+    phases = data.get("phases")
+    if not isinstance(phases, list) or not phases:
+        raise ConfigError("phases: expected an array of tables [[phases]]")
+    case["phases"] = [_typed(ph, _PHASE, "phases") for ph in phases]
+    _check_phases(case)
+    return case
+
+
+def _check_phases(case: dict) -> None:
+    v = case["vehicle"]
+    used = 0
+    for k, ph in enumerate(case["phases"]):
+        if ph["stage"] not in (1, 2):
+            raise ConfigError(f"phases[{k}].stage: expected 1 or 2, got {ph['stage']}")
+        if not 0 <= ph["boosters"] <= v["booster"]["count"] - used:
+            raise ConfigError(f"phases[{k}].boosters: {ph['boosters']} but only "
+                              f"{v['booster']['count'] - used} boosters remain")
+        if ph["boosters"] and abs(ph.get("duration_s", -1) - v["booster"]["burn_s"]) > 1e-9:
+            raise ConfigError(f"phases[{k}].duration_s: a phase burning boosters lasts their burn "
+                              f"time {v['booster']['burn_s']} s")
+        if "duration_s" not in ph and k != len(case["phases"]) - 1:
+            raise ConfigError(f"phases[{k}].duration_s: only the last phase may have a free duration")
+        used += ph["boosters"]
+    if used != v["booster"]["count"]:
+        raise ConfigError(f"phases: {used} boosters burn but vehicle.booster.count = {v['booster']['count']}")
+    s1 = sum(ph.get("duration_s", 0.0) for ph in case["phases"] if ph["stage"] == 1)
+    if abs(s1 - v["stage1"]["burn_s"]) > 1e-9:
+        raise ConfigError(f"phases: stage 1 burns {s1} s but vehicle.stage1.burn_s = {v['stage1']['burn_s']}")
+
+
+@dataclass(frozen=True)
+class Units:
+    """Nondimensionalisation: L = R_e, V = √(μ/R_e), T = L/V, M = lift-off mass."""
+    L: float
+    V: float
+    T: float
+    M: float
+
+    @property
+    def F(self) -> float:
+        return self.M * self.L / self.T ** 2
+
+
+def mdot(eng: dict, g0: float) -> float:
+    return eng["thrust_n"] / (eng["isp_s"] * g0)
+
+
+def vehicle_masses(case: dict) -> dict:
+    """Lift-off mass, per-phase (thrust N, mass flow kg/s) and inert mass dropped after each phase."""
+    v, g0 = case["vehicle"], case["earth"]["g0_mps2"]
+    b, s1, s2 = v["booster"], v["stage1"], v["stage2"]
+    m0 = b["count"] * b["mass_kg"] + s1["mass_kg"] + s2["mass_kg"] + v["payload_kg"]
+    prop, drops = [], []
+    phases = case["phases"]
+    for k, ph in enumerate(phases):
+        st = s1 if ph["stage"] == 1 else s2
+        prop.append((ph["boosters"] * b["thrust_n"] + st["thrust_n"],
+                     ph["boosters"] * mdot(b, g0) + mdot(st, g0)))
+        drop = ph["boosters"] * (b["mass_kg"] - b["propellant_kg"])
+        if k + 1 < len(phases) and phases[k + 1]["stage"] != ph["stage"]:
+            drop += st["mass_kg"] - st["propellant_kg"]
+        drops.append(drop)
+    return {"m0": m0, "propulsion": prop, "drops": drops[:-1]}
+
+
+def pad_state(case: dict):
+    """Pad position on the inertial x–z plane and its velocity ω × r (at rest on the surface)."""
+    e = case["earth"]
+    lat = case["launch"]["latitude_deg"] * DEG
+    r = e["radius_m"] * np.array([np.cos(lat), 0.0, np.sin(lat)])
+    return r, np.cross([0.0, 0.0, e["omega_radps"]], r)
+
+
+def target_frame(case: dict):
+    """Target semi-latus rectum p, unit normal ŵ, perigee P̂ and Q̂ = ŵ × P̂."""
+    t = case["target"]
+    a, e = t["semi_major_axis_m"], t["eccentricity"]
+    i, O, w = (t[k] * DEG for k in ("inclination_deg", "raan_deg", "arg_perigee_deg"))
+    cO, sO, ci, si, cw, sw = np.cos(O), np.sin(O), np.cos(i), np.sin(i), np.cos(w), np.sin(w)
+    P = np.array([cO * cw - sO * sw * ci, sO * cw + cO * sw * ci, sw * si])
+    W = np.array([si * sO, -si * cO, ci])
+    return a * (1 - e * e), W, P, np.cross(W, P)
+
+
+def build_problem(case: dict) -> tuple[mp.Problem, Units]:
+    """The nondimensional four-phase problem and its units."""
+    e, v = case["earth"], case["vehicle"]
+    ms = vehicle_masses(case)
+    u = Units(e["radius_m"], np.sqrt(e["mu_m3ps2"] / e["radius_m"]),
+              np.sqrt(e["radius_m"] ** 3 / e["mu_m3ps2"]), ms["m0"])
+    x, uu, pi = ca.SX.sym("x", 7), ca.SX.sym("u", 3), ca.SX.sym("p", 2)
+    env = dict(mu=1.0, r_e=1.0, rho0=e["rho0_kgpm3"] * u.L ** 3 / u.M, h_scale=e["scale_height_m"] / u.L,
+               cd_s=v["cd"] * v["area_m2"] / u.L ** 2, omega_e=e["omega_radps"] * u.T)
+    rd, vd, md = ex.rocket_rates(x[0:3], x[3:6], x[6], uu, thrust=pi[0], mdot=pi[1], **env)
+    f = ca.Function("f", [x, uu, pi], [ca.vertcat(rd, vd, md)])
+    phases = []
+    for k, ph in enumerate(case["phases"]):
+        T, md_ = ms["propulsion"][k]
+        par = (T / u.F, md_ * u.T / u.M)
+        if "duration_s" in ph:
+            phases.append(mp.PhaseSpec(ph["name"], par, ph["duration_s"] / u.T))
+        else:
+            st = v["stage1"] if ph["stage"] == 1 else v["stage2"]
+            phases.append(mp.PhaseSpec(ph["name"], par, st["burn_s"] / u.T, True, (0.0, st["burn_s"] / u.T)))
+    jumps = []
+    for drop in ms["drops"]:
+        xm = ca.SX.sym("xm", 7)
+        jumps.append(ca.Function("jump", [xm], [ca.vertcat(xm[0:6], xm[6] - drop / u.M)]))
+    p, W, P, Q = target_frame(case)
+    xf = ca.SX.sym("xf", 7)
+    r, vv = xf[0:3], xf[3:6]
+    h = ca.cross(r, vv)
+    ecc = ca.cross(vv, h) - r / ca.norm_2(r)
+    psi = ca.vertcat(h - np.sqrt(p / u.L) * W, ca.dot(ecc, P) - case["target"]["eccentricity"], ca.dot(ecc, Q))
+    terminal = ca.Function("terminal", [xf], [psi])
+    tf = ca.SX.sym("tf")
+    objective = ca.Function("objective", [xf, tf], [-xf[6]])
+    path = ca.Function("path", [xf], [ca.sumsqr(xf[0:3])])
+    r0, v0 = pad_state(case)
+    x0 = np.r_[r0 / u.L, v0 / u.V, 1.0]
+    lb = np.r_[np.full(6, -np.inf), 0.0]
+    prob = mp.Problem(7, 3, f, phases, jumps, x0, terminal, objective, path=path,
+                      path_lb=np.array([1.0]), path_ub=np.array([np.inf]), x_lb=lb)
+    return prob, u
+
+
+class HonestGuess:
+    """The pad-to-target-perigee interpolation described in the module docstring (no solution used)."""
+
+    def __init__(self, case: dict, prob: mp.Problem, units: Units):
+        self.prob, self.u = prob, units
+        self.durations = np.array([ph.duration for ph in prob.phases])
+        self.tf = float(np.sum(self.durations))
+        p, W, P, Q = target_frame(case)
+        ecc = case["target"]["eccentricity"]
+        self.r0, self.v0 = prob.x0[0:3], prob.x0[3:6]
+        rp = p / (1 + ecc) / units.L
+        self.rf = rp * P
+        self.vf = np.sqrt(1.0 / (p / units.L)) * (1 + ecc) * Q      # perigee speed, along Q̂
+        self.m_start = [prob.x0[6]]
+        for k, ph in enumerate(prob.phases[:-1]):
+            m_end = self.m_start[-1] - ph.params[1] * self.durations[k]
+            self.m_start.append(float(np.array(prob.jumps[k](np.r_[np.zeros(6), m_end]))[6, 0]))
+
+    def __call__(self, k, t, T):
+        s = np.clip((np.asarray(t) - self.prob.t0) / self.tf, 0.0, 1.0)
+        a0, a1 = self.r0 / np.linalg.norm(self.r0), self.rf / np.linalg.norm(self.rf)
+        ang = np.arccos(np.clip(a0 @ a1, -1, 1))
+        dirs = (np.outer(np.sin((1 - s) * ang), a0) + np.outer(np.sin(s * ang), a1)) / np.sin(ang)
+        rad = np.linalg.norm(self.r0) + s * (np.linalg.norm(self.rf) - np.linalg.norm(self.r0))
+        r = (dirs * rad[:, None]).T
+        v = (self.v0[:, None] + np.outer(self.vf - self.v0, s).reshape(3, -1))
+        t_start = self.prob.t0 + np.sum(self.durations[:k])
+        m = self.m_start[k] - self.prob.phases[k].params[1] * (np.asarray(t) - t_start)
+        acc = (self.vf - self.v0)[:, None] / self.tf + r / np.linalg.norm(r, axis=0) ** 3
+        u = acc / np.linalg.norm(acc, axis=0)
+        return np.vstack([r, v, m]), u
+
+
+def elements(r, v, mu) -> dict:
+    """Classical elements (a, e, i, Ω, ω, ν; angles in degrees) of one inertial state (numpy)."""
+    r, v = np.asarray(r, float), np.asarray(v, float)
+    h = np.cross(r, v)
+    n = np.cross([0.0, 0.0, 1.0], h)
+    ev = np.cross(v, h) / mu - r / np.linalg.norm(r)
+    e = np.linalg.norm(ev)
+    a = 1.0 / (2.0 / np.linalg.norm(r) - v @ v / mu)
+    i = np.arccos(h[2] / np.linalg.norm(h))
+    O = np.arctan2(n[1], n[0]) % (2 * np.pi)
+    w = np.arccos(np.clip(n @ ev / (np.linalg.norm(n) * e), -1, 1))
+    w = w if ev[2] >= 0 else 2 * np.pi - w
+    nu = np.arctan2(np.cross(ev, r) @ h / np.linalg.norm(h), ev @ r)
+    return {"a_m": float(a), "e": float(e), "i_deg": float(i / DEG), "raan_deg": float(O / DEG),
+            "argp_deg": float(w / DEG), "true_anomaly_deg": float(nu / DEG)}
+
+
+def resimulate(case: dict, sol: mp.Solution, units: Units, rtol: float = 1e-12) -> dict:
+    """Fly the optimal thrust direction through the SI truth model with DOP853, interval by interval,
+    applying the staging jumps; return the SI history and the terminal elements."""
+    e, v = case["earth"], case["vehicle"]
+    ms = vehicle_masses(case)
+    env = dict(mu=e["mu_m3ps2"], r_e=e["radius_m"], rho0=e["rho0_kgpm3"], h_scale=e["scale_height_m"],
+               cd_s=v["cd"] * v["area_m2"], omega_e=e["omega_radps"])
+    r0, v0 = pad_state(case)
+    x = np.r_[r0, v0, ms["m0"]]
+    ts, xs, us, phase = [], [], [], []
+    for p in range(len(sol.mesh)):
+        T, md = ms["propulsion"][p]
+        edges = units.T * (sol.t_starts[p] + np.r_[0.0, np.cumsum(sol.mesh[p])] * sol.durations[p])
+
+        def rhs(t, y):
+            uu = sol.control(p, [t / units.T])[:, 0]
+            rd, vd, mdot_ = ex.rocket_rates(y[0:3], y[3:6], y[6], uu / np.linalg.norm(uu),
+                                            thrust=T, mdot=md, **env)
+            return np.r_[rd, vd, mdot_]
+        for j in range(len(edges) - 1):
+            r = solve_ivp(rhs, (edges[j], edges[j + 1]), x, method="DOP853", rtol=rtol,
+                          atol=np.r_[np.full(3, 1e-6), np.full(3, 1e-9), 1e-9])
+            ts.append(r.t), xs.append(r.y), phase.append(np.full(r.t.size, p))
+            us.append(sol.control(p, r.t / units.T))
+            x = r.y[:, -1]
+        if p < len(ms["drops"]):
+            x = np.r_[x[:6], x[6] - ms["drops"][p]]
+    t, X, U = np.concatenate(ts), np.hstack(xs), np.hstack(us)
+    return {"t_s": t, "phase": np.concatenate(phase), "r_m": X[0:3], "v_mps": X[3:6], "m_kg": X[6],
+            "u": U / np.linalg.norm(U, axis=0), "final_mass_kg": float(X[6, -1]),
+            "final": elements(X[0:3, -1], X[3:6, -1], e["mu_m3ps2"])}
