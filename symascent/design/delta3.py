@@ -37,14 +37,15 @@ _SCHEMA = {
     "meta": {"name": str, "source": str},
     "earth": {k: float for k in ("mu_m3ps2", "radius_m", "omega_radps", "rho0_kgpm3",
                                  "scale_height_m", "g0_mps2")},
-    "vehicle": {"cd": float, "area_m2": float, "payload_kg": float, "booster": dict, "stage1": dict,
-                "stage2": dict},
+    "vehicle": {"cd": float, "area_m2": float, "payload_kg": float, "mass_flow": str, "booster": dict,
+                "stage1": dict, "stage2": dict},
     "launch": {"latitude_deg": float},
     "target": {k: float for k in ("semi_major_axis_m", "eccentricity", "inclination_deg",
                                   "raan_deg", "arg_perigee_deg")},
     "reference": {"final_mass_kg": float, "asset_final_mass_kg": float},
 }
 _ENGINE = {"thrust_n": float, "isp_s": float, "mass_kg": float, "propellant_kg": float, "burn_s": float}
+MASS_FLOW = ("propellant/burn", "thrust/(isp*g0)")
 _PHASE = {"name": str, "boosters": int, "stage": int, "duration_s": float}
 
 
@@ -83,13 +84,15 @@ def load_case(path: str | Path | None = None) -> dict:
         if k not in allowed:
             raise ConfigError(f"{k}: unknown table (expected one of {', '.join(sorted(allowed))})")
     case = {k: _typed(data.get(k), s, k) for k, s in _SCHEMA.items()}
+    if case["vehicle"]["mass_flow"] not in MASS_FLOW:
+        raise ConfigError(f"vehicle.mass_flow: expected one of {MASS_FLOW}, got {case['vehicle']['mass_flow']!r}")
     for e in ("booster", "stage1", "stage2"):
         case["vehicle"][e] = _typed(case["vehicle"][e], _ENGINE | ({"count": int} if e == "booster" else {}),
                                     f"vehicle.{e}")
         eng = case["vehicle"][e]
-        mdot = eng["thrust_n"] / (eng["isp_s"] * case["earth"]["g0_mps2"])
-        if abs(mdot * eng["burn_s"] - eng["propellant_kg"]) > 1e-3 * eng["propellant_kg"]:
-            raise ConfigError(f"vehicle.{e}: thrust/(Isp g0) × burn_s = {mdot * eng['burn_s']:.1f} kg "
+        mdot_isp = eng["thrust_n"] / (eng["isp_s"] * case["earth"]["g0_mps2"])
+        if abs(mdot_isp * eng["burn_s"] - eng["propellant_kg"]) > 1e-3 * eng["propellant_kg"]:
+            raise ConfigError(f"vehicle.{e}: thrust/(Isp g0) × burn_s = {mdot_isp * eng['burn_s']:.1f} kg "
                               f"differs from propellant_kg = {eng['propellant_kg']} by more than 0.1 %")
     phases = data.get("phases")
     if not isinstance(phases, list) or not phases:
@@ -134,13 +137,16 @@ class Units:
         return self.M * self.L / self.T ** 2
 
 
-def mdot(eng: dict, g0: float) -> float:
-    return eng["thrust_n"] / (eng["isp_s"] * g0)
+def mdot(eng: dict, g0: float, mode: str = MASS_FLOW[0]) -> float:
+    """Mass flow of one engine: its propellant load over its burn time (default: then every engine
+    burns exactly its load and drops exactly its stated inert mass), or T/(Isp g0)."""
+    return eng["propellant_kg"] / eng["burn_s"] if mode == MASS_FLOW[0] else eng["thrust_n"] / (eng["isp_s"] * g0)
 
 
 def vehicle_masses(case: dict) -> dict:
     """Lift-off mass, per-phase (thrust N, mass flow kg/s) and inert mass dropped after each phase."""
     v, g0 = case["vehicle"], case["earth"]["g0_mps2"]
+    mode = v["mass_flow"]
     b, s1, s2 = v["booster"], v["stage1"], v["stage2"]
     m0 = b["count"] * b["mass_kg"] + s1["mass_kg"] + s2["mass_kg"] + v["payload_kg"]
     prop, drops = [], []
@@ -148,7 +154,7 @@ def vehicle_masses(case: dict) -> dict:
     for k, ph in enumerate(phases):
         st = s1 if ph["stage"] == 1 else s2
         prop.append((ph["boosters"] * b["thrust_n"] + st["thrust_n"],
-                     ph["boosters"] * mdot(b, g0) + mdot(st, g0)))
+                     ph["boosters"] * mdot(b, g0, mode) + mdot(st, g0, mode)))
         drop = ph["boosters"] * (b["mass_kg"] - b["propellant_kg"])
         if k + 1 < len(phases) and phases[k + 1]["stage"] != ph["stage"]:
             drop += st["mass_kg"] - st["propellant_kg"]
@@ -279,18 +285,16 @@ def resimulate(case: dict, sol: mp.Solution, units: Units, rtol: float = 1e-12) 
     ts, xs, us, phase = [], [], [], []
     for p in range(len(sol.mesh)):
         T, md = ms["propulsion"][p]
-        edges = units.T * (sol.t_starts[p] + np.r_[0.0, np.cumsum(sol.mesh[p])] * sol.durations[p])
+        for j in range(len(sol.mesh[p])):
+            ta, tb, u = sol.interval_control(p, j)
 
-        def rhs(t, y):
-            uu = sol.control(p, [t / units.T])[:, 0]
-            rd, vd, mdot_ = ex.rocket_rates(y[0:3], y[3:6], y[6], uu / np.linalg.norm(uu),
-                                            thrust=T, mdot=md, **env)
-            return np.r_[rd, vd, mdot_]
-        for j in range(len(edges) - 1):
-            r = solve_ivp(rhs, (edges[j], edges[j + 1]), x, method="DOP853", rtol=rtol,
+            def rhs(t, y):
+                rd, vd, mdot_ = ex.rocket_rates(y[0:3], y[3:6], y[6], u(t / units.T), thrust=T, mdot=md, **env)
+                return np.r_[rd, vd, mdot_]
+            r = solve_ivp(rhs, (ta * units.T, tb * units.T), x, method="DOP853", rtol=rtol,
                           atol=np.r_[np.full(3, 1e-6), np.full(3, 1e-9), 1e-9])
             ts.append(r.t), xs.append(r.y), phase.append(np.full(r.t.size, p))
-            us.append(sol.control(p, r.t / units.T))
+            us.append(np.array([u(tt / units.T) for tt in r.t]).T)
             x = r.y[:, -1]
         if p < len(ms["drops"]):
             x = np.r_[x[:6], x[6] - ms["drops"][p]]

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
@@ -78,6 +79,7 @@ class Problem:
     x_ub: np.ndarray | None = None
 
 
+@lru_cache(maxsize=None)
 def radau(d: int):
     """Radau points τ_0 = 0, τ_1 … τ_d = 1 and the differentiation matrix D (d × (d+1))."""
     tau = np.r_[0.0, ca.collocation_points(d, "radau")]
@@ -163,6 +165,21 @@ class Solution:
         h = np.diff(edges)
         pts = (edges[:-1, None] + h[:, None] * tau[None, 1:]).ravel()
         return self.t_starts[p] + np.r_[0.0, pts]
+
+    def interval_control(self, p: int, j: int):
+        """Fast control of interval j of phase p: (t_a, t_b, u(t)) with u the polynomial through
+        the interval's Radau points (normalised to a unit vector if the problem's control is)."""
+        tau, _ = radau(self.degree)
+        d = self.degree
+        edges = self.t_starts[p] + np.r_[0.0, np.cumsum(self.mesh[p])] * self.durations[p]
+        ta, tb = edges[j], edges[j + 1]
+        C = np.linalg.solve(np.vander(tau[1:], d, increasing=True), self.U[p][:, j * d: j * d + d].T).T
+        unit = self.problem.unit_control
+
+        def u(t):
+            v = C @ ((t - ta) / (tb - ta)) ** np.arange(d)
+            return v / np.sqrt(v @ v) if unit else v
+        return ta, tb, u
 
     @property
     def n_intervals(self) -> list:
@@ -322,13 +339,12 @@ def interval_errors(sol: Solution, rtol: float = 1e-11) -> list:
         edges = sol.t_starts[p] + np.r_[0.0, np.cumsum(sol.mesh[p])] * sol.durations[p]
         errs = np.zeros(len(sol.mesh[p]))
         for j in range(len(sol.mesh[p])):
+            ta, tb, u = sol.interval_control(p, j)
+
             def rhs(t, x):
-                u = sol.control(p, [t])[:, 0]
-                if P.unit_control:
-                    u = u / np.linalg.norm(u)
-                return np.array(f(x, u, pi)).ravel()
+                return np.array(f(x, u(t), pi)).ravel()
             x0, x1 = sol.X[p][:, j * d], sol.X[p][:, j * d + d]
-            r = solve_ivp(rhs, (edges[j], edges[j + 1]), x0, method="DOP853", rtol=rtol, atol=rtol)
+            r = solve_ivp(rhs, (ta, tb), x0, method="DOP853", rtol=rtol, atol=rtol)
             scale = 1.0 + np.max(np.abs(sol.X[p][:, j * d: j * d + d + 1]), axis=1)
             errs[j] = np.max(np.abs(r.y[:, -1] - x1) / scale)
         out.append(errs)
