@@ -302,3 +302,78 @@ def resimulate(case: dict, sol: mp.Solution, units: Units, rtol: float = 1e-12) 
     return {"t_s": t, "phase": np.concatenate(phase), "r_m": X[0:3], "v_mps": X[3:6], "m_kg": X[6],
             "u": U / np.linalg.norm(U, axis=0), "final_mass_kg": float(X[6, -1]),
             "final": elements(X[0:3, -1], X[3:6, -1], e["mu_m3ps2"])}
+
+
+def element_errors(achieved: dict, case: dict) -> dict:
+    """Achieved minus target elements (a in m, angles in degrees wrapped to (−180, 180])."""
+    t = case["target"]
+    out = {"a_m": achieved["a_m"] - t["semi_major_axis_m"], "e": achieved["e"] - t["eccentricity"]}
+    for k, tk in (("i_deg", "inclination_deg"), ("raan_deg", "raan_deg"), ("argp_deg", "arg_perigee_deg")):
+        out[k] = (achieved[k] - t[tk] + 180.0) % 360.0 - 180.0
+    return out
+
+
+#: Re-simulation acceptance of issue 16 (a in m, e, angles in degrees)
+RESIM_TOL = {"a_m": 1000.0, "e": 1e-4, "i_deg": 0.01, "raan_deg": 0.01, "argp_deg": 0.01}
+#: Default starting mesh (intervals per phase), interval error tolerance, optimum-moved tolerance
+MESH0 = (3, 3, 4, 10)
+ERR_TOL = 1e-8
+MASS_TOL_KG = 1e-3
+
+
+@dataclass
+class Result:
+    summary: dict
+    solution: mp.Solution
+    resim: dict
+    units: Units
+    case: dict
+
+
+def optimize_delta3(case: dict | str | Path | None = None, *, mesh=MESH0, err_tol: float = ERR_TOL,
+                    mass_tol_kg: float = MASS_TOL_KG, refine: bool = True, ipopt: dict | None = None,
+                    say=lambda s: None) -> Result:
+    """Solve the benchmark (refined unless ``refine`` is False), re-solve the final mesh from the
+    honest guess for its timing, re-simulate, and summarise (JSON-able ``Result.summary``)."""
+    case = case if isinstance(case, dict) else load_case(case)
+    t_all = time.perf_counter()
+    prob, u = build_problem(case)
+    guess = HonestGuess(case, prob, u)
+    mesh0 = mp.uniform_mesh(mesh)
+    if refine:
+        sol, hist = mp.solve_refined(prob, mesh0, guess, err_tol=err_tol, obj_tol=mass_tol_kg / u.M,
+                                     ipopt=ipopt, say=say)
+    else:
+        sol = mp.Transcription(prob, mesh0, ipopt=ipopt).solve(guess)
+        hist = [{"round": 0, "intervals": sol.n_intervals, "objective": sol.objective, "moved": None,
+                 "max_error": float(max(e.max() for e in mp.interval_errors(sol))),
+                 "iterations": sol.iterations, "build_s": sol.build_s, "solve_s": sol.solve_s,
+                 "status": sol.status}]
+    total_s = time.perf_counter() - t_all
+    final = mp.Transcription(prob, sol.mesh, ipopt=ipopt)     # the final mesh, cold from the guess
+    cold = final.solve(guess)
+    t0 = time.perf_counter()
+    rs = resimulate(case, sol, u)
+    resim_s = time.perf_counter() - t0
+    m_f = -sol.objective * u.M
+    ref = case["reference"]["final_mass_kg"]
+    err = element_errors(rs["final"], case)
+    summary = {
+        "final_mass_kg": m_f, "betts_final_mass_kg": ref,
+        "asset_final_mass_kg": case["reference"]["asset_final_mass_kg"],
+        "difference_kg": m_f - ref, "difference_pct": 100.0 * (m_f - ref) / ref,
+        "mass_flow": case["vehicle"]["mass_flow"],
+        "phases": [{"name": ph.name, "start_s": float(t0_ * u.T), "end_s": float((t0_ + T) * u.T)}
+                   for ph, t0_, T in zip(prob.phases, sol.t_starts, sol.durations)],
+        "ipopt_status": sol.status, "iterations": sol.iterations,
+        "intervals": sol.n_intervals, "degree": sol.degree, "nlp_variables": int(final.w.shape[0]),
+        "refinement": [{**h, "final_mass_kg": -h["objective"] * u.M,
+                        "moved_kg": None if h["moved"] is None else h["moved"] * u.M} for h in hist],
+        "final_mesh_from_guess": {"build_s": final.build_s, "solve_s": cold.solve_s,
+                                  "iterations": cold.iterations, "status": cold.status,
+                                  "final_mass_kg": -cold.objective * u.M},
+        "total_s": total_s, "resim_s": resim_s,
+        "resim": {"final_mass_kg": rs["final_mass_kg"], "elements": rs["final"], "errors": err,
+                  "within_tolerance": {k: bool(abs(err[k]) <= RESIM_TOL[k]) for k in RESIM_TOL}},
+    }
+    return Result(summary, sol, rs, u, case)
