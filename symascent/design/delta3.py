@@ -72,11 +72,24 @@ def _typed(table: dict, schema: dict, where: str, required=True) -> dict:
     return out
 
 
-def load_case(path: str | Path | None = None) -> dict:
+def _override(data: dict, overrides: dict) -> dict:
+    """Apply {"dotted.key": value} overrides to the raw TOML tables (tables must exist)."""
+    for key, val in (overrides or {}).items():
+        *path, last = key.split(".")
+        node = data
+        for part in path:
+            if not isinstance(node.get(part), dict):
+                raise ConfigError(f"--set: '{key}': no table '{part}'")
+            node = node[part]
+        node[last] = val
+    return data
+
+
+def load_case(path: str | Path | None = None, overrides: dict | None = None) -> dict:
     """Read and validate the Delta III scenario TOML; every error names the key at fault."""
     p = Path(path) if path is not None else DEFAULT_CASE
     try:
-        data = tomllib.loads(p.read_text())
+        data = _override(tomllib.loads(p.read_text()), overrides)
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise ConfigError(f"case: cannot read {p}: {exc}") from None
     allowed = set(_SCHEMA) | {"phases"}
