@@ -16,7 +16,6 @@ import argparse
 import json
 import statistics
 import time
-import types
 from pathlib import Path
 
 from symascent.design import delta3 as d3
@@ -76,7 +75,7 @@ def main(argv=None) -> int:
         print(f"  {'intervals':>18s} {'mass kg':>14s} {'max err':>9s} {'iter':>5s} {'solve s':>8s} {'resim Δa m':>11s}")
         for c, m, e, it, ts, da in uniform_table(case, [(2, 2, 3, 8), (3, 3, 4, 10), (4, 4, 5, 12),
                                                          (8, 8, 10, 30), (16, 16, 20, 60)]):
-            print(f"  {str(list(c)):>18s} {m:14.6f} {e:9.2e} {it:5d} {ts:8.3f} {da:11.3f}")
+            print(f"  {list(c)!s:>18s} {m:14.6f} {e:9.2e} {it:5d} {ts:8.3f} {da:11.3f}")
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "delta3.json").write_text(json.dumps({**res.summary, "warm": warm}, indent=1))

@@ -201,8 +201,8 @@ def build_problem(case: dict) -> tuple[mp.Problem, Units]:
     u = Units(e["radius_m"], np.sqrt(e["mu_m3ps2"] / e["radius_m"]),
               np.sqrt(e["radius_m"] ** 3 / e["mu_m3ps2"]), ms["m0"])
     x, uu, pi = ca.SX.sym("x", 7), ca.SX.sym("u", 3), ca.SX.sym("p", 2)
-    env = dict(mu=1.0, r_e=1.0, rho0=e["rho0_kgpm3"] * u.L ** 3 / u.M, h_scale=e["scale_height_m"] / u.L,
-               cd_s=v["cd"] * v["area_m2"] / u.L ** 2, omega_e=e["omega_radps"] * u.T)
+    env = {"mu": 1.0, "r_e": 1.0, "rho0": e["rho0_kgpm3"] * u.L ** 3 / u.M, "h_scale": e["scale_height_m"] / u.L,
+           "cd_s": v["cd"] * v["area_m2"] / u.L ** 2, "omega_e": e["omega_radps"] * u.T}
     rd, vd, md = ex.rocket_rates(x[0:3], x[3:6], x[6], uu, thrust=pi[0], mdot=pi[1], **env)
     f = ca.Function("f", [x, uu, pi], [ca.vertcat(rd, vd, md)])
     phases = []
@@ -243,7 +243,7 @@ class HonestGuess:
         self.prob, self.u = prob, units
         self.durations = np.array([ph.duration for ph in prob.phases])
         self.tf = float(np.sum(self.durations))
-        p, W, P, Q = target_frame(case)
+        p, _, P, Q = target_frame(case)
         ecc = case["target"]["eccentricity"]
         self.r0, self.v0 = prob.x0[0:3], prob.x0[3:6]
         rp = p / (1 + ecc) / units.L
@@ -291,8 +291,8 @@ def resimulate(case: dict, sol: mp.Solution, units: Units, rtol: float = 1e-12) 
     applying the staging jumps; return the SI history and the terminal elements."""
     e, v = case["earth"], case["vehicle"]
     ms = vehicle_masses(case)
-    env = dict(mu=e["mu_m3ps2"], r_e=e["radius_m"], rho0=e["rho0_kgpm3"], h_scale=e["scale_height_m"],
-               cd_s=v["cd"] * v["area_m2"], omega_e=e["omega_radps"])
+    env = {"mu": e["mu_m3ps2"], "r_e": e["radius_m"], "rho0": e["rho0_kgpm3"], "h_scale": e["scale_height_m"],
+           "cd_s": v["cd"] * v["area_m2"], "omega_e": e["omega_radps"]}
     r0, v0 = pad_state(case)
     x = np.r_[r0, v0, ms["m0"]]
     ts, xs, us, phase = [], [], [], []
@@ -301,7 +301,7 @@ def resimulate(case: dict, sol: mp.Solution, units: Units, rtol: float = 1e-12) 
         for j in range(len(sol.mesh[p])):
             ta, tb, u = sol.interval_control(p, j)
 
-            def rhs(t, y):
+            def rhs(t, y, u=u, T=T, md=md):
                 rd, vd, mdot_ = ex.rocket_rates(y[0:3], y[3:6], y[6], u(t / units.T), thrust=T, mdot=md, **env)
                 return np.r_[rd, vd, mdot_]
             r = solve_ivp(rhs, (ta * units.T, tb * units.T), x, method="DOP853", rtol=rtol,

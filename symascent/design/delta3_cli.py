@@ -38,9 +38,9 @@ def report_lines(s: dict) -> list[str]:
     """The human-readable summary of :func:`symascent.design.delta3.optimize_delta3`."""
     fm = s["final_mesh_from_guess"]
     out = [f"Delta III to GTO (Betts 2010, Ex. 6.15), mass flow {s['mass_flow']}",
-           f"  delivered mass   {s['final_mass_kg']:.4f} kg   (Betts {s['betts_final_mass_kg']:.3f} kg, "
-           f"ASSET {s['asset_final_mass_kg']:.3f} kg; ours − Betts {s['difference_kg']:+.4f} kg = "
-           f"{s['difference_pct']:+.5f} %)"]
+           (f"  delivered mass   {s['final_mass_kg']:.4f} kg   (Betts {s['betts_final_mass_kg']:.3f} kg, "
+            f"ASSET {s['asset_final_mass_kg']:.3f} kg; ours − Betts {s['difference_kg']:+.4f} kg = "
+            f"{s['difference_pct']:+.2e} %)")]
     for ph in s["phases"]:
         out.append(f"  phase {ph['name']:24s} {ph['start_s']:9.3f} – {ph['end_s']:9.3f} s")
     out.append(f"  Ipopt {s['ipopt_status']}, {s['iterations']} iterations on the final mesh "

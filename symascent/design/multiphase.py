@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cache
 
 import casadi as ca
 import numpy as np
@@ -79,7 +79,7 @@ class Problem:
     x_ub: np.ndarray | None = None
 
 
-@lru_cache(maxsize=None)
+@cache
 def radau(d: int):
     """Radau points τ_0 = 0, τ_1 … τ_d = 1 and the differentiation matrix D (d × (d+1))."""
     tau = np.r_[0.0, ca.collocation_points(d, "radau")]
@@ -290,7 +290,8 @@ class Transcription:
     def solve(self, guess, lam=None) -> Solution:
         """Solve from a guess (see :meth:`pack`); raise :class:`OptimizationFailed` if Ipopt fails."""
         lbx, ubx = self._bounds()
-        args = dict(x0=np.clip(self.pack(guess), lbx, ubx), lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg)
+        args = {"x0": np.clip(self.pack(guess), lbx, ubx), "lbx": lbx, "ubx": ubx, "lbg": self.lbg,
+                "ubg": self.ubg}
         t0 = time.perf_counter()
         r = self.solver(**args)
         solve_s = time.perf_counter() - t0
@@ -336,12 +337,11 @@ def interval_errors(sol: Solution, rtol: float = 1e-11) -> list:
     out = []
     for p, ph in enumerate(P.phases):
         pi = np.asarray(ph.params, float)
-        edges = sol.t_starts[p] + np.r_[0.0, np.cumsum(sol.mesh[p])] * sol.durations[p]
         errs = np.zeros(len(sol.mesh[p]))
         for j in range(len(sol.mesh[p])):
             ta, tb, u = sol.interval_control(p, j)
 
-            def rhs(t, x):
+            def rhs(t, x, u=u, pi=pi):
                 return np.array(f(x, u(t), pi)).ravel()
             x0, x1 = sol.X[p][:, j * d], sol.X[p][:, j * d + d]
             r = solve_ivp(rhs, (ta, tb), x0, method="DOP853", rtol=rtol, atol=rtol)

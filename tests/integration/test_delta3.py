@@ -71,7 +71,7 @@ def test_terminal_conditions_are_smooth_and_independent():
     """ψ has a finite, rank-5 Jacobian on the target orbit (no atan2/acos branch in the NLP)."""
     case = d3.load_case()
     prob, u = d3.build_problem(case)
-    p, W, P, Q = d3.target_frame(case)
+    p, _, P, Q = d3.target_frame(case)
     ecc = case["target"]["eccentricity"]
     for nu in (0.0, 0.3, 2.0):                       # states on the target orbit (scaled, μ = 1)
         pp = p / u.L
@@ -85,7 +85,7 @@ def test_terminal_conditions_are_smooth_and_independent():
 
 
 def test_truth_model_numpy_equals_casadi_and_pad_has_no_drag():
-    kw = dict(r_e=6378145.0, rho0=1.225, h_scale=7200.0, cd_s=0.5 * 4 * np.pi, omega_e=7.29211585e-5)
+    kw = {"r_e": 6378145.0, "rho0": 1.225, "h_scale": 7200.0, "cd_s": 0.5 * 4 * np.pi, "omega_e": 7.29211585e-5}
     r, v = np.array([6.4e6, 1e5, 2e5]), np.array([100.0, 2000.0, -50.0])
     R, V = ca.SX.sym("r", 3), ca.SX.sym("v", 3)
     f = ca.Function("d", [R, V], [ex.drag_force(R, V, **kw)])
