@@ -237,18 +237,20 @@ def build_problem(case: dict) -> tuple[mp.Problem, Units]:
 
 
 class HonestGuess:
-    """The pad-to-target-perigee interpolation described in the module docstring (no solution used)."""
+    """The pad-to-target-perigee interpolation described in the module docstring (no solution used).
 
-    def __init__(self, case: dict, prob: mp.Problem, units: Units):
+    ``anomaly_deg`` moves the guessed end point along the target orbit (true anomaly; 0 = perigee,
+    the default) — only to show that the optimum does not depend on the choice."""
+
+    def __init__(self, case: dict, prob: mp.Problem, units: Units, anomaly_deg: float = 0.0):
         self.prob, self.u = prob, units
         self.durations = np.array([ph.duration for ph in prob.phases])
         self.tf = float(np.sum(self.durations))
         p, _, P, Q = target_frame(case)
-        ecc = case["target"]["eccentricity"]
+        ecc, nu, pl = case["target"]["eccentricity"], anomaly_deg * DEG, p / units.L
         self.r0, self.v0 = prob.x0[0:3], prob.x0[3:6]
-        rp = p / (1 + ecc) / units.L
-        self.rf = rp * P
-        self.vf = np.sqrt(1.0 / (p / units.L)) * (1 + ecc) * Q      # perigee speed, along Q̂
+        self.rf = pl / (1 + ecc * np.cos(nu)) * (np.cos(nu) * P + np.sin(nu) * Q)
+        self.vf = np.sqrt(1.0 / pl) * (-np.sin(nu) * P + (ecc + np.cos(nu)) * Q)
         self.m_start = [prob.x0[6]]
         for k, ph in enumerate(prob.phases[:-1]):
             m_end = self.m_start[-1] - ph.params[1] * self.durations[k]
