@@ -118,3 +118,42 @@ def test_bad_case_names_the_key(sets, key):
 def test_legacy_design_module_still_importable():
     from symascent.design import INSERTION
     assert "propellant_kg" in INSERTION
+
+
+# -- the generic transcription on problems with known solutions -----------------------------------
+
+def _double_integrator(unit_control, phases, objective, terminal):
+    x, u, p = ca.SX.sym("x", 3), ca.SX.sym("u", 1), ca.SX.sym("p", 1)
+    f = ca.Function("f", [x, u, p], [ca.vertcat(x[1], p[0] * u, u ** 2)])
+    xm = ca.SX.sym("xm", 3)
+    jump = ca.Function("J", [xm], [xm])
+    xf, tf = ca.SX.sym("xf", 3), ca.SX.sym("tf")
+    return mp.Problem(3, 1, f, phases, [jump] * (len(phases) - 1), np.zeros(3),
+                      ca.Function("psi", [xf], [terminal(xf)]), ca.Function("phi", [xf, tf], [objective(xf, tf)]),
+                      unit_control=unit_control)
+
+
+class _Guess:
+    def __init__(self, durations, u):
+        self.durations, self.u = durations, u
+
+    def __call__(self, k, t, T):
+        return np.zeros((3, len(t))), np.full((1, len(t)), self.u[k])
+
+
+def test_two_phase_minimum_energy_matches_the_analytic_solution():
+    """Rest to rest over 1 in two fixed phases of 0.5: u = 6 − 12 t, ∫u² = 12 (exact at degree 3)."""
+    phases = [mp.PhaseSpec("a", (1.0,), 0.5), mp.PhaseSpec("b", (1.0,), 0.5)]
+    prob = _double_integrator(False, phases, lambda xf, tf: xf[2], lambda xf: ca.vertcat(xf[0] - 1, xf[1]))
+    sol = mp.Transcription(prob, mp.uniform_mesh([2, 3])).solve(_Guess([0.5, 0.5], [0.0, 0.0]))
+    assert sol.objective == pytest.approx(12.0, abs=1e-8)
+    t = np.linspace(0.55, 0.95, 5)
+    assert np.allclose(sol.control(1, t).ravel(), 6 - 12 * t, atol=1e-7)
+
+
+def test_free_durations_minimum_time_bang_bang():
+    """Rest to rest over 1 with |u| = 1: accelerate (phase a) then brake (b), each lasting 1."""
+    phases = [mp.PhaseSpec("a", (1.0,), 0.7, True, (0.1, 5.0)), mp.PhaseSpec("b", (1.0,), 0.7, True, (0.1, 5.0))]
+    prob = _double_integrator(True, phases, lambda xf, tf: tf, lambda xf: ca.vertcat(xf[0] - 1, xf[1]))
+    sol = mp.Transcription(prob, mp.uniform_mesh([2, 2])).solve(_Guess([0.7, 0.7], [1.0, -1.0]))
+    assert np.allclose(sol.durations, [1.0, 1.0], atol=1e-8)
