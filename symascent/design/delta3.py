@@ -26,9 +26,9 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from ..config import ConfigError
-from ..truth.earth import exponential as ex
-from . import multiphase as mp
+from symascent.config import ConfigError
+from symascent.truth.earth import exponential as ex
+from symascent.design import multiphase as mp
 
 DEFAULT_CASE = Path(__file__).resolve().parents[1] / "scenarios" / "delta3_gto.toml"
 DEG = np.pi / 180.0

@@ -11,8 +11,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ..config import ConfigError, parse_value
-from . import delta3 as d3
+from symascent.config import ConfigError, parse_value
+from symascent.design import delta3 as d3
 
 
 def _case_path(sc_or_path):
@@ -73,7 +73,7 @@ def cmd_optimize_delta3(args, sc_or_path) -> dict:
         Path(out).mkdir(parents=True, exist_ok=True)
         (Path(out) / "delta3.json").write_text(json.dumps(s, indent=1))
         if not getattr(args, "no_plots", False):
-            from .delta3_plots import figures
+            from symascent.design.delta3_plots import figures
             paths = figures(res, Path(out) / "figures")
             say(f"  figures: {', '.join(str(p) for p in paths)}")
     return s

@@ -115,11 +115,6 @@ def test_bad_case_names_the_key(sets, key):
         d3.load_case(None, sets)
 
 
-def test_legacy_design_module_still_importable():
-    from symascent.design import INSERTION
-    assert "propellant_kg" in INSERTION
-
-
 # -- the generic transcription on problems with known solutions -----------------------------------
 
 def _double_integrator(unit_control, phases, objective, terminal):

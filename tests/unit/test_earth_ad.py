@@ -11,16 +11,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from symascent.truth.earth import (
-    aero,
-    atmosphere,
-    dml,
-    geodesy,
-    gravity,
-    nesc,
-    sixdof,
-    winds,
-)
+from symascent.truth.earth import aero, atmosphere, dml, geodesy, gravity, nesc, sixdof, winds
 
 RNG = np.random.default_rng(11)
 TOL = 1e-6

@@ -19,7 +19,7 @@ import numpy as np
 
 from symascent.math import smath as sm
 
-from .tables import Table
+from symascent.truth.earth.tables import Table
 
 
 def air_angles(v_air_b_mps):

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 from symascent.math import smath as sm
 
-from .tables import Table
+from symascent.truth.earth.tables import Table
 
 _NUM = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
 

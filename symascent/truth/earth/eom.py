@@ -21,7 +21,7 @@ import numpy as np
 from symascent.math import quaternion as qt
 from symascent.math import smath as sm
 
-from . import aero, atmosphere, geodesy, gravity
+from symascent.truth.earth import aero, atmosphere, geodesy, gravity
 
 NX = 14
 

@@ -12,7 +12,7 @@ constant is an argument.
 """
 from __future__ import annotations
 
-from ... import smath as sm
+from symascent.math import smath as sm
 
 
 def density(r_i, r_e, rho0, h_scale):

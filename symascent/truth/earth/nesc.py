@@ -23,8 +23,8 @@ from scipy.interpolate import CubicSpline
 
 from symascent.math import smath as sm
 
-from . import aero, dml, geodesy, sixdof, winds
-from .units import FT_M, PSF_PA, RANKINE_PER_K, SLUG_KG, SLUGFT2_KGM2, SLUGFT3_KGM3
+from symascent.truth.earth import aero, dml, geodesy, sixdof, winds
+from symascent.truth.earth.units import FT_M, PSF_PA, RANKINE_PER_K, SLUG_KG, SLUGFT2_KGM2, SLUGFT3_KGM3
 
 NESC_DIR = Path(os.environ.get("SYMASCENT_NESC_DIR", "/work/shared/reference/nesc"))
 CASES_TOML = Path(__file__).resolve().parents[2] / "scenarios" / "nesc_atmos.toml"

@@ -17,8 +17,8 @@ import numpy as np
 
 from symascent.math import smath as sm
 
-from . import aero, dml
-from .nesc import NESC_DIR
+from symascent.truth.earth import aero, dml
+from symascent.truth.earth.nesc import NESC_DIR
 
 RAD2DEG = 180.0 / np.pi
 
@@ -110,8 +110,8 @@ def orbit_elements(r_i, v_i, mu, r_ref_m):
 def initial_state(env, vehicle, pitch_deg=55.220, v_body_ftps=0.1):
     """Sea level, equator, heading east, pitch 55.22°, 0.1 ft/s along body x (Earth-relative),
     zero rate w.r.t. the launch site (ω_b = Earth rate in body axes)."""
-    from . import sixdof
-    from .units import FT_M
+    from symascent.truth.earth import sixdof
+    from symascent.truth.earth.units import FT_M
     th = np.radians(pitch_deg)
     v_ned = v_body_ftps * FT_M * np.array([0.0, np.cos(th), -np.sin(th)])
     T_ned2b = sixdof.T_ned2b_euler(np.pi / 2, th, 0.0)
@@ -124,7 +124,7 @@ def fly_case17(env, h_s=0.01, models_dir=NESC_DIR / "models", lift_scale=1.0,
                pitch_deg=55.220):
     """Fly NESC case 17: stage-1 burn to depletion, 96.79 s coast, staging, stage-2 burn to
     depletion.  Returns a dict with the events, the history and the vehicles per phase."""
-    from . import events, sixdof
+    from symascent.truth.earth import events, sixdof
     v1, vc, v2 = (TwoStage(p, models_dir, lift_scale=lift_scale) for p in (LIFTOFF, COAST, STAGE2))
     x0 = initial_state(env, v1, pitch_deg)
     s1 = sixdof.step_function_h(env, v1)
@@ -143,7 +143,7 @@ def fly_case17(env, h_s=0.01, models_dir=NESC_DIR / "models", lift_scale=1.0,
 
 def max_dynamic_pressure(env, phases):
     """(max q̄ in Pa, time) over the sampled history of all phases."""
-    from . import sixdof
+    from symascent.truth.earth import sixdof
     best = (0.0, 0.0)
     for _, T, X in phases:
         q = sixdof.evaluate_outputs(env, T, X)["qbar_pa"]

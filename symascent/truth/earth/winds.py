@@ -14,7 +14,7 @@ import numpy as np
 
 from symascent.math import smath as sm
 
-from .units import FT_M
+from symascent.truth.earth.units import FT_M
 
 
 def steady_ned(v_wind_ned_mps, alt_m=None):
