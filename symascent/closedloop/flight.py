@@ -51,7 +51,7 @@ class Flight:
 
     @property
     def t_end(self) -> float:
-        return self.event_times[self.plan.transitions[-1].name] if self.plan else self.event_times["meco"]
+        return self.event_times[self.plan.end.name] if self.plan else self.event_times["meco"]
 
     @property
     def t_fc(self) -> float:
@@ -120,6 +120,9 @@ class SingleKernels:
     def trigger1(self, name, z, t, p) -> float:
         return float(self.f[name](z, t, p)[0])
 
+    def crossing1(self, name, z, p) -> float:
+        return float(self.f[name](z, p)[0])
+
 
 # ------------------------------------------------------------------------------------------------
 # the walk
@@ -171,7 +174,7 @@ class Walker:
         self.ws = ws
         self.stale = np.ones(B, bool)          # closed-form crossing times to evaluate again
         self.cross = {}
-        end = plan.transitions[-1].name
+        end = plan.end.name
         k = 0
         while not ws.done.all():
             t = k * plan.dt_s
@@ -203,13 +206,13 @@ class Walker:
         for i, ph in enumerate(plan.phases):
             sel = (ws.phase == i) & act & ~special
             if sel.any():
-                if self.record:
-                    self._rec(Op("step", t, plan.dt_s, ph.mode, k), Z[0])
                 Znew[sel] = kern.step(ph.mode, Z, Wk, t, np.full(len(Z), plan.dt_s))[sel]
         # generic state triggers without a closed form: a sign change over the full step
         for b in np.where(act & ~special)[0]:
             if self._bracketed(b, t, t_end, Z[b], Znew[b], t_cross):
                 special[b] = True
+        if self.record and act[0] and not special[0]:
+            self._rec(Op("step", t, plan.dt_s, plan.phases[ws.phase[0]].mode, k), Z[0])
         for b in np.where(special & act)[0]:
             Znew[b] = self._split_step(b, k, t, t_end, Z[b], Wk[b], t_cross)
         bad = act & ~np.all(np.isfinite(Znew), axis=1)
@@ -334,7 +337,7 @@ class Walker:
                     tc = t_cross.get(tr.name)
                     te = tc[b] if tc is not None and not np.isnan(tc[b]) else None
                     if te is None and ts > t0:            # phase entered inside this step: evaluate it now
-                        tcb = float(self.kern.crossing(tr.crossing, z[None, :], np.array(tr.params, float))[0])
+                        tcb = self.kern.crossing1(tr.crossing, z, np.array(tr.params, float))
                         te = max(tcb, ts) if tcb < t_end - _EPS else None
                 else:
                     te = self._secant(tr, ph.mode, z, w, ts, t_end)

@@ -114,6 +114,11 @@ class FlightPlan:
         return [t for t in self.transitions if t.source == phase]
 
     @property
+    def end(self) -> Transition:
+        """The transition that ends the flight (its target is None)."""
+        return next(t for t in self.transitions if t.target is None)
+
+    @property
     def events(self) -> list:
         """The state-triggered transitions (LinCov shapes the covariance at each)."""
         return [t for t in self.transitions if t.state_triggered]

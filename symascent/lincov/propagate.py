@@ -66,7 +66,7 @@ class LinCovResult:
     def end_event(self):
         """The event whose crossing time sets the end of the flight (the burn time), with its op index."""
         plan = self.nominal.plan
-        tr = plan.transitions[-1]
+        tr = plan.end
         while tr is not None and not tr.state_triggered:
             tr = plan.transition(tr.after) if tr.after else None
         if tr is None:

@@ -58,6 +58,9 @@ class BatchKernels:
     def trigger1(self, name, z, t, p) -> float:
         return float(self.single[name](z, t, p)[0].ravel()[0])
 
+    def crossing1(self, name, z, p) -> float:
+        return float(self.single[name](z, p)[0].ravel()[0])
+
 
 @dataclass
 class BatchResult:
@@ -78,7 +81,7 @@ class HistoryObserver:
     def __init__(self, plan: FlightPlan, nominal: Flight, B: int):
         self.plan = plan
         self.aligned = plan.aligned_event.name
-        self.end = plan.transitions[-1].name
+        self.end = plan.end.name
         self.hist_k = int(round(HIST_EVERY_S / plan.dt_s))
         self.t_nom_ev = nominal.event_times[self.aligned]
         ht = np.arange(0.0, nominal.t_end + 1e-9, HIST_EVERY_S)
@@ -132,6 +135,6 @@ def fly_batch(cl: ClosedLoop, kern: BatchKernels, nominal: Flight, root_seed: in
     ok = np.array([r == "" for r in reason]) & np.all(np.isfinite(z_key[:, -1]), axis=1)
     for b in np.where(~ok)[0]:
         reason[b] = reason[b] or "incomplete"
-    end = plan.transitions[-1].name
+    end = plan.end.name
     return BatchResult(indices, ok, reason, np.array([d_.sources for d_ in draws]), ws.times[plan.aligned_event.name],
                        ws.times[end], z_key, obs.z_hist)
