@@ -1,8 +1,8 @@
 """AD gradient of LinCov's insertion 3σ with respect to the ACS natural frequency and damping
 (through the nominal, the event time, every step Jacobian and the shaping), against central finite
 differences of the numeric LinCov (Richardson-extrapolated; FD is the oracle only).  Two independent
-AD implementations: the whole LinCov as one MX graph (symascent/design.py, minutes) and the tangent
-of the budget's adjoint sweep with compiled kernels (symascent/design_sens.py, seconds).
+AD implementations: the whole LinCov as one MX graph (mx_oracle.py beside this script, minutes) and the
+tangent of the budget's adjoint sweep with compiled kernels (symascent/lincov/design_sens.py, seconds).
 
     python3 studies/design_gradient/run.py
 """
@@ -14,7 +14,7 @@ import numpy as np
 from symascent.config import scenario as config
 from symascent.lincov import propagate as lincov
 from symascent.closedloop.assembly import ClosedLoop
-from symascent.design.mx_oracle import INSERTION, DesignLinCov
+from mx_oracle import INSERTION, DesignLinCov      # this folder (sys.path[0] when run as a script)
 
 KEYS = {0: "control.natural_freq_radps", 1: "control.damping"}
 

@@ -7,10 +7,13 @@ matrix and the output Jacobian at MECO.  Its derivative by AD is the exact deriv
 3σ outputs with respect to d (finite differences are only the test oracle).  The op schedule (which
 step holds the event) is the nominal's, so the graph is valid while d stays close enough that the
 event stays inside the same step.
+
+Superseded in the package by :mod:`symascent.lincov.design_sens` (the tangent of the budget's adjoint
+sweep, seconds instead of minutes); kept here as an independent oracle for the design-gradient study and
+tests/test_design_gradient.py.
 """
 from __future__ import annotations
 
-import time
 from functools import cached_property
 
 import casadi as ca
