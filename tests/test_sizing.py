@@ -8,9 +8,15 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from symascent.cli.size import cmd_size
 from symascent.config import scenario as config
-from symascent.design import sizing
 from symascent.config.scenario import ConfigError
+from symascent.design import sizing
+from symascent.design.catalogue import load_catalogue
+from symascent.design.requirements import load_requirements
+from symascent.design.sizing_result import size
+from symascent.design.verification import sized_scenario, verify_montecarlo
+from symascent.plotting.sizing import pareto_figure
 
 ROOT = Path(__file__).resolve().parents[1]
 STUDY = ROOT / "studies" / "sizing" / "requirements.toml"
@@ -19,9 +25,9 @@ STUDY = ROOT / "studies" / "sizing" / "requirements.toml"
 @pytest.fixture(scope="module")
 def study():
     sc = config.load("baseline")
-    reqs = sizing.load_requirements(STUDY)
-    cat = sizing.load_catalogue()
-    sc, bud, model, sol = sizing.size(sc, reqs, cat)      # the budget is computed once (and cached on disk)
+    reqs = load_requirements(STUDY)
+    cat = load_catalogue()
+    sc, bud, model, sol = size(sc, reqs, cat)      # the budget is computed once (and cached on disk)
     return sc, reqs, cat, bud, model, sol
 
 
@@ -31,7 +37,7 @@ def cli_run(study, tmp_path_factory):
     out = tmp_path_factory.mktemp("size")
     args = SimpleNamespace(requirements=str(STUDY), json=True, quiet=True, out=str(out), no_plots=False,
                            montecarlo=False, samples=500, seed=1)
-    return sizing.cmd_size(args, sc), out
+    return cmd_size(args, sc), out
 
 
 def _args(path, **kw):
@@ -42,7 +48,7 @@ def _args(path, **kw):
 
 
 def test_catalogue_items_and_cost_model():
-    cat = sizing.load_catalogue()
+    cat = load_catalogue()
     for name in ("gyro", "accelerometer", "thruster", "acs", "pad_alignment", "pad_survey"):
         assert name in cat.items
     assert cat.items["pad_alignment"].groups == ("knowledge.attitude",)
@@ -58,14 +64,14 @@ def test_bad_catalogue_and_requirements_name_the_key(tmp_path, study):
     p = tmp_path / "cat.toml"
     p.write_text('[items.x]\ngroups = ["gyro.bogus"]\ng_min = 0.1\ng_max = 2.0\ncost0 = 1.0\nexponent = 1.0\n')
     with pytest.raises(ConfigError, match=r"items\.x\.groups.*gyro\.bogus"):
-        sizing.load_catalogue(p)
+        load_catalogue(p)
     r = tmp_path / "req.toml"
     r.write_text('[requirements]\n"insertion_3sigma.altitude_m" = -1.0\n')
     with pytest.raises(ConfigError, match=r"requirements\.insertion_3sigma\.altitude_m"):
-        sizing.load_requirements(r)
+        load_requirements(r)
     r.write_text('[requirements]\n"insertion_3sigma.nonsense" = 1.0\n')
     with pytest.raises(ConfigError, match=r"requirements\.insertion_3sigma\.nonsense: unknown output"):
-        sizing.Model(study[3], study[2], sizing.load_requirements(r).limits)
+        sizing.Model(study[3], study[2], load_requirements(r).limits)
 
 
 def test_study_requirements_are_60_percent_of_baseline(study):
@@ -114,7 +120,7 @@ def test_infeasible_requirement_names_itself_and_the_best_value(tmp_path, study,
     p.write_text(text)
     capfd.readouterr()
     with pytest.raises(ConfigError) as ei:
-        sizing.cmd_size(_args(p), sc)
+        cmd_size(_args(p), sc)
     msg = str(ei.value)
     assert "insertion_3sigma.altitude_m" in msg and f"{best:.6g}" in msg and "cannot be met" in msg
     assert isinstance(ei.value, sizing.InfeasibleRequirement)
@@ -149,7 +155,7 @@ def test_pareto_front_is_monotone_and_plots(study, tmp_path):
     assert np.all(np.isfinite(c))
     assert np.all(np.diff(c) <= 1e-6 * c[:-1])              # looser limit never costs more
     assert c[-1] == pytest.approx(sol.cost, rel=1e-6)
-    p = sizing.pareto_figure(front, tmp_path / "pareto.png", mark=(model.limits[0], sol.cost),
+    p = pareto_figure(front, tmp_path / "pareto.png", mark=(model.limits[0], sol.cost),
                              baseline=bud.three_sigma()[name])
     assert p.exists() and p.stat().st_size > 1000
 
@@ -160,9 +166,9 @@ def test_json_shape(cli_run):
     for k in ("wall_s", "status", "cost", "grades", "design", "requirements", "verification"):
         assert k in out, k
     assert out["status"] == "Solve_Succeeded"
-    assert set(out["grades"]) == set(sizing.load_catalogue().items)
+    assert set(out["grades"]) == set(load_catalogue().items)
     assert isinstance(out["design"], dict)
-    reqs = sizing.load_requirements(STUDY)
+    reqs = load_requirements(STUDY)
     assert [r["name"] for r in out["requirements"]] == list(reqs.limits)
     for r in out["requirements"]:
         assert set(r) == {"name", "limit", "achieved", "active", "dual"}
@@ -176,7 +182,7 @@ def test_json_shape(cli_run):
 @pytest.mark.slow
 def test_montecarlo_verification_of_the_study(study):
     sc, reqs, cat, _, _, sol = study
-    mc = sizing.verify_montecarlo(sizing.sized_scenario(sc, cat, sol.grades), reqs.limits, 500, 1)
+    mc = verify_montecarlo(sized_scenario(sc, cat, sol.grades), reqs.limits, 500, 1)
     print(json.dumps(mc, indent=1))
     assert mc["n_samples"] == 500 and mc["n_failed"] == 0
     assert mc["all_met_95"]

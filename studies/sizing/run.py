@@ -12,8 +12,17 @@ import time
 from pathlib import Path
 from types import SimpleNamespace
 
+import numpy as np
+
+from symascent.cli.size import cmd_size
 from symascent.config import scenario as config
 from symascent.design import sizing
+from symascent.design.budget_cache import Budget, compute_budget
+from symascent.design.catalogue import load_catalogue
+from symascent.design.jsonable import jsonable
+from symascent.design.requirements import load_requirements
+from symascent.lincov.design_sens import DesignSensitivity
+from symascent.plotting.sizing import pareto_figure
 
 HERE = Path(__file__).resolve().parent
 TIGHTENED = ("insertion_3sigma.altitude_m", "insertion_3sigma.speed_mps", "insertion_3sigma.fpa_deg")
@@ -34,11 +43,11 @@ def main():
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     sc = config.load("baseline")
-    reqs = sizing.load_requirements(a.requirements)
-    cat = sizing.load_catalogue(reqs.catalogue)
+    reqs = load_requirements(a.requirements)
+    cat = load_catalogue(reqs.catalogue)
 
     # the requirements file against the baseline budget it was written from
-    bud = sizing.compute_budget(sc)
+    bud = compute_budget(sc)
     base = bud.three_sigma()
     drift = {n: L / ((0.6 if n in TIGHTENED else 1.0) * base[n]) - 1 for n, L in reqs.limits.items()}
     worst = max(drift.items(), key=lambda kv: abs(kv[1]))
@@ -48,7 +57,7 @@ def main():
 
     args = SimpleNamespace(requirements=a.requirements, json=False, quiet=False, out=str(out), no_plots=False,
                            montecarlo=not a.no_montecarlo, samples=a.samples, seed=a.seed)
-    res = sizing.cmd_size(args, sc)
+    res = cmd_size(args, sc)
 
     # Pareto fronts: cost against each tightened requirement, the others held
     model = sizing.Model(bud, cat, reqs.limits)
@@ -58,14 +67,13 @@ def main():
         j = model.req_names.index(name)
         lo = float(model.best()[j]) * 1.01
         hi = base[name] * 1.2
-        import numpy as np
         limits = np.exp(np.linspace(np.log(lo), np.log(hi), 40))
         fr = sizing.pareto_front(model, name, limits)
         fronts[name] = fr
         stem = name.replace(".", "_")
-        sizing.pareto_figure(fr, out / "figures" / f"study_pareto_{stem}.png", mark=(reqs.limits[name], sol.cost),
+        pareto_figure(fr, out / "figures" / f"study_pareto_{stem}.png", mark=(reqs.limits[name], sol.cost),
                              baseline=base[name])
-        (out / f"study_pareto_{stem}.json").write_text(json.dumps(sizing._jsonable(fr), indent=1))
+        (out / f"study_pareto_{stem}.json").write_text(json.dumps(jsonable(fr), indent=1))
     grid = sizing.pairwise_grid_check(model, sol, n=25)
 
     # report
@@ -109,24 +117,22 @@ def main():
     design = None if a.no_design else design_part(a, sc, cat, res, L, out)
     (out / "report.md").write_text("\n".join(L) + "\n")
     summary = {**res, "grid_check": grid, "design_study": design, "study_wall_s": time.perf_counter() - t0}
-    (out / "summary.json").write_text(json.dumps(sizing._jsonable(summary), indent=1))
+    (out / "summary.json").write_text(json.dumps(jsonable(summary), indent=1))
     print("\n".join(L))
 
 
 def design_part(a, sc, cat, res_fixed, L, out):
     """Grades and ACS (ω, ζ) together: Ipopt with exact AD gradients through LinCov, verified by a fresh
     LinCov and the Monte Carlo at the chosen design, brute-force grid over item pairs at that design."""
-    import numpy as np
-    from symascent.lincov.design_sens import DesignSensitivity
-    reqs = sizing.load_requirements(a.design_requirements)
+    reqs = load_requirements(a.design_requirements)
     args = SimpleNamespace(requirements=a.design_requirements, json=False, quiet=False, out=str(out / "design"),
                            no_plots=False, montecarlo=not a.no_montecarlo, samples=a.samples, seed=a.seed)
-    res = sizing.cmd_size(args, sc)
+    res = cmd_size(args, sc)
     dv = res["design_variables"]
     names = list(dv["values"])
     s = DesignSensitivity(sc, design=tuple(names), outputs=list(reqs.limits)).evaluate(
         np.array([dv["values"][n] for n in names]), derivatives=False)
-    model = sizing.Model(sizing.Budget(s.names, s.groups, s.V, sc.meta.name), cat, reqs.limits)
+    model = sizing.Model(Budget(s.names, s.groups, s.V, sc.meta.name), cat, reqs.limits)
     sol = sizing.solve(model)                      # grades-only optimum at the chosen design
     grid = sizing.pairwise_grid_check(model, sol, n=25)
     mc = res["verification"]["montecarlo"]
@@ -134,7 +140,7 @@ def design_part(a, sc, cat, res_fixed, L, out):
     L += ["## With the ACS natural frequency and damping as design variables", "",
           f"Requirements `{Path(a.design_requirements).name}`: {reqs.description}.", "",
           f"Ipopt over the {len(cat.items)} log grades and ({', '.join(names)}), exact gradients by AD through LinCov "
-          f"(symascent/design_sens.py), quasi-Newton Hessian: {res['status']} in {dv['evaluation_s']:.1f} s of "
+          f"(symascent/lincov/design_sens.py), quasi-Newton Hessian: {res['status']} in {dv['evaluation_s']:.1f} s of "
           f"sensitivity evaluations ({dv['evaluations']} evaluations); whole `size` call {res['wall_s']:.1f} s "
           f"including the verifications.", "",
           f"**Total cost {res['cost']:.2f} {units}** (grades only, design fixed at the scenario's: "

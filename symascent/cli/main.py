@@ -37,7 +37,7 @@ def parser() -> argparse.ArgumentParser:
     _common(sub.add_parser("nominal", help="fly the error-free nominal ascent"))
     _common(sub.add_parser("lincov", help="linear covariance analysis about the nominal"))
     _common(sub.add_parser("budget", help="exact error budget: each source group's share of every 3σ"))
-    from symascent.design.sizing import add_size_arguments
+    from symascent.cli.size import add_size_arguments
     q = sub.add_parser("size", help="cheapest hardware grades meeting 3σ requirements (Ipopt over LinCov)")
     _common(q)
     add_size_arguments(q)
@@ -123,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     elif args.command == "budget":
         from symascent.lincov.budget import cmd_budget as handler
     elif args.command == "size":
-        from symascent.design.sizing import cmd_size as handler
+        from symascent.cli.size import cmd_size as handler
     elif args.command == "optimize-nominal":
         from symascent.design.trajectory import cmd_optimize_nominal as handler
     elif args.command in ("montecarlo", "compare"):
