@@ -13,7 +13,8 @@ from pathlib import Path
 
 from symascent.config import scenario as config
 from symascent.config.scenario import parse_value
-from symascent.design.trajectory import optimize_nominal
+from symascent.cli.optimize import write_outputs
+from symascent.design.optimize_nominal import optimize_nominal
 
 
 def main(argv=None) -> int:
@@ -24,7 +25,9 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     over = {k.strip(): parse_value(v.strip()) for k, v in (s.split("=", 1) for s in a.sets)}
     sc = config.load(a.case, over)
-    d = optimize_nominal(sc, out=a.out, plots=True, say=print)
+    res = optimize_nominal(sc, say=print)
+    write_outputs(res, a.out, plots=True, say=print)
+    d = res.to_json()
     print(f"\n{'ascent':28s} {'propellant kg':>14s} {'burn s':>10s} {'solve s':>8s}  status")
     for k in ("optimal", "closed_loop_optimised", "seed_profile"):
         R = d[k]

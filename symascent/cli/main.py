@@ -125,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     elif args.command == "size":
         from symascent.cli.size import cmd_size as handler
     elif args.command == "optimize-nominal":
-        from symascent.design.trajectory import cmd_optimize_nominal as handler
+        from symascent.cli.optimize import cmd_optimize_nominal as handler
     elif args.command in ("montecarlo", "compare"):
         from symascent.cli import montecarlo as mc_cli
         handler = mc_cli.cmd_montecarlo if args.command == "montecarlo" else mc_cli.cmd_compare
