@@ -28,6 +28,24 @@ HERE = Path(__file__).resolve().parent
 TIGHTENED = ("insertion_3sigma.altitude_m", "insertion_3sigma.speed_mps", "insertion_3sigma.fpa_deg")
 
 
+def pareto_fronts(model, sol, reqs, base: dict, out: Path) -> dict:
+    """Cost against each tightened requirement from 1.01 × its best achievable 3σ to 1.2 × baseline, the
+    others held (figure and JSON per requirement)."""
+    fronts = {}
+    for name in TIGHTENED:
+        j = model.req_names.index(name)
+        lo = float(model.best()[j]) * 1.01
+        hi = base[name] * 1.2
+        limits = np.exp(np.linspace(np.log(lo), np.log(hi), 40))
+        fr = sizing.pareto_front(model, name, limits)
+        fronts[name] = fr
+        stem = name.replace(".", "_")
+        pareto_figure(fr, out / "figures" / f"study_pareto_{stem}.png", mark=(reqs.limits[name], sol.cost),
+                      baseline=base[name])
+        (out / f"study_pareto_{stem}.json").write_text(json.dumps(jsonable(fr), indent=1))
+    return fronts
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--requirements", default=str(HERE / "requirements.toml"))
@@ -62,18 +80,7 @@ def main():
     # Pareto fronts: cost against each tightened requirement, the others held
     model = sizing.Model(bud, cat, reqs.limits)
     sol = sizing.solve(model)
-    fronts = {}
-    for name in TIGHTENED:
-        j = model.req_names.index(name)
-        lo = float(model.best()[j]) * 1.01
-        hi = base[name] * 1.2
-        limits = np.exp(np.linspace(np.log(lo), np.log(hi), 40))
-        fr = sizing.pareto_front(model, name, limits)
-        fronts[name] = fr
-        stem = name.replace(".", "_")
-        pareto_figure(fr, out / "figures" / f"study_pareto_{stem}.png", mark=(reqs.limits[name], sol.cost),
-                             baseline=base[name])
-        (out / f"study_pareto_{stem}.json").write_text(json.dumps(jsonable(fr), indent=1))
+    fronts = pareto_fronts(model, sol, reqs, base, out)
     grid = sizing.pairwise_grid_check(model, sol, n=25)
 
     # report
@@ -110,7 +117,6 @@ def main():
           f"point is {100 * -grid['best_rel_gain']:.3f} % dearer than the optimum (pair {grid['pair']}).", "",
           "Pareto fronts: " + ", ".join(f"`figures/study_pareto_{n.replace('.', '_')}.png`" for n in TIGHTENED), ""]
     for name, fr in fronts.items():
-        j = model.req_names.index(name)
         L.append(f"- {name}: best achievable {fr['best_achievable']:.6g}; cost at the study limit "
                  f"{reqs.limits[name]:.6g}: {sol.cost:.2f}; at 1.01 × best: {fr['cost'][0]:.2f} {units}")
     L.append("")
