@@ -11,7 +11,7 @@ import casadi as ca
 import numpy as np
 
 from symascent.closedloop import flight as simulate
-from symascent.closedloop.assembly import STATE, ClosedLoop
+from symascent.closedloop.assembly import NOISE, STATE, ClosedLoop
 from symascent.config.geometry import T_i2p, geometry
 from symascent.config.scenario import Scenario
 from symascent.config.units import DEG
@@ -124,7 +124,7 @@ class ProfileLoop:
     def functions(self) -> dict:
         """Value and value+sensitivity Functions of every op (uncompiled)."""
         M = self.model
-        z, w, t, h, d = (ca.SX.sym("z", STATE.n), ca.SX.sym("w", M._sym["w"].numel()), ca.SX.sym("t"),
+        z, w, t, h, d = (ca.SX.sym("z", STATE.n), ca.SX.sym("w", NOISE.n), ca.SX.sym("t"),
                          ca.SX.sym("h"), ca.SX.sym("d", 2))
         S = ca.SX.sym("S", STATE.n, 3)
         p3, dur = self.p3, self.dur
