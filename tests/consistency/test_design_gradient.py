@@ -8,7 +8,7 @@ import pytest
 def test_ad_gradient_matches_finite_differences():
     import importlib.util
     from pathlib import Path
-    spec = importlib.util.spec_from_file_location("dg", Path(__file__).resolve().parents[1] / "studies" / "design_gradient" / "run.py")
+    spec = importlib.util.spec_from_file_location("dg", Path(__file__).resolve().parents[2] / "studies" / "design_gradient" / "run.py")
     dg = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(dg)
     from symascent.config import scenario as config

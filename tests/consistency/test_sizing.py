@@ -12,7 +12,7 @@ from symascent.config import scenario as config
 from symascent.design import sizing
 from symascent.config.scenario import ConfigError
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 STUDY = ROOT / "studies" / "sizing" / "requirements.toml"
 
 

@@ -17,7 +17,7 @@ from symascent.cli.main import main
 from symascent.closedloop.assembly import ClosedLoop, SOURCES, STATE, imu_measurements
 
 SC = config.load("baseline")
-CHECKER = Path(__file__).resolve().parents[2] / "shared" / "tools" / "check_summary.py"
+CHECKER = Path(__file__).resolve().parents[3] / "shared" / "tools" / "check_summary.py"
 
 
 def same(a, b):
@@ -136,7 +136,7 @@ def test_compare_cli_json(tmp_path, capsys):
 
 def test_bad_samples_argument_exits_2():
     r = subprocess.run([sys.executable, "-m", "symascent", "montecarlo", "-n", "0"], capture_output=True, text=True,
-                       cwd=Path(__file__).resolve().parents[1])
+                       cwd=Path(__file__).resolve().parents[2])
     assert r.returncode == 2 and "-n" in r.stderr or "samples" in r.stderr
 
 

@@ -10,7 +10,7 @@ import pytest
 
 from symascent.cli.main import main
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CHECKER = ROOT.parent / "shared" / "tools" / "check_summary.py"
 
 

@@ -16,7 +16,7 @@ from symascent.closedloop.linearize import Linearization
 from symascent.config.units import DEG
 from symascent.config.geometry import geometry
 
-CHECKER = Path(__file__).resolve().parents[2] / "shared" / "tools" / "check_summary.py"
+CHECKER = Path(__file__).resolve().parents[3] / "shared" / "tools" / "check_summary.py"
 
 
 @pytest.fixture(scope="module")

@@ -90,7 +90,7 @@ def test_sizing_with_acs_design_variables_within_300_s():
     kernels cached, every requirement met by a fresh LinCov at the chosen grades and design.  ~2.5 min."""
     import time
     from pathlib import Path
-    req = Path(__file__).resolve().parents[1] / "studies" / "sizing" / "requirements_design.toml"
+    req = Path(__file__).resolve().parents[2] / "studies" / "sizing" / "requirements_design.toml"
     reqs = sizing.load_requirements(req)
     cat = sizing.load_catalogue(reqs.catalogue)
     sc0 = config.load("baseline")

@@ -3,7 +3,7 @@
 import ast
 from pathlib import Path
 
-PKG = Path(__file__).resolve().parents[1] / "symascent"
+PKG = Path(__file__).resolve().parents[2] / "symascent"
 
 
 def imported_modules(path: Path) -> set[str]:

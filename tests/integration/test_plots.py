@@ -42,7 +42,7 @@ def test_plots_never_imports_pyplot(module):
     """The plot modules draw on Figure + the Agg canvas only: no GUI backend can ever be selected."""
     code = (f"import sys, {module}, matplotlib; "
             "assert 'matplotlib.pyplot' not in sys.modules, 'pyplot imported'")
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     env = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}
     env["PYTHONPATH"] = os.pathsep.join([str(root)] + [p for p in [env.get("PYTHONPATH")] if p])
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=root)
