@@ -1,40 +1,180 @@
-"""Architecture rules that must not erode: the plant and the flight software never import each other
-(they meet only in symascent/closedloop.py), and only smath imports both numpy and CasADi for models."""
+"""Architecture rules that must not erode (checked on the source with ``ast``, nothing is imported).
+
+* ``symascent/math`` imports nothing else of symascent;
+* ``truth`` (the plant) and ``fsw`` (the flight software) never import each other, nor
+  ``symascent.closedloop`` (they meet only there); ``fsw`` reads no truth data;
+* ``lincov`` and ``montecarlo`` never import each other;
+* nothing outside ``cli/`` and ``plotting/`` imports ``symascent.cli`` or ``symascent.plotting``;
+* no private name (``_x``) is imported across modules;
+* no module in ``symascent/`` is over 600 lines;
+* the models do their arithmetic through ``smath`` (no CasADi import in truth/fsw models).
+
+Rules that fail today because a refactor is in flight are split in two: a test that no *other* file
+breaks the rule (it passes and guards everything else), and a strict xfail test naming the files still in
+breach: once they are fixed it XPASSes, which fails the suite, and the entry in KNOWN must be removed.
+Every glob is guarded against matching nothing (a renamed folder must not make a rule pass vacuously).
+"""
+from __future__ import annotations
+
 import ast
 from pathlib import Path
 
+import pytest
+
 PKG = Path(__file__).resolve().parents[2] / "symascent"
+MAX_LINES = 600
+
+#: rule → files breaking it today (refactor in flight, issue 10); each backs a strict xfail below
+KNOWN = {
+    "lincov_montecarlo": {"symascent/montecarlo/core.py"},
+    "cli_plotting": {"symascent/lincov/propagate.py"},
+    "private_imports": {"symascent/montecarlo/core.py", "symascent/plotting/covariance.py"},
+    "module_size": {"symascent/design/sizing.py", "symascent/design/trajectory.py"},
+}
 
 
-def imported_modules(path: Path) -> set[str]:
-    tree = ast.parse(path.read_text())
-    out = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom):
-            mod = node.module or ""
-            base = "." * node.level + mod
-            out.add(base)
-            for a in node.names:
-                out.add(f"{base}.{a.name}" if mod else "." * node.level + a.name)
-        elif isinstance(node, ast.Import):
-            out.update(a.name for a in node.names)
+def files(sub: str = "") -> list[Path]:
+    out = sorted((PKG / sub).rglob("*.py"))
+    assert out, f"no Python files under {PKG / sub}: the rule would pass vacuously"
     return out
 
 
-def test_plant_and_flight_software_never_import_each_other():
-    for f in (PKG / "plant").glob("*.py"):
+def rel(f: Path) -> str:
+    return str(f.relative_to(PKG.parent))
+
+
+def module_name(f: Path) -> str:
+    parts = list(f.relative_to(PKG.parent).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def imports(f: Path) -> list[tuple[str, list[str]]]:
+    """(absolute module, imported names) for every import statement anywhere in the file (including the
+    ones inside functions); relative imports are resolved against the file's package."""
+    tree = ast.parse(f.read_text())
+    pkg = module_name(f) if f.name == "__init__.py" else module_name(f).rpartition(".")[0]
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = pkg.split(".")[: len(pkg.split(".")) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            out.append((mod, [a.name for a in node.names]))
+        elif isinstance(node, ast.Import):
+            out.extend((a.name, []) for a in node.names)
+    return out
+
+
+def imported_modules(f: Path) -> set[str]:
+    """Every module the file imports, including ``from a import b`` as both ``a`` and ``a.b``."""
+    out = set()
+    for mod, names in imports(f):
+        out.add(mod)
+        out.update(f"{mod}.{n}" for n in names)
+    return out
+
+
+def touches(mods: set[str], package: str) -> set[str]:
+    return {m for m in mods if m == package or m.startswith(package + ".")}
+
+
+def violations_of(rule: str) -> dict[str, object]:
+    out = {}
+    if rule == "lincov_montecarlo":
+        for a, b in (("lincov", "montecarlo"), ("montecarlo", "lincov")):
+            for f in files(a):
+                bad = touches(imported_modules(f), f"symascent.{b}")
+                if bad:
+                    out[rel(f)] = sorted(bad)
+    elif rule == "cli_plotting":
+        for f in files():
+            r = f.relative_to(PKG)
+            if r.parts[0] in ("cli", "plotting") or r == Path("__main__.py"):   # __main__ is the CLI entry
+                continue
+            mods = imported_modules(f)
+            bad = touches(mods, "symascent.cli") | touches(mods, "symascent.plotting")
+            if bad:
+                out[rel(f)] = sorted(bad)
+    elif rule == "private_imports":
+        for f in files():
+            bad = [f"{mod}.{n}" for mod, names in imports(f) for n in names
+                   if n.startswith("_") and not n.startswith("__")]
+            if bad:
+                out[rel(f)] = bad
+    elif rule == "module_size":
+        for f in files():
+            n = len(f.read_text().splitlines())
+            if n > MAX_LINES:
+                out[rel(f)] = n
+    else:  # pragma: no cover
+        raise KeyError(rule)
+    return out
+
+
+# -- rules that hold today ---------------------------------------------------------------------------
+
+def test_math_imports_nothing_else_of_symascent():
+    for f in files("math"):
+        bad = {m for m in touches(imported_modules(f), "symascent") if not m.startswith("symascent.math")}
+        assert not bad, (rel(f), bad)
+
+
+def test_truth_and_flight_software_never_import_each_other_nor_the_closed_loop():
+    for f in files("truth"):
         mods = imported_modules(f)
-        assert not any("fsw" in m for m in mods), (f.name, mods)
-        assert not any(m.startswith("..closedloop") for m in mods), f.name
-    for f in (PKG / "fsw").glob("*.py"):
+        assert not touches(mods, "symascent.fsw"), rel(f)
+        assert not touches(mods, "symascent.closedloop"), rel(f)
+    for f in files("fsw"):
         mods = imported_modules(f)
-        assert not any("plant" in m for m in mods), (f.name, mods)
-        assert not any(m.startswith("..closedloop") for m in mods), f.name
+        assert not touches(mods, "symascent.truth"), (rel(f), "the flight software reads no truth data")
+        assert not touches(mods, "symascent.closedloop"), rel(f)
 
 
 def test_models_do_their_arithmetic_through_smath():
-    for sub in ("plant", "fsw"):
-        for f in (PKG / sub).glob("*.py"):
+    for sub in ("truth", "fsw"):
+        for f in files(sub):
             if f.name in ("__init__.py", "params.py", "filtercov.py"):
                 continue      # constants / the filter's AD wrapper (builds CasADi Functions on purpose)
-            assert "casadi" not in imported_modules(f), f.name
+            assert "casadi" not in imported_modules(f), rel(f)
+
+
+def test_the_import_parser_sees_what_it_must():
+    """The checks above are not vacuous: the parser finds imports that are known to exist."""
+    assert "symascent.math.smath" in imported_modules(PKG / "math" / "quaternion.py")
+    assert "symascent.fsw.params.FswParams" in imported_modules(PKG / "fsw" / "peg.py")
+    assert touches(imported_modules(PKG / "closedloop" / "assembly.py"), "symascent.truth")
+    assert touches(imported_modules(PKG / "closedloop" / "assembly.py"), "symascent.fsw")
+
+
+# -- rules with files in breach today: the rest of the package is held to them ------------------------
+
+RULES = ("lincov_montecarlo", "cli_plotting", "private_imports", "module_size")
+
+
+@pytest.mark.parametrize("rule", RULES)
+def test_rule_holds_outside_the_known_offenders(rule):
+    v = violations_of(rule)
+    new = {f: x for f, x in v.items() if f not in KNOWN[rule]}
+    assert not new, f"{rule}: {new}"
+
+
+@pytest.mark.parametrize("rule", [
+    pytest.param("lincov_montecarlo", marks=pytest.mark.xfail(strict=True, reason=(
+        "symascent/montecarlo/core.py imports symascent.lincov.propagate (DISP_BLOCKS, KEY_POINTS, NAV_PAIRS, "
+        "noise_variances, source_variances); refactor in flight"))),
+    pytest.param("cli_plotting", marks=pytest.mark.xfail(strict=True, reason=(
+        "symascent/lincov/propagate.py (cmd_lincov) imports symascent.plotting.covariance; refactor in flight"))),
+    pytest.param("private_imports", marks=pytest.mark.xfail(strict=True, reason=(
+        "symascent/montecarlo/core.py imports closedloop.flight._EPS; symascent/plotting/covariance.py imports "
+        "plotting.nominal._mode_legend and _save; refactor in flight"))),
+    pytest.param("module_size", marks=pytest.mark.xfail(strict=True, reason=(
+        "symascent/design/sizing.py (971 lines) and symascent/design/trajectory.py (1075 lines) exceed "
+        f"{MAX_LINES}; refactor in flight"))),
+])
+def test_known_offenders_fixed(rule):
+    """XPASS (a failure, strict) once the refactor lands: then drop the file from KNOWN and the marker."""
+    v = violations_of(rule)
+    still = {f: x for f, x in v.items() if f in KNOWN[rule]}
+    assert not still, f"{rule}: {still}"
