@@ -39,14 +39,17 @@ def baseline_flight(baseline_cl):
 
 
 @pytest.fixture(scope="session")
-def lincov_runs(baseline_cl, baseline_flight):
-    """LinCov of the baseline and the high-cost case: case → (ClosedLoop, LinCovResult, summary)."""
+def lincov_case(baseline_cl, baseline_flight):
+    """``lincov_case(name)`` → (ClosedLoop, LinCovResult, summary), computed once per case per session."""
     from symascent.closedloop.assembly import ClosedLoop
     from symascent.config import scenario as config
     from symascent.lincov import propagate as lincov
-    out = {}
-    for case in ("baseline", "high_cost"):
-        cl = baseline_cl if case == "baseline" else ClosedLoop(config.load(case))
-        res = lincov.run(cl, baseline_flight if case == "baseline" else None)
-        out[case] = (cl, res, lincov.summary(cl, res))
-    return out
+    cache = {}
+
+    def get(case: str = "baseline"):
+        if case not in cache:
+            cl = baseline_cl if case == "baseline" else ClosedLoop(config.load(case))
+            res = lincov.run(cl, baseline_flight if case == "baseline" else None)
+            cache[case] = (cl, res, lincov.summary(cl, res))
+        return cache[case]
+    return get

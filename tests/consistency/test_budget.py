@@ -1,10 +1,10 @@
-"""Error budget: per-source contributions from one adjoint sweep add up to the LinCov variances."""
+"""Error budget: per-source contributions from one adjoint sweep add up to the LinCov variances.
+(The budget CLI test is in tests/integration/test_json_contracts.py.)"""
 import numpy as np
 import pytest
 
 from symascent.lincov import budget, propagate as lincov
 from symascent.config import scenario as config
-from symascent.cli.main import main
 from symascent.closedloop.assembly import ClosedLoop
 
 
@@ -57,9 +57,3 @@ def test_groups_follow_the_seed_tables(bt):
     # initial mass dominates the propellant 3σ (seed: 60 kg initial mass 3σ → 44 kg at MECO)
     prop = t["outputs"]["insertion_3sigma.propellant_kg"]["variance_fraction"]
     assert max(prop, key=prop.get) == "initial.mass"
-
-
-def test_budget_cli(tmp_path, capsys):
-    assert main(["budget", "--out", str(tmp_path), "--json"]) == 0
-    assert (tmp_path / "budget_baseline.csv").exists() and (tmp_path / "budget_baseline.md").exists()
-    assert len(list((tmp_path / "figures").glob("budget_*.png"))) == 2

@@ -16,7 +16,6 @@ from symascent.closedloop.linearize import Linearization
 from symascent.config.units import DEG
 from symascent.config.geometry import geometry
 
-CHECKER = Path(__file__).resolve().parents[3] / "shared" / "tools" / "check_summary.py"
 
 
 @pytest.fixture(scope="module")
@@ -104,13 +103,9 @@ def test_initial_covariance_reproduces_seed_correlations():
     assert ev[0] >= -1e-12 * ev[-1]          # PSD by construction, no clipping
 
 
-def test_lincov_json_shape(runs, tmp_path):
-    s = dict(runs["baseline"][2])
-    f = tmp_path / "lincov.json"
-    f.write_text(json.dumps(s))
-    if CHECKER.exists():
-        r = subprocess.run([sys.executable, str(CHECKER), "lincov", str(f)], capture_output=True, text=True)
-        assert r.returncode == 0, r.stdout
+def test_lincov_json_shape(runs):
+    from symascent.io import schemas
+    schemas.validate("lincov", json.loads(json.dumps(runs["baseline"][2])))
 
 
 def test_shaping_against_retriggered_nonlinear_run():

@@ -1,5 +1,6 @@
-"""Monte Carlo: reproducibility (workers, resume, rerun), failure isolation, sources reach the model,
-zero uncertainty = nominal, and a small-N LinCov-vs-MC agreement with a fractional-error tolerance."""
+"""Monte Carlo: reproducibility (workers, batching, resume), failure isolation, sources reach the model,
+zero uncertainty = nominal, and a small-N LinCov-vs-MC agreement with a fractional-error tolerance.
+(The CLI, --rerun, compare and Dask tests are in tests/integration/test_cli_montecarlo.py.)"""
 import json
 import shutil
 import subprocess
@@ -17,7 +18,6 @@ from symascent.cli.main import main
 from symascent.closedloop.assembly import ClosedLoop, SOURCES, STATE, imu_measurements
 
 SC = config.load("baseline")
-CHECKER = Path(__file__).resolve().parents[3] / "shared" / "tools" / "check_summary.py"
 
 
 def same(a, b):
@@ -106,42 +106,3 @@ def test_small_n_agreement_with_lincov_within_fractional_error():
             m = mc["key_points"][kp]["dispersion_3sigma"][q][-1]
             v = lc["key_points"][kp]["dispersion_3sigma"][q][-1]
             assert abs(m - v) / v <= tol, (kp, q, m, v)
-
-
-def test_rerun_reproduces_one_sample_and_cli_json(tmp_path, capsys):
-    assert main(["montecarlo", "-n", "4", "--batch", "2", "--seed", "3", "--json", "--out", str(tmp_path)]) == 0
-    f = tmp_path / "mc.json"
-    f.write_text(capsys.readouterr().out)
-    if CHECKER.exists():
-        r = subprocess.run([sys.executable, str(CHECKER), "montecarlo", str(f)], capture_output=True, text=True)
-        assert r.returncode == 0, r.stdout
-    with np.load(tmp_path / "montecarlo.npz") as d:
-        t_meco_2 = d["t_meco"][2]
-    assert main(["montecarlo", "--seed", "3", "--rerun", "2", "--json"]) == 0
-    one = json.loads(capsys.readouterr().out)
-    assert one["burn_time_s"] == t_meco_2
-
-
-def test_compare_cli_json(tmp_path, capsys):
-    assert main(["compare", "-n", "8", "--batch", "8", "--json", "--out", str(tmp_path), "--no-plots"]) == 0
-    f = tmp_path / "cmp.json"
-    f.write_text(capsys.readouterr().out)
-    if CHECKER.exists():
-        r = subprocess.run([sys.executable, str(CHECKER), "compare", str(f)], capture_output=True, text=True)
-        assert r.returncode == 0, r.stdout
-    d = json.loads(f.read_text())
-    assert d["max_percent_diff"] >= 0 and d["worst_entry"]
-    assert (tmp_path / "compare_baseline.md").exists() and (tmp_path / "compare_baseline.csv").exists()
-
-
-def test_bad_samples_argument_exits_2():
-    r = subprocess.run([sys.executable, "-m", "symascent", "montecarlo", "-n", "0"], capture_output=True, text=True,
-                       cwd=Path(__file__).resolve().parents[2])
-    assert r.returncode == 2 and "-n" in r.stderr or "samples" in r.stderr
-
-
-def test_local_dask_cluster_gives_the_serial_numbers():
-    pytest.importorskip("dask.distributed")
-    a = montecarlo.run(SC, 4, 8, batch=2)
-    b = montecarlo.run(SC, 4, 8, batch=2, scheduler="local", workers=2)
-    same(a, b)

@@ -1,4 +1,4 @@
-"""CLI: the README Quickstart, --json shapes (shared checker), bad input → exit 2 naming the key."""
+"""CLI: the README Quickstart, nominal/lincov --json against the package schemas, bad input → exit 2 naming the key."""
 import json
 import re
 import shlex
@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 
 from symascent.cli.main import main
+from symascent.io import schemas
 
 ROOT = Path(__file__).resolve().parents[2]
-CHECKER = ROOT.parent / "shared" / "tools" / "check_summary.py"
 
 
 def quickstart() -> list[str]:
@@ -42,14 +42,10 @@ def test_readme_main_job_runs(tmp_path, capsys):
     assert len(list((out / "figures").glob("*.png"))) >= 15
 
 
-def test_nominal_json_shape(tmp_path, capsys):
+def test_nominal_json_shape(capsys):
     assert main(["nominal", "--json"]) == 0
-    f = tmp_path / "nominal.json"
-    f.write_text(capsys.readouterr().out)
-    if CHECKER.exists():
-        r = subprocess.run([sys.executable, str(CHECKER), "nominal", str(f)], capture_output=True, text=True)
-        assert r.returncode == 0, r.stdout + r.stderr
-    d = json.loads(f.read_text())
+    d = json.loads(capsys.readouterr().out)
+    schemas.validate("nominal", d)
     assert d["case"] == "baseline" and d["wall_s"] > 0
 
 
@@ -78,9 +74,7 @@ def test_unknown_case_exits_2():
 
 def test_lincov_json_through_the_cli(tmp_path, capsys):
     assert main(["lincov", "--json", "--out", str(tmp_path)]) == 0
-    f = tmp_path / "summary.json"
-    f.write_text(capsys.readouterr().out)
-    if CHECKER.exists():
-        r = subprocess.run([sys.executable, str(CHECKER), "lincov", str(f)], capture_output=True, text=True)
-        assert r.returncode == 0, r.stdout
+    d = json.loads(capsys.readouterr().out)
+    schemas.validate("lincov", d)
+    assert d["case"] == "baseline"
     assert (tmp_path / "lincov.npz").exists() and (tmp_path / "lincov.json").exists()
