@@ -1,5 +1,6 @@
-"""LinCov: validation against the seed (Table 7.7), exact linearity in the error level, initial
-covariance (Eqs. 5.47-5.88), hygiene (symmetry, PSD), the --json shape."""
+"""LinCov: exact linearity in the error level, initial covariance (Eqs. 5.47-5.88), the square-root
+propagation against an independent C-form propagation (PSD), shaping, second order, the --json shape.
+(The comparison with the seed's Table 7.7 is in tests/validation/test_seed_lincov.py.)"""
 import json
 import subprocess
 import sys
@@ -11,7 +12,7 @@ import pytest
 from symascent.config import scenario as config
 from symascent.lincov import propagate as lincov
 from symascent.closedloop import flight as simulate
-from symascent.closedloop.assembly import ClosedLoop, STATE
+from symascent.closedloop.assembly import NOISE, ClosedLoop, STATE
 from symascent.closedloop.linearize import Linearization
 from symascent.config.units import DEG
 from symascent.config.geometry import geometry
@@ -26,14 +27,6 @@ def runs():
         res = lincov.run(cl)
         out[case] = (cl, res, lincov.summary(cl, res))
     return out
-
-
-def test_insertion_within_factor_two_of_seed_table_7_7(runs):
-    ins = runs["baseline"][2]["insertion_3sigma"]
-    ratios = {k: ins[k] / v for k, v in lincov.SEED_TABLE_7_7_LC.items()}
-    print("ratio to seed LC (Table 7.7):", json.dumps(ratios))
-    for k, r in ratios.items():
-        assert 0.5 <= r <= 2.0, (k, r)
 
 
 def test_insertion_exactly_linear_in_the_error_level(runs):
@@ -55,12 +48,63 @@ def test_key_points_exactly_linear_in_the_error_level(runs):
                     assert np.allclose(got, f * np.asarray(vals), rtol=1e-9, atol=1e-15), (case, kp, q)
 
 
-def test_covariances_symmetric_and_psd(runs):
+def _c_form_errors(cl, res, names=("t_po", "t_peg")):
+    """Propagate C itself from C0 = G0 S0 G0ᵀ (C ← A C Aᵀ + B Q Bᵀ at a step, A C Aᵀ at a PEG call; never
+    symmetrised or factored) with the kernels LinCov uses, up to the key points ``names``; return, per key
+    point, the max difference to LinCov's square-root-based C in correlation scale, with and without the
+    process noise, and the smallest relative eigenvalue of the C-form covariance."""
+    from threadpoolctl import threadpool_limits
+    from symascent.io.compile import compile_many, numpy_call
+    fl = res.nominal
+    lin = Linearization(cl)
+    act = lincov.active_coordinates()
+    G0 = np.asarray(lin.initial()["G0"])[act]
+    C = G0 @ np.diag(lincov.source_variances(cl.scenario)) @ G0.T
+    C_nn = C.copy()
+    q = lincov.noise_variances(cl.scenario)
+    d, w0 = cl.design0(), np.zeros(NOISE.n)
+    modes = ("vr", "po", "peg")
+    jac = dict(zip(modes, (numpy_call(f) for f in compile_many([lin.step_jacobian(m) for m in modes]))))
+    out = {}
+    with threadpool_limits(limits=1, user_api="blas"):      # small matmuls: one BLAS thread is fastest
+        for j, op in enumerate(fl.ops):
+            for name in names:         # key points are recorded before the step starting at their time
+                if name not in out and op.kind == "step" and abs(op.t - res.key[name]["time_s"]) < 1e-9:
+                    ref = res.key[name]["C"][np.ix_(act, act)]
+                    sd = np.sqrt(np.diag(ref))
+                    inv = np.where(sd > 0, 1 / np.where(sd > 0, sd, 1), 0.0)
+                    err = lambda M: float((np.abs(M - ref) * inv[:, None] * inv[None, :]).max())
+                    ev = np.linalg.eigvalsh(C)
+                    out[name] = (err(C), err(C_nn), ev[0] / ev[-1])
+            if len(out) == len(names):
+                break
+            if op.kind == "step":
+                _, A, B = jac[op.mode](fl.z[j], w0, op.t, op.h, d)
+                A, B = A[np.ix_(act, act)], B[act]
+                C = A @ C @ A.T + (B * q) @ B.T
+                C_nn = A @ C_nn @ A.T
+            elif op.kind in ("peg_init", "peg_update"):
+                A = np.asarray(lin.events[op.kind](fl.z[j], op.t)[1])[np.ix_(act, act)]
+                C, C_nn = A @ C @ A.T, A @ C_nn @ A.T
+    return out
+
+
+def test_square_root_covariance_matches_an_independent_c_form_propagation(runs):
+    """The key-point covariances come from the QR-compressed square-root factor (C = L Lᵀ, then symmetrised),
+    so a symmetry check of them cannot fail.  Instead: an independent C-form propagation over the first 130
+    steps (through PEG engagement) agrees with them at t_po and t_peg to 1e-9 in correlation scale (measured
+    2.7e-14); the comparison is sensitive (leaving out the process noise moves C by 0.93); the C-form and the
+    factor-based covariances at every key point are positive semi-definite (eigenvalues, relative −1e-9)."""
     cl, res, _ = runs["baseline"]
-    for kp, d in res.key.items():
-        C = d["C"]
-        assert np.allclose(C, C.T, atol=0)
-        ev = np.linalg.eigvalsh(C)
+    out = _c_form_errors(cl, res)
+    print("C-form vs square-root (correlation scale), without process noise, min eigenvalue:", out)
+    assert set(out) == {"t_po", "t_peg"}
+    for name, (err, err_no_noise, min_eig) in out.items():
+        assert err < 1e-9, (name, err)
+        assert min_eig >= -1e-9, (name, min_eig)
+    assert out["t_peg"][1] > 1e-2, out               # the check would see a missing noise term
+    for kp, dct in res.key.items():
+        ev = np.linalg.eigvalsh(dct["C"])
         assert ev[0] >= -1e-9 * ev[-1], kp
     assert res.min_eig_rel >= -1e-9
 

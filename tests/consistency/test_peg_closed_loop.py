@@ -1,5 +1,6 @@
-"""PEG flown in the error-free closed loop: the baseline acceptance numbers (Rose 2012 §6.2,
-Table 6.1), targets other than the seed's, and step-size convergence."""
+"""PEG flown in the error-free closed loop: the fine-count trigger is a zero of Ψ, the schedule, MECO
+mass, navigation = truth, targets other than the seed's, and step-size convergence.  (The baseline
+acceptance numbers of Rose 2012 §6.2 / Table 6.1 are in tests/validation/test_seed_nominal.py.)"""
 from __future__ import annotations
 
 import numpy as np
@@ -15,8 +16,6 @@ from symascent.closedloop.assembly import STATE, ClosedLoop
 #: insertion-error bounds (magnitudes of the seed's Table 6.1 values, rounded up)
 BOUNDS = {"altitude_m": 0.3, "speed_mps": 0.03, "fpa_deg": 0.007,
           "inclination_deg": 1e-4, "raan_deg": 1e-4}
-
-SEED_BURN_TIME_S = 325.73
 
 
 def fly(sc):
@@ -44,17 +43,42 @@ def plane_through_pad(inc_deg, raan_guess_deg, base):
 
 
 @pytest.fixture(scope="module")
-def baseline():
-    return fly(config.load("baseline"))
+def baseline(baseline_cl, baseline_flight):
+    return baseline_cl, baseline_flight, simulate.summary(baseline_cl, baseline_flight)
 
 
-# -- nominal baseline acceptance --------------------------------------------------------------------
+# -- nominal baseline -------------------------------------------------------------------------------
 
-def test_baseline_burn_time(baseline):
-    _, fl, s = baseline
-    assert s["burn_time_s"] == pytest.approx(SEED_BURN_TIME_S, rel=0.01)
-    assert s["t_fine_count_s"] == pytest.approx(s["burn_time_s"] - 4.0, abs=1e-9)
-    assert fl.t_meco == s["burn_time_s"]
+def _psi(z, t, t_fc_s):
+    """Ψ = t_go,call − (t − t_call) − t_fc from the PEG memory states, independently of the schedule code."""
+    u = STATE.unpack(z)
+    return float(u["tgo_call"][0]) - (t - float(u["t_call"][0])) - t_fc_s
+
+
+def test_fine_count_trigger_is_a_zero_of_psi(baseline):
+    """The recorded fine-count time (was: compared with burn_time − 4 s, true by construction) is where the
+    PEG time-to-go reaches t_fc: Ψ recomputed from the memory states of the pre-event state is 0 to 1e-9,
+    Ψ > 0 at the start of the partial step that contains it, the t_go of the last PEG call minus the time
+    elapsed since that call is t_fc, and the event lies within one guidance period of that call."""
+    cl, fl, s = baseline
+    t_fc_s = cl.scenario.profile.fine_count_s
+    j = next(i for i, op in enumerate(fl.ops) if op.kind == "fc_event")
+    t_e = fl.ops[j].t
+    assert s["t_fine_count_s"] == t_e
+    assert abs(_psi(fl.z[j], t_e, t_fc_s)) < 1e-9
+    assert abs(float(cl.events["psi"](fl.z[j], t_e))) < 1e-9        # the model's Ψ (LinCov's shaping) too
+    step = fl.ops[j - 1]
+    assert step.kind == "step" and step.mode == "peg" and 0 < t_e - step.t < cl.scenario.sim.dt_s
+    assert _psi(fl.z[j - 1], step.t, t_fc_s) > 0
+    # the last PEG call: its own output (state after the call), not the memory carried to the event
+    u = max(i for i, op in enumerate(fl.ops[:j]) if op.kind == "peg_update")
+    call = STATE.unpack(fl.z[u + 1])
+    assert float(call["t_call"][0]) == pytest.approx(fl.ops[u].t, abs=1e-12)
+    assert float(call["tgo_call"][0]) - (t_e - fl.ops[u].t) == pytest.approx(t_fc_s, abs=1e-9)
+    assert 0 <= t_e - fl.ops[u].t < cl.scenario.guidance.period_s
+    # and MECO follows exactly t_fc later (the final partial step ends there)
+    last = fl.ops[-1]
+    assert last.t + last.h == pytest.approx(t_e + t_fc_s, abs=1e-9) and fl.t_meco == s["burn_time_s"]
 
 
 def test_baseline_meco_mass(baseline):
@@ -64,11 +88,6 @@ def test_baseline_meco_mass(baseline):
     assert abs(s["meco_mass_kg"] - (v.wet_mass_kg - mdot * s["burn_time_s"])) < 1e-6
     assert s["propellant_kg"] == pytest.approx(v.wet_mass_kg - s["meco_mass_kg"])
     assert s["meco_mass_kg"] > v.dry_mass_kg
-
-
-def test_baseline_insertion(baseline):
-    _, _, s = baseline
-    assert_inserted(s)
 
 
 def test_baseline_nav_equals_truth(baseline):

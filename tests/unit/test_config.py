@@ -94,13 +94,3 @@ def test_baseline_launch_geometry():
     az = geometry.in_plane_azimuth_deg(sc)
     assert abs((az - sc.profile.azimuth_deg + 180.0) % 360.0 - 180.0) < 0.01
     assert abs(geometry.plane_offset_m(sc)) < 10.0
-
-
-def test_baseline_seed_values():
-    """Spot-check the seed's Chapter 6 numbers (Rose 2012 §6.1, Table 6.1)."""
-    sc = config.load("baseline")
-    assert sc.vehicle.wet_mass_kg == 6100.0 and sc.vehicle.dry_mass_kg == 3100.0
-    assert sc.vehicle.thrust_n == 25600.0 and sc.vehicle.isp_s == 320.0
-    assert sc.target.altitude_m == 15240.0 and sc.target.speed_mps == 1686.156
-    assert sc.target.inclination_deg == 145.765 and sc.target.raan_deg == 356.786
-    assert sc.site.latitude_deg == 26.0 and sc.site.longitude_deg == 311.0
