@@ -14,9 +14,8 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
 @pytest.fixture(scope="module")
-def nominal():
-    cl = ClosedLoop(config.load("baseline"))
-    return cl, simulate.nominal(cl)
+def nominal(baseline_cl, baseline_flight):
+    return baseline_cl, baseline_flight
 
 
 def test_nominal_figures_written(nominal, tmp_path):
@@ -37,7 +36,15 @@ def test_nominal_figures_written(nominal, tmp_path):
         assert plt.get_fignums() == []
 
 
-@pytest.mark.parametrize("module", ["symascent.plots", "symascent.plots_cov"])
+PLOT_MODULES = sorted(f"symascent.plotting.{p.stem}" for p in
+                      (Path(__file__).resolve().parents[2] / "symascent" / "plotting").glob("[!_]*.py"))
+
+
+def test_plot_modules_found():
+    assert PLOT_MODULES == ["symascent.plotting.covariance", "symascent.plotting.nominal"]
+
+
+@pytest.mark.parametrize("module", PLOT_MODULES)
 def test_plots_never_imports_pyplot(module):
     """The plot modules draw on Figure + the Agg canvas only: no GUI backend can ever be selected."""
     code = (f"import sys, {module}, matplotlib; "

@@ -21,11 +21,8 @@ CASE_FILES = {f"cases_{s}.png" for s in ("position", "velocity", "attitude", "an
 
 
 @pytest.fixture(scope="module")
-def results():
-    out = {}
-    for case in ("baseline", "high_cost"):
-        out[case] = lincov.run(ClosedLoop(config.load(case)))
-    return out
+def results(lincov_case):
+    return {case: lincov_case(case)[1] for case in ("baseline", "high_cost")}
 
 
 def _check_pngs(paths, outdir, names):
