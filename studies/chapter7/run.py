@@ -12,11 +12,11 @@ import time
 from pathlib import Path
 
 from symascent.analysis import compare
+from symascent.closedloop import flight as simulate
+from symascent.closedloop.assembly import ClosedLoop
 from symascent.config import scenario as config
 from symascent.lincov import propagate as lincov
 from symascent.montecarlo import core as montecarlo
-from symascent.closedloop import flight as simulate
-from symascent.closedloop.assembly import ClosedLoop
 
 # Seed Tables 7.7 (baseline; inclination misprint corrected, design note §6), 7.12 and 7.17:
 # LC and MC 3-sigma at MECO.  High/low-cost LC values are exactly 0.1x / 10x the baseline LC (the

@@ -11,10 +11,10 @@ import time
 
 import numpy as np
 
-from symascent.config import scenario as config
-from symascent.lincov import propagate as lincov
 from symascent.closedloop.assembly import ClosedLoop
+from symascent.config import scenario as config
 from symascent.design.mx_oracle import INSERTION, DesignLinCov
+from symascent.lincov import propagate as lincov
 
 KEYS = {0: "control.natural_freq_radps", 1: "control.damping"}
 

@@ -76,7 +76,8 @@ def main():
          f"{res['timing_s']['budget']:.1f} s{' (cached)' if res['timing_s']['budget_cached'] else ''}; verifying "
          f"LinCov {res['timing_s']['lincov_verification']:.1f} s"
          + (f"; Monte Carlo {res['timing_s']['montecarlo']:.1f} s" if res['timing_s']['montecarlo'] else "") + ".", "",
-         f"**Total cost {res['cost']:.2f} {units}** (all items at baseline grade: {cat.baseline_cost():.2f} {units}).", "",
+         f"**Total cost {res['cost']:.2f} {units}** "
+         f"(all items at baseline grade: {cat.baseline_cost():.2f} {units}).", "",
          "| item | grade g | cost |", "|---|---|---|"]
     for it in cat.items:
         L.append(f"| {it} | {res['grades'][it]:.4f} | {sol.item_costs[it]:.2f} |")
@@ -117,6 +118,7 @@ def design_part(a, sc, cat, res_fixed, L, out):
     """Grades and ACS (ω, ζ) together: Ipopt with exact AD gradients through LinCov, verified by a fresh
     LinCov and the Monte Carlo at the chosen design, brute-force grid over item pairs at that design."""
     import numpy as np
+
     from symascent.lincov.design_sens import DesignSensitivity
     reqs = sizing.load_requirements(a.design_requirements)
     args = SimpleNamespace(requirements=a.design_requirements, json=False, quiet=False, out=str(out / "design"),
@@ -160,7 +162,8 @@ def design_part(a, sc, cat, res_fixed, L, out):
            f"requirements met at 95 %: {mc['all_met_95']}."),
           f"Grades-only re-solve at the chosen design: {sol.cost:.4f} {units} (joint optimum {res['cost']:.4f}).",
           f"Brute force (25 × 25 log grid over every pair of items, others at the optimum, design fixed at the "
-          f"optimum): best feasible grid point is {100 * -grid['best_rel_gain']:.3f} % dearer (pair {grid['pair']}).", ""]
+          f"optimum): best feasible grid point is {100 * -grid['best_rel_gain']:.3f} % dearer "
+          f"(pair {grid['pair']}).", ""]
     return {"result": res, "grid_check": grid, "grades_only_cost_at_design": sol.cost}
 
 

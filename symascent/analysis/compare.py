@@ -3,15 +3,14 @@ bootstrap intervals, and the comparison tables of the seed's Tables 7.3–7.7.""
 from __future__ import annotations
 
 import csv
-import json
 from pathlib import Path
 
 import numpy as np
 
-from symascent.lincov.propagate import DISP_BLOCKS, KEY_POINTS, NAV_PAIRS
-from symascent.montecarlo.core import bootstrap_ci
 from symascent.config.units import DEG
+from symascent.lincov.propagate import DISP_BLOCKS, KEY_POINTS, NAV_PAIRS
 from symascent.math import orbit
+from symascent.montecarlo.core import bootstrap_ci
 
 INSERTION = ("burn_time_s",) + orbit.QUANTITIES + ("propellant_kg",)
 
@@ -89,9 +88,11 @@ def write_tables(lc: dict, mc: dict, pd: dict, outdir: str | Path) -> list[Path]
     md = [f"# LinCov vs Monte Carlo — case {lc['case']} (N = {mc['n_samples']}, seed {mc['seed']})", ""]
     rows = []
     states = [("position_m", "Inertial position, m", True), ("velocity_mps", "Inertial velocity, m/s", True),
-              ("attitude_deg", "Body attitude, deg", True), ("angular_velocity_dps", "Body angular velocity, deg/s", False)]
+              ("attitude_deg", "Body attitude, deg", True),
+              ("angular_velocity_dps", "Body angular velocity, deg/s", False)]
     for q, title, has_nav in states:
-        md += [f"## {title}", "", "| key point | | δx x | δx y | δx z | δx RSS |" + (" δe x | δe y | δe z | δe RSS |" if has_nav else ""),
+        md += [f"## {title}", "",
+               "| key point | | δx x | δx y | δx z | δx RSS |" + (" δe x | δe y | δe z | δe RSS |" if has_nav else ""),
                "|---|---|---|---|---|---|" + ("---|---|---|---|" if has_nav else "")]
         for kp in KEY_POINTS:
             for lab, src in (("MC", mc), ("LC", lc), ("% Diff.", None)):

@@ -382,7 +382,7 @@ def _read(source: str | Path, depth: int = 0) -> dict:
     if parent is not None:
         if not isinstance(parent, str):
             raise ConfigError(f"extends: expected a case name or path, got {parent!r}")
-        if not parent in BUILTIN and not Path(parent).is_absolute() and p.exists():
+        if parent not in BUILTIN and not Path(parent).is_absolute() and p.exists():
             parent = str(p.parent / parent)
         data = merge(_read(parent, depth + 1), {k: v for k, v in data.items() if k != "extends"})
     return data

@@ -2,9 +2,9 @@
 seed §3.2.3 (Eqs. 3.109–3.116)."""
 from __future__ import annotations
 
-from symascent.math import smath as sm
-from symascent.math import quaternion as qt
 from symascent.fsw.params import FswParams
+from symascent.math import quaternion as qt
+from symascent.math import smath as sm
 
 
 def stored_inertia(t, fp: FswParams):

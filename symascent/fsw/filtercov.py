@@ -5,16 +5,16 @@ P̂⁺ = Φ̂ P̂ Φ̂ᵀ + Γ Ŝ/dt Γᵀ with Φ̂, Γ the Jacobians of one fi
 from __future__ import annotations
 
 import casadi as ca
-import numpy as np
 
-from symascent.math.layout import Block, Layout
-from symascent.fsw.errormodel import NAV_MODELED, NAV_MODELED_SIZES as ERROR_SIZES
-from symascent.math import quaternion as qt
+from symascent.fsw.errormodel import NAV_MODELED
+from symascent.fsw.errormodel import NAV_MODELED_SIZES as ERROR_SIZES
 from symascent.fsw.navigation import filter_step
+from symascent.math.layout import Block, Layout
 
 FILTER = Layout([Block("r_i", 3), Block("v_i", 3), Block("q_ib", 4, "quat")] +
                 [Block(n, ERROR_SIZES[n]) for n in NAV_MODELED])
-FILTER_NOISE = Layout([Block("eta_acc", 3), Block("eta_gyro", 3)] + [Block("xi_" + n, ERROR_SIZES[n]) for n in NAV_MODELED])
+FILTER_NOISE = Layout([Block("eta_acc", 3), Block("eta_gyro", 3)] +
+                      [Block("xi_" + n, ERROR_SIZES[n]) for n in NAV_MODELED])
 
 
 def filter_covariance_function(mu: float, taus: dict, dt: float) -> ca.Function:
@@ -33,6 +33,7 @@ def filter_covariance_function(mu: float, taus: dict, dt: float) -> ca.Function:
 
     xn = prop(x, ca.DM.zeros(FILTER_NOISE.n))
     g = FILTER.local(prop(FILTER.retract(x, dx), w), xn)
-    zero = lambda e: ca.densify(ca.substitute(ca.substitute(e, dx, ca.DM.zeros(FILTER.nt)), w, ca.DM.zeros(FILTER_NOISE.n)))
+    zero = lambda e: ca.densify(ca.substitute(ca.substitute(e, dx, ca.DM.zeros(FILTER.nt)),
+                                              w, ca.DM.zeros(FILTER_NOISE.n)))
     return ca.Function("filter_cov_jac", [x, acc, gyr, h], [xn, zero(ca.jacobian(g, dx)), zero(ca.jacobian(g, w))],
                        ["x", "acc", "gyr", "h"], ["x_next", "Phi", "Gamma"])

@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from symascent.math import smath as sm
-from symascent.math import quaternion as qt
 from symascent.fsw.params import FswParams
+from symascent.math import quaternion as qt
+from symascent.math import smath as sm
 
 
 def T_i2p(xi):

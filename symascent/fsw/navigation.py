@@ -4,10 +4,8 @@ The navigation state is (r̂_i, v̂_i, q̂_ib, p̂); the compensated IMU measure
 """
 from __future__ import annotations
 
-from symascent.math import smath as sm
 from symascent.math import quaternion as qt
-
-
+from symascent.math import smath as sm
 
 
 def compensate(y_s, sf, nonortho_g, ortho_e, bias):

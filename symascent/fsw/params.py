@@ -5,9 +5,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from symascent.math import quaternion as qt
-from symascent.config.units import DEG
 from symascent.config.geometry import geometry, plane_normal
+from symascent.config.units import DEG
 
 
 @dataclass(frozen=True)

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from symascent.math import smath as sm
 from symascent.fsw.params import FswParams
+from symascent.math import smath as sm
 
 
 @dataclass

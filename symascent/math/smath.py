@@ -9,8 +9,8 @@ Conventions: numpy vectors are 1-D arrays of shape ``(n,)``; CasADi vectors are 
 """
 from __future__ import annotations
 
-import numpy as np
 import casadi as ca
+import numpy as np
 
 _CA_TYPES = (ca.SX, ca.MX, ca.DM)
 

@@ -21,7 +21,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from symascent.lincov.propagate import OUTPUTS
-from symascent.plotting.nominal import MODE_COLORS, MODE_LABELS, T_SPLIT_S, _mode_legend, _save, mode_bar, mode_spans
+from symascent.plotting.nominal import MODE_COLORS, T_SPLIT_S, _mode_legend, _save, mode_bar, mode_spans
 
 _RAD2DEG = 180.0 / np.pi
 LC_COLOR = "tab:blue"
@@ -111,8 +111,8 @@ def _row_peaks(curves, windows, log=False):
     for a, b in windows:
         lo, hi = np.inf, 0.0
         for c in curves:
-            l, h = c.peak(a, b, positive=log)
-            lo, hi = min(lo, l), max(hi, h)
+            c_lo, c_hi = c.peak(a, b, positive=log)
+            lo, hi = min(lo, c_lo), max(hi, c_hi)
         out.append((lo, hi))
     return out
 
@@ -347,8 +347,9 @@ def case_comparison_figures(results: dict, outdir, *, prefix: str = "cases") -> 
 def hair_plot(fl, data: dict, outdir, res=None, case: str | None = None, n_max: int = 150) -> Path:
     """Seed Figures 7.1–7.2: planetocentric-altitude dispersions of up to ``n_max`` Monte Carlo samples
     (post-event points aligned to each sample's event) with the MC and (optionally) LC ±3σ."""
-    from symascent.montecarlo.core import HIST_EVERY_S
     from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from symascent.montecarlo.core import HIST_EVERY_S
 
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)

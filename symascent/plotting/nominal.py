@@ -18,12 +18,12 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
+from symascent.closedloop.assembly import NOISE, STATE, ClosedLoop
+from symascent.config.geometry import geometry
 from symascent.math import orbit
 from symascent.math import quaternion as qt
-from symascent.closedloop.assembly import NOISE, STATE, ClosedLoop
 from symascent.math.layout import quat_local_batch
 from symascent.truth import models as plant
-from symascent.config.geometry import geometry
 
 TITLE = "Nominal reference trajectory"
 T_SPLIT_S = 16.0

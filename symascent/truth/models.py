@@ -9,8 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from symascent.math import smath as sm
 from symascent.math import quaternion as qt
+from symascent.math import smath as sm
 
 
 @dataclass(frozen=True)

@@ -1,11 +1,11 @@
 """Error budget: per-source contributions from one adjoint sweep add up to the LinCov variances.
 (The budget CLI test is in tests/integration/test_json_contracts.py.)"""
-import numpy as np
 import pytest
 
-from symascent.lincov import budget, propagate as lincov
-from symascent.config import scenario as config
 from symascent.closedloop.assembly import ClosedLoop
+from symascent.config import scenario as config
+from symascent.lincov import budget
+from symascent.lincov import propagate as lincov
 
 
 @pytest.fixture(scope="module")

@@ -4,11 +4,11 @@ the fine-count duration matches central finite differences (acceptance: 1e-4 rel
 import numpy as np
 import pytest
 
-from symascent.lincov import budget
-from symascent.config import scenario as config
-from symascent.design import sizing
 from symascent.closedloop.assembly import ClosedLoop
+from symascent.config import scenario as config
 from symascent.config.scenario import ConfigError
+from symascent.design import sizing
+from symascent.lincov import budget
 from symascent.lincov.design_sens import DesignSensitivity, supported_outputs
 
 
@@ -70,7 +70,8 @@ def _req(tmp_path, body):
     ("[design_variables.gain]\nmin = 1.0\nmax = 2.0\n", "design_variables.gain"),
     ("[design_variables.zeta_acs]\nmin = 0.9\nmax = 0.5\n", "design_variables.zeta_acs"),
     ("[design_variables.zeta_acs]\nmin = 0.5\n", "design_variables.zeta_acs"),
-    ("[design_variables.zeta_acs]\nmin = 0.5\nmax = 1.0\n[design]\n\"control.damping\" = 0.7\n", "design_variables.zeta_acs"),
+    ("[design_variables.zeta_acs]\nmin = 0.5\nmax = 1.0\n[design]\n\"control.damping\" = 0.7\n",
+     "design_variables.zeta_acs"),
 ])
 def test_bad_design_variables_are_named(tmp_path, body, named):
     with pytest.raises(ConfigError, match=named.replace(".", r"\.")):

@@ -6,10 +6,10 @@ states of every mode and at the event maps, in tangent coordinates (quaternion e
 import numpy as np
 import pytest
 
-from symascent.config import scenario as config
 from symascent.closedloop import flight as simulate
-from symascent.closedloop.assembly import ClosedLoop, NOISE, STATE
+from symascent.closedloop.assembly import NOISE, STATE, ClosedLoop
 from symascent.closedloop.linearize import Linearization
+from symascent.config import scenario as config
 from symascent.truth.errors import error_states, white_noises
 
 CL = ClosedLoop(config.load("baseline"))

@@ -2,21 +2,17 @@
 propagation against an independent C-form propagation (PSD), shaping, second order, the --json shape.
 (The comparison with the seed's Table 7.7 is in tests/validation/test_seed_lincov.py.)"""
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from symascent.config import scenario as config
-from symascent.lincov import propagate as lincov
 from symascent.closedloop import flight as simulate
-from symascent.closedloop.assembly import NOISE, ClosedLoop, STATE
+from symascent.closedloop.assembly import NOISE, STATE, ClosedLoop
 from symascent.closedloop.linearize import Linearization
-from symascent.config.units import DEG
+from symascent.config import scenario as config
 from symascent.config.geometry import geometry
-
+from symascent.config.units import DEG
+from symascent.lincov import propagate as lincov
 
 
 @pytest.fixture(scope="module")
@@ -54,6 +50,7 @@ def _c_form_errors(cl, res, names=("t_po", "t_peg")):
     point, the max difference to LinCov's square-root-based C in correlation scale, with and without the
     process noise, and the smallest relative eigenvalue of the C-form covariance."""
     from threadpoolctl import threadpool_limits
+
     from symascent.io.compile import compile_many, numpy_call
     fl = res.nominal
     lin = Linearization(cl)
@@ -167,7 +164,8 @@ def test_shaping_against_retriggered_nonlinear_run():
     fl2 = simulate.fly(cl, z0)
     dte = fl2.t_fc - fl.t_fc
     # linear prediction of δt_e from the pre-event dispersion propagated linearly = nonlinear difference
-    dz_pre = np.asarray(STATE.local(fl2.z[next(i for i, op in enumerate(fl2.ops) if op.kind == "fc_event")], fl.z[j])).ravel()
+    j2 = next(i for i, op in enumerate(fl2.ops) if op.kind == "fc_event")
+    dz_pre = np.asarray(STATE.local(fl2.z[j2], fl.z[j])).ravel()
     _, dpsi, dpsi_dt = (np.asarray(x) for x in lin.psi_gradient(fl.z[j], fl.ops[j].t))
     # the dispersed flight's pre-event state is taken at its own trigger; bring it back to the nominal time
     f_minus = np.asarray(lin.rate(fl.z[j], fl.ops[j].t, cl.design0())[2]).ravel()

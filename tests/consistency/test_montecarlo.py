@@ -1,21 +1,15 @@
 """Monte Carlo: reproducibility (workers, batching, resume), failure isolation, sources reach the model,
 zero uncertainty = nominal, and a small-N LinCov-vs-MC agreement with a fractional-error tolerance.
 (The CLI, --rerun, compare and Dask tests are in tests/integration/test_cli_montecarlo.py.)"""
-import json
-import shutil
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from symascent.closedloop import flight as simulate
+from symascent.closedloop.assembly import SOURCES, STATE, ClosedLoop, imu_measurements
 from symascent.config import scenario as config
 from symascent.lincov import propagate as lincov
 from symascent.montecarlo import core as montecarlo
-from symascent.closedloop import flight as simulate
-from symascent.cli.main import main
-from symascent.closedloop.assembly import ClosedLoop, SOURCES, STATE, imu_measurements
 
 SC = config.load("baseline")
 

@@ -9,11 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from symascent.config import scenario as config
-from symascent.design import trajectory as op
 from symascent.closedloop import flight as simulate
 from symascent.closedloop.assembly import STATE, ClosedLoop
+from symascent.config import scenario as config
 from symascent.config.units import DEG
+from symascent.design import trajectory as op
 
 RESIM_TOL = {"altitude_m": 1.0, "speed_mps": 0.05, "fpa_deg": 0.01, "inclination_deg": 1e-3, "raan_deg": 1e-3}
 CL_TOL = {"altitude_m": 0.3, "speed_mps": 0.03, "fpa_deg": 0.007, "inclination_deg": 1e-4, "raan_deg": 1e-4}
@@ -232,7 +232,8 @@ def test_command_json_shape_and_figures(sc, tmp_path):
     assert {"wall_s", "optimal", "closed_loop_optimised", "seed_profile"} <= set(d)
     for k in ("optimal", "closed_loop_optimised", "seed_profile"):
         _check_entry(d[k])
-    assert d["optimal"]["propellant_kg"] <= d["closed_loop_optimised"]["propellant_kg"] <= d["seed_profile"]["propellant_kg"]
+    prop = {k: d[k]["propellant_kg"] for k in ("optimal", "closed_loop_optimised", "seed_profile")}
+    assert prop["optimal"] <= prop["closed_loop_optimised"] <= prop["seed_profile"]
     assert not beyond(d["optimal"]["insertion_error"], RESIM_TOL)
     assert not beyond(d["closed_loop_optimised"]["insertion_error"], CL_TOL)
     g = d["gap"]

@@ -7,11 +7,10 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from symascent.config import scenario as config
-from symascent.config import geometry
-from symascent.truth import errors as truth_errors
 from symascent.closedloop import flight as simulate
 from symascent.closedloop.assembly import STATE, ClosedLoop
+from symascent.config import geometry
+from symascent.config import scenario as config
 
 #: insertion-error bounds (magnitudes of the seed's Table 6.1 values, rounded up)
 BOUNDS = {"altitude_m": 0.3, "speed_mps": 0.03, "fpa_deg": 0.007,

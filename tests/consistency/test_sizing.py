@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from symascent.config import scenario as config
-from symascent.design import sizing
 from symascent.config.scenario import ConfigError
+from symascent.design import sizing
 
 ROOT = Path(__file__).resolve().parents[2]
 STUDY = ROOT / "studies" / "sizing" / "requirements.toml"

@@ -6,10 +6,6 @@ from pathlib import Path
 
 import pytest
 
-from symascent.config import scenario as config
-from symascent.closedloop import flight as simulate
-from symascent.closedloop.assembly import ClosedLoop
-
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
@@ -58,6 +54,7 @@ def test_plots_never_imports_pyplot(module):
 
 def test_histories_consistent(nominal):
     import numpy as np
+
     from symascent.plotting import nominal as plots
     cl, fl = nominal
     H = plots.nominal_histories(cl, fl)

@@ -1,13 +1,8 @@
 """LinCov figures (seed Figures 7.5–7.14 and 7.35–7.39) are written headless as real PNGs."""
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-
-from symascent.config import scenario as config
-from symascent.lincov import propagate as lincov
-from symascent.closedloop.assembly import ClosedLoop
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 LC_FILES = {
@@ -78,6 +73,7 @@ def test_lincov_figures_with_overlay(results, tmp_path):
 def test_lincov_figures_without_filter_history(results, tmp_path):
     """An empty sigma_filter (no onboard filter covariance) just omits the dashed lines."""
     import dataclasses
+
     from symascent.plotting import covariance as plots_cov
     res = dataclasses.replace(results["baseline"], sigma_filter={})
     paths = plots_cov.lincov_figures(res, tmp_path / "nf")

@@ -5,10 +5,10 @@ import re
 
 import pytest
 
-from symascent.config import scenario as config
 from symascent.config import geometry
-from symascent.truth import errors as truth_errors
+from symascent.config import scenario as config
 from symascent.config.scenario import ConfigError
+from symascent.truth import errors as truth_errors
 
 
 @pytest.mark.parametrize("key,value,named", [

@@ -8,8 +8,8 @@ import pytest
 from scipy.integrate import quad, solve_ivp
 
 from symascent.config import scenario as config
-from symascent.math import quaternion as qt
 from symascent.fsw import navigation, peg
+from symascent.math import quaternion as qt
 from symascent.truth import models
 
 RNG = np.random.default_rng(3_1_4)
@@ -139,10 +139,10 @@ def _quad_integrals(L, tau, ve):
     T = tau * (1 - np.exp(-L / ve))
     a = lambda s: ve / (tau - s)
     kw = dict(epsabs=0.0, epsrel=1e-13, limit=200)
-    I = lambda g: quad(g, 0.0, T, **kw)[0]
-    return T, dict(L=I(a), J=I(lambda s: a(s) * s), H=I(lambda s: a(s) * s * s),
-                   S=I(lambda s: (T - s) * a(s)), Q=I(lambda s: (T - s) * s * a(s)),
-                   P=I(lambda s: (T - s) * s * s * a(s)))
+    integral = lambda g: quad(g, 0.0, T, **kw)[0]
+    return T, dict(L=integral(a), J=integral(lambda s: a(s) * s), H=integral(lambda s: a(s) * s * s),
+                   S=integral(lambda s: (T - s) * a(s)), Q=integral(lambda s: (T - s) * s * a(s)),
+                   P=integral(lambda s: (T - s) * s * s * a(s)))
 
 
 VE = SC.vehicle.isp_s * SC.vehicle.g0_mps2

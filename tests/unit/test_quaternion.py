@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 
 from symascent.math import quaternion as qt
-from symascent.math import smath as sm
 
 RNG = np.random.default_rng(20120501)
 
@@ -287,8 +286,8 @@ def test_casadi_derivatives_finite_at_identity():
 
 @pytest.fixture(scope="module")
 def z_nominal():
-    from symascent.config import scenario as config
     from symascent.closedloop.assembly import ClosedLoop
+    from symascent.config import scenario as config
     cl = ClosedLoop(config.load("baseline"))
     return np.asarray(cl.initial(np.zeros(cl.initial.size1_in(0)))).ravel()
 
