@@ -6,7 +6,6 @@ states of every mode and at the event maps, in tangent coordinates (quaternion e
 import numpy as np
 import pytest
 
-from symascent.closedloop import flight as simulate
 from symascent.closedloop.assembly import NOISE, STATE, ClosedLoop
 from symascent.closedloop.linearize import Linearization
 from symascent.config import scenario as config
@@ -14,7 +13,6 @@ from symascent.truth.errors import error_states, white_noises
 
 CL = ClosedLoop(config.load("baseline"))
 LIN = Linearization(CL)
-FL = simulate.nominal(CL)
 
 # typical magnitudes of a tangent coordinate, used to scale the random state offset and the FD step
 SCALE = np.ones(STATE.nt)
@@ -49,18 +47,24 @@ def rel_err(A, B, scale):
     return np.linalg.norm(As - Bs) / np.linalg.norm(As)
 
 
-def random_state(op_index, rng):
+@pytest.fixture(scope="module")
+def FL(baseline_flight):
+    """The baseline nominal flight (session fixture, shared with other files)."""
+    return baseline_flight
+
+
+def random_state(FL, op_index, rng):
     z = FL.z[op_index]
     return np.asarray(STATE.retract(z, rng.standard_normal(STATE.nt) * SCALE)).ravel()
 
 
 @pytest.mark.parametrize("mode", ["vr", "po", "peg", "fc"])
-def test_step_jacobian_matches_central_differences(mode):
+def test_step_jacobian_matches_central_differences(FL, mode):
     rng = np.random.default_rng(7)
     j = next(i for i, op in enumerate(FL.ops) if op.kind == "step" and op.mode == mode and op.t > 2.0
              and (mode != "peg" or op.t > 100))
     op = FL.ops[j]
-    z = random_state(j, rng)
+    z = random_state(FL, j, rng)
     w = rng.standard_normal(NOISE.n) * WSCALE
     d = CL.design0()
     F = CL.step_function(mode)
@@ -75,11 +79,11 @@ def test_step_jacobian_matches_central_differences(mode):
 
 
 @pytest.mark.parametrize("name", ["peg_init", "peg_update", "fc_event"])
-def test_event_jacobian_matches_central_differences(name):
+def test_event_jacobian_matches_central_differences(FL, name):
     rng = np.random.default_rng(11)
     j = next(i for i, op in enumerate(FL.ops) if op.kind == name)
     op = FL.ops[j]
-    z = random_state(j, rng) if name != "peg_init" else np.asarray(
+    z = random_state(FL, j, rng) if name != "peg_init" else np.asarray(
         STATE.retract(FL.z[j], rng.standard_normal(STATE.nt) * SCALE * 0.2)).ravel()
     E = CL.events[name]
     zn, A, Gt = (np.asarray(x) for x in LIN.events[name](z, op.t))
