@@ -36,6 +36,20 @@ def test_schemas_are_valid_json_schema_with_ids(kind):
         schemas.load_schema("nope")
 
 
+def test_schemas_ship_as_package_data(repo_root):
+    """Every schema file is listed in pyproject's package-data (an installed package must carry them)."""
+    import fnmatch
+    import tomllib
+    cfg = tomllib.loads((repo_root / "pyproject.toml").read_text())
+    patterns = cfg["tool"]["setuptools"]["package-data"]["symascent"]
+    shipped = sorted(p.relative_to(repo_root / "symascent").as_posix()
+                     for p in (repo_root / "symascent" / "io" / "schemas").glob("*.json"))
+    assert shipped == sorted(f"io/schemas/{k}.json" for k in schemas.KINDS + ("common",))
+    for f in shipped:
+        assert any(fnmatch.fnmatch(f, pat) for pat in patterns), (f, patterns)
+    assert "jsonschema" in " ".join(cfg["project"]["optional-dependencies"]["test"])
+
+
 def test_schemas_name_every_key_of_the_design_notes():
     """The required keys written in the schemas are those of design notes §5 (a typo in a schema fails)."""
     c = schemas.load_schema("common")["$defs"]
