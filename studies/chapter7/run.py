@@ -11,12 +11,11 @@ import json
 import time
 from pathlib import Path
 
+from symascent import lincov, montecarlo
 from symascent.analysis import compare
-from symascent.config import scenario as config
-from symascent import lincov
-from symascent import montecarlo
 from symascent.closedloop import flight as simulate
 from symascent.closedloop.assembly import ClosedLoop
+from symascent.config import scenario as config
 
 # Seed Tables 7.7 (baseline; inclination misprint corrected, design note §6), 7.12 and 7.17:
 # LC and MC 3-sigma at MECO.  High/low-cost LC values are exactly 0.1x / 10x the baseline LC (the

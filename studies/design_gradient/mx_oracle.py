@@ -19,10 +19,10 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from symascent.closedloop.assembly import ClosedLoop, DESIGN, NOISE, STATE
-from symascent.closedloop.linearize import Linearization
 from symascent import lincov
 from symascent.closedloop import flight as simulate
+from symascent.closedloop.assembly import DESIGN, NOISE, STATE, ClosedLoop
+from symascent.closedloop.linearize import Linearization
 
 INSERTION = ("burn_time_s", "altitude_m", "speed_mps", "fpa_deg", "inclination_deg", "raan_deg", "propellant_kg")
 

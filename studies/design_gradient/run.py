@@ -10,11 +10,11 @@ import json
 import time
 
 import numpy as np
+from mx_oracle import INSERTION, DesignLinCov  # this folder (sys.path[0] when run as a script)
 
-from symascent.config import scenario as config
 from symascent import lincov
 from symascent.closedloop.assembly import ClosedLoop
-from mx_oracle import INSERTION, DesignLinCov      # this folder (sys.path[0] when run as a script)
+from symascent.config import scenario as config
 
 KEYS = {0: "control.natural_freq_radps", 1: "control.damping"}
 

@@ -11,9 +11,9 @@ import argparse
 import json
 from pathlib import Path
 
+from symascent.cli.optimize import write_outputs
 from symascent.config import scenario as config
 from symascent.config.scenario import parse_value
-from symascent.cli.optimize import write_outputs
 from symascent.design.optimize_nominal import optimize_nominal
 
 

@@ -19,7 +19,6 @@ from dataclasses import dataclass
 from symascent.closedloop.assembly import NOISE, SOURCES, ClosedLoop
 from symascent.closedloop.outputs import KEY_POINTS, nav_error_matrix
 from symascent.config.units import DEG
-from symascent.lincov import propagate as lincov
 from symascent.lincov.propagate import LinCovResult
 from symascent.truth.errors import error_states, white_noises
 

@@ -11,8 +11,8 @@ from symascent.lincov.budget import Budget
 def stacked_bars(bt: Budget, outdir) -> list[Path]:
     """One stacked bar per output quantity (variance fractions by group), insertion entries and the
     key-point RSS values on separate figures."""
-    from matplotlib.figure import Figure
     from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
     d = Path(outdir)
     d.mkdir(parents=True, exist_ok=True)
     groups, names = bt.groups, bt.names

@@ -240,7 +240,8 @@ def test_command_json_shape_and_figures(sc, tmp_path):
     assert {"wall_s", "optimal", "closed_loop_optimised", "seed_profile"} <= set(d)
     for k in ("optimal", "closed_loop_optimised", "seed_profile"):
         _check_entry(d[k])
-    assert d["optimal"]["propellant_kg"] <= d["closed_loop_optimised"]["propellant_kg"] <= d["seed_profile"]["propellant_kg"]
+    prop = {k: d[k]["propellant_kg"] for k in ("optimal", "closed_loop_optimised", "seed_profile")}
+    assert prop["optimal"] <= prop["closed_loop_optimised"] <= prop["seed_profile"]
     assert not beyond(d["optimal"]["insertion_error"], RESIM_TOL)
     assert not beyond(d["closed_loop_optimised"]["insertion_error"], CL_TOL)
     g = d["gap"]

@@ -1,13 +1,8 @@
 """LinCov figures (seed Figures 7.5–7.14 and 7.35–7.39) are written headless as real PNGs."""
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-
-from symascent.config import scenario as config
-from symascent import lincov
-from symascent.closedloop.assembly import ClosedLoop
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 LC_FILES = {
@@ -21,11 +16,8 @@ CASE_FILES = {f"cases_{s}.png" for s in ("position", "velocity", "attitude", "an
 
 
 @pytest.fixture(scope="module")
-def results():
-    out = {}
-    for case in ("baseline", "high_cost"):
-        out[case] = lincov.run(ClosedLoop(config.load(case)))
-    return out
+def results(lincov_case):
+    return {case: lincov_case(case)[1] for case in ("baseline", "high_cost")}
 
 
 def _check_pngs(paths, outdir, names):
@@ -81,6 +73,7 @@ def test_lincov_figures_with_overlay(results, tmp_path):
 def test_lincov_figures_without_filter_history(results, tmp_path):
     """An empty sigma_filter (no onboard filter covariance) just omits the dashed lines."""
     import dataclasses
+
     from symascent.plotting import covariance as plots_cov
     res = dataclasses.replace(results["baseline"], sigma_filter={})
     paths = plots_cov.lincov_figures(res, tmp_path / "nf")

@@ -18,7 +18,7 @@ from symascent.design.sizing_result import size
 from symascent.design.verification import sized_scenario, verify_montecarlo
 from symascent.plotting.sizing import pareto_figure
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 STUDY = ROOT / "studies" / "sizing" / "requirements.toml"
 
 

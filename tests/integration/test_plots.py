@@ -6,17 +6,12 @@ from pathlib import Path
 
 import pytest
 
-from symascent.config import scenario as config
-from symascent.closedloop import flight as simulate
-from symascent.closedloop.assembly import ClosedLoop
-
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
 @pytest.fixture(scope="module")
-def nominal():
-    cl = ClosedLoop(config.load("baseline"))
-    return cl, simulate.nominal(cl)
+def nominal(baseline_cl, baseline_flight):
+    return baseline_cl, baseline_flight
 
 
 def test_nominal_figures_written(nominal, tmp_path):
@@ -37,12 +32,20 @@ def test_nominal_figures_written(nominal, tmp_path):
         assert plt.get_fignums() == []
 
 
-@pytest.mark.parametrize("module", ["symascent.plots", "symascent.plots_cov"])
+PLOT_MODULES = sorted(f"symascent.plotting.{p.stem}" for p in
+                      (Path(__file__).resolve().parents[2] / "symascent" / "plotting").glob("[!_]*.py"))
+
+
+def test_plot_modules_found():
+    assert PLOT_MODULES == ["symascent.plotting.covariance", "symascent.plotting.nominal"]
+
+
+@pytest.mark.parametrize("module", PLOT_MODULES)
 def test_plots_never_imports_pyplot(module):
     """The plot modules draw on Figure + the Agg canvas only: no GUI backend can ever be selected."""
     code = (f"import sys, {module}, matplotlib; "
             "assert 'matplotlib.pyplot' not in sys.modules, 'pyplot imported'")
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     env = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}
     env["PYTHONPATH"] = os.pathsep.join([str(root)] + [p for p in [env.get("PYTHONPATH")] if p])
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=root)
@@ -51,6 +54,7 @@ def test_plots_never_imports_pyplot(module):
 
 def test_histories_consistent(nominal):
     import numpy as np
+
     from symascent.plotting import nominal as plots
     cl, fl = nominal
     H = plots.nominal_histories(cl, fl)
