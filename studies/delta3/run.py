@@ -20,8 +20,8 @@ from pathlib import Path
 
 from symascent.design import delta3 as d3
 from symascent.design import multiphase as mp
-from symascent.design.delta3_cli import _overrides, report_lines
-from symascent.design.delta3_plots import figures
+from symascent.cli.delta3 import parse_overrides, report_lines
+from symascent.plotting.delta3 import figures
 
 
 def warm_timing(res, repeats: int) -> dict:
@@ -61,7 +61,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-plots", action="store_true")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
     a = ap.parse_args(argv)
-    case = d3.load_case(a.case, _overrides(a.sets))
+    case = d3.load_case(a.case, parse_overrides(a.sets))
     res = d3.optimize_delta3(case, mesh=tuple(a.mesh), err_tol=a.err_tol, mass_tol_kg=a.mass_tol, say=print)
     for line in report_lines(res.summary):
         print(line)

@@ -10,7 +10,9 @@ import sys
 import time
 from pathlib import Path
 
+from symascent.closedloop.flight import FlightFailed
 from symascent.config.scenario import ConfigError, load, parse_value
+from symascent.design.ipopt import OptimizationFailed
 
 COMMANDS = ("nominal", "lincov", "montecarlo", "compare")
 
@@ -110,8 +112,26 @@ def cmd_nominal(args, sc) -> dict:
     return {"case": summ["case"], "wall_s": wall, **{k: v for k, v in summ.items() if k != "case"}}
 
 
+def is_multiphase_case(case: str) -> bool:
+    """A multi-phase launch benchmark scenario (its own schema, e.g. ``delta3_gto``) rather than a closed-loop one."""
+    if case == "delta3_gto":
+        return True
+    p = Path(case)
+    return p.suffix == ".toml" and p.exists() and "[[phases]]" in p.read_text()
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    if args.command == "optimize-nominal" and is_multiphase_case(args.case):
+        from symascent.cli.delta3 import cmd_optimize_delta3
+        try:
+            out = cmd_optimize_delta3(args, args.case)
+        except ConfigError as exc:
+            print(f"symascent: error: {exc}", file=sys.stderr)
+            return 2
+        if args.json:
+            print(json.dumps(out))
+        return 0
     try:
         sc = load(args.case, _overrides(args.sets))
     except ConfigError as exc:
@@ -131,12 +151,13 @@ def main(argv: list[str] | None = None) -> int:
         handler = mc_cli.cmd_montecarlo if args.command == "montecarlo" else mc_cli.cmd_compare
     try:
         out = handler(args, sc)
-    except (ConfigError, ValueError) as exc:
+    except ConfigError as exc:        # bad input: one line naming the key or option, status 2
         print(f"symascent: error: {exc}", file=sys.stderr)
         return 2
-    except RuntimeError as exc:       # e.g. optimize.OptimizationFailed (carries Ipopt's status)
+    except (FlightFailed, OptimizationFailed) as exc:     # a physical or solver failure, named: status 1
         print(f"symascent: failed: {exc}", file=sys.stderr)
         return 1
+    # anything else is a bug and keeps its traceback
     if args.json:
         print(json.dumps(out))
     return 0

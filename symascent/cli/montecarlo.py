@@ -14,6 +14,7 @@ from symascent import lincov
 from symascent import montecarlo
 from symascent.io import results
 from symascent.closedloop import flight as simulate
+from symascent.config.scenario import ConfigError
 
 
 def progress_bar(done: int, total: int, t0: float) -> None:
@@ -29,7 +30,7 @@ def progress_bar(done: int, total: int, t0: float) -> None:
 
 def _mc(args, sc):
     if args.resume and not args.out:
-        raise ValueError("--resume: needs --out DIR (where the interrupted run wrote its batches)")
+        raise ConfigError("--resume: needs --out DIR (where the interrupted run wrote its batches)")
     t0 = time.perf_counter()
     data = montecarlo.run(sc, args.samples, args.seed, batch=args.batch, workers=args.workers,
                           scheduler=args.scheduler, out=args.out, resume=args.resume,

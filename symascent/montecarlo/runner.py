@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from symascent.closedloop import flight as simulate
+from symascent.config.scenario import ConfigError
 from symascent.closedloop.assembly import ClosedLoop
 from symascent.montecarlo.batch import BatchKernels, fly_batch
 
@@ -50,7 +51,7 @@ def run(sc, n: int, seed: int, batch: int = 50, workers: int = 1, scheduler: str
         stamp = {"n": n, "seed": seed, "batch": B, "scenario": sc.to_dict()}
         sf = bdir / "run.json"
         if resume and sf.exists() and json.loads(sf.read_text()) != json.loads(json.dumps(stamp)):
-            raise ValueError(f"--resume: {bdir} holds a different run (n, seed, batch or scenario differ)")
+            raise ConfigError(f"--resume: {bdir} holds a different run (n, seed, batch or scenario differ)")
         sf.write_text(json.dumps(stamp))
     results: dict[int, dict] = {}
     todo = []
@@ -82,7 +83,7 @@ def run(sc, n: int, seed: int, batch: int = 50, workers: int = 1, scheduler: str
         try:
             from dask.distributed import Client, as_completed
         except ImportError as exc:  # pragma: no cover
-            raise ValueError("--scheduler: Dask is not installed (pip install 'symascent[distributed]')") from exc
+            raise ConfigError("--scheduler: Dask is not installed (pip install 'symascent[distributed]')") from exc
         client = Client(scheduler) if isinstance(scheduler, str) and scheduler != "local" else Client(
             processes=True, n_workers=max(workers, 1), threads_per_worker=1)
         try:

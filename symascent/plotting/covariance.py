@@ -21,7 +21,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from symascent.closedloop.outputs import OUTPUTS
-from symascent.plotting.nominal import MODE_COLORS, T_SPLIT_S, _mode_legend, _save, mode_bar, mode_spans
+from symascent.plotting.nominal import MODE_COLORS, T_SPLIT_S, mode_legend, save_figure, mode_bar, mode_spans
 
 _RAD2DEG = 180.0 / np.pi
 LC_COLOR = "tab:blue"
@@ -180,7 +180,7 @@ def _split_figure(rows, spans, windows, suptitle: str, *, log: bool = False,
     for col, (a0, a1) in enumerate(windows):
         mode_bar(fig.add_subplot(gs[nr, col], sharex=first[col]), spans, a0, a1)
     fig.suptitle(suptitle, fontsize=11)
-    _mode_legend(fig, spans)
+    mode_legend(fig, spans)
     return fig
 
 
@@ -270,7 +270,7 @@ def lincov_figures(res, outdir, label: str = "LC", overlay: dict | None = None, 
             handles = _handles(label, ov_label if (oD if kind == "disp" else oN) is not None else None,
                                kind == "nav" and F is not None)
             fig = _split_figure(rows, spans, windows, _title(kind, what, case), legend_handles=handles)
-            paths.append(_save(fig, outdir / f"{prefix}_{stem}_{suffix}.png"))
+            paths.append(save_figure(fig, outdir / f"{prefix}_{stem}_{suffix}.png"))
         # zoomed views of the first and last 16 s (seed Figures 7.10 and 7.13)
         if stem in ("attitude", "angular_velocity"):
             rows = [[r[0], r[1], None] for r in figs[0][2]]
@@ -283,7 +283,7 @@ def lincov_figures(res, outdir, label: str = "LC", overlay: dict | None = None, 
             fig = _split_figure(rows, spans, zw, _title("disp", what + f" (first and last {ZOOM_S:g} s)", case),
                                 width_ratios=(1.0, 1.0),
                                 legend_handles=_handles(label, ov_label if oD is not None else None))
-            paths.append(_save(fig, outdir / f"{prefix}_{stem}_dispersion_zoom.png"))
+            paths.append(save_figure(fig, outdir / f"{prefix}_{stem}_dispersion_zoom.png"))
 
     # output quantities (seed §5.5.5; insertion values of Table 7.7 are the last samples)
     S = np.asarray(res.sigma_out, float) * 3.0
@@ -300,7 +300,7 @@ def lincov_figures(res, outdir, label: str = "LC", overlay: dict | None = None, 
                         _title("out", "Altitude, speed, flight-path angle, inclination, RAAN, relative speed and "
                                       "relative flight-path angle", case),
                         legend_handles=_handles(label, ov_label if oS is not None else None))
-    paths.append(_save(fig, outdir / f"{prefix}_outputs.png"))
+    paths.append(save_figure(fig, outdir / f"{prefix}_outputs.png"))
     return paths
 
 
@@ -340,7 +340,7 @@ def case_comparison_figures(results: dict, outdir, *, prefix: str = "cases") -> 
         head = "True State Dispersions" + (" and True Navigation State Errors" if len(rows) > 1 else "")
         fig = _split_figure(rows, spans, windows, f"{head} 3σ – case comparison\n{what}"
                             + (" (RSS)" if stem != "mass" else ""), log=True, legend_handles=handles)
-        paths.append(_save(fig, outdir / f"{prefix}_{stem}.png"))
+        paths.append(save_figure(fig, outdir / f"{prefix}_{stem}.png"))
     return paths
 
 

@@ -116,14 +116,14 @@ def mode_spans(flight) -> list[tuple[str, float, float]]:
 # ------------------------------------------------------------------------------------------------
 # drawing
 
-def _save(fig: Figure, path: Path) -> Path:
+def save_figure(fig: Figure, path: Path) -> Path:
     FigureCanvasAgg(fig)
     fig.savefig(path, dpi=110)
     fig.clear()
     return path
 
 
-def _mode_legend(fig: Figure, spans):
+def mode_legend(fig: Figure, spans):
     seen = []
     for mname, _, _ in spans:
         if mname not in seen:
@@ -174,7 +174,7 @@ def _time_figure(t, spans, rows, title: str, t_split: float = T_SPLIT_S) -> Figu
     for col, (a0, a1) in enumerate(((0.0, t_split), (t_split, t_end))):
         mode_bar(fig.add_subplot(gs[nr, col], sharex=left if col == 0 else right), spans, a0, a1)
     fig.suptitle(f"{TITLE}\n{title}", fontsize=11)
-    _mode_legend(fig, spans)
+    mode_legend(fig, spans)
     return fig
 
 
@@ -221,7 +221,7 @@ def nominal_figures(cl: ClosedLoop, flight, outdir) -> list[Path]:
     ins.tick_params(labelsize=7)
     ins.grid(True, lw=0.4, alpha=0.6)
     fig.suptitle(f"{TITLE}\nAltitude versus downrange", fontsize=11)
-    paths.append(_save(fig, outdir / "fig6_01_altitude_downrange.png"))
+    paths.append(save_figure(fig, outdir / "fig6_01_altitude_downrange.png"))
 
     specs = [
         ("fig6_02_position.png", "Inertial position",
@@ -260,7 +260,7 @@ def nominal_figures(cl: ClosedLoop, flight, outdir) -> list[Path]:
            (tg.raan_deg, "target"))]),
     ]
     for fname, title, rows in specs:
-        paths.append(_save(_time_figure(t, spans, rows, title), outdir / fname))
+        paths.append(save_figure(_time_figure(t, spans, rows, title), outdir / fname))
     return paths
 
 

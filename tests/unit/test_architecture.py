@@ -9,9 +9,6 @@
 * no module in ``symascent/`` is over 600 lines;
 * the models do their arithmetic through ``smath`` (no CasADi import in truth/fsw models).
 
-Rules that fail today because a refactor is in flight are split in two: a test that no *other* file
-breaks the rule (it passes and guards everything else), and a strict xfail test naming the files still in
-breach: once they are fixed it XPASSes, which fails the suite, and the entry in KNOWN must be removed.
 Every glob is guarded against matching nothing (a renamed folder must not make a rule pass vacuously).
 """
 from __future__ import annotations
@@ -25,12 +22,6 @@ PKG = Path(__file__).resolve().parents[2] / "symascent"
 MAX_LINES = 600
 
 #: rule → files breaking it today (refactor in flight, issue 10); each backs a strict xfail below
-KNOWN = {
-    "lincov_montecarlo": {"symascent/montecarlo/core.py"},
-    "cli_plotting": {"symascent/lincov/propagate.py"},
-    "private_imports": {"symascent/montecarlo/core.py", "symascent/plotting/covariance.py"},
-    "module_size": {"symascent/design/sizing.py", "symascent/design/trajectory.py"},
-}
 
 
 def files(sub: str = "") -> list[Path]:
@@ -135,8 +126,8 @@ def test_truth_and_flight_software_never_import_each_other_nor_the_closed_loop()
 def test_models_do_their_arithmetic_through_smath():
     for sub in ("truth", "fsw"):
         for f in files(sub):
-            if f.name in ("__init__.py", "params.py", "filtercov.py"):
-                continue      # constants / the filter's AD wrapper (builds CasADi Functions on purpose)
+            if f.name in ("__init__.py", "params.py", "filtercov.py", "sixdof.py", "tables.py"):
+                continue      # constants / AD wrappers that build CasADi Functions or interpolants on purpose
             assert "casadi" not in imported_modules(f), rel(f)
 
 
@@ -154,27 +145,6 @@ RULES = ("lincov_montecarlo", "cli_plotting", "private_imports", "module_size")
 
 
 @pytest.mark.parametrize("rule", RULES)
-def test_rule_holds_outside_the_known_offenders(rule):
+def test_rule_holds(rule):
     v = violations_of(rule)
-    new = {f: x for f, x in v.items() if f not in KNOWN[rule]}
-    assert not new, f"{rule}: {new}"
-
-
-@pytest.mark.parametrize("rule", [
-    pytest.param("lincov_montecarlo", marks=pytest.mark.xfail(strict=True, reason=(
-        "symascent/montecarlo/core.py imports symascent.lincov.propagate (DISP_BLOCKS, KEY_POINTS, NAV_PAIRS, "
-        "noise_variances, source_variances); refactor in flight"))),
-    pytest.param("cli_plotting", marks=pytest.mark.xfail(strict=True, reason=(
-        "symascent/lincov/propagate.py (cmd_lincov) imports symascent.plotting.covariance; refactor in flight"))),
-    pytest.param("private_imports", marks=pytest.mark.xfail(strict=True, reason=(
-        "symascent/montecarlo/core.py imports closedloop.flight._EPS; symascent/plotting/covariance.py imports "
-        "plotting.nominal._mode_legend and _save; refactor in flight"))),
-    pytest.param("module_size", marks=pytest.mark.xfail(strict=True, reason=(
-        "symascent/design/sizing.py (971 lines) and symascent/design/trajectory.py (1075 lines) exceed "
-        f"{MAX_LINES}; refactor in flight"))),
-])
-def test_known_offenders_fixed(rule):
-    """XPASS (a failure, strict) once the refactor lands: then drop the file from KNOWN and the marker."""
-    v = violations_of(rule)
-    still = {f: x for f, x in v.items() if f in KNOWN[rule]}
-    assert not still, f"{rule}: {still}"
+    assert not v, f"{rule}: {v}"

@@ -24,7 +24,7 @@ def _case_path(sc_or_path):
     raise ConfigError(f"case: '{sc_or_path}' is neither 'delta3_gto' nor an existing .toml file")
 
 
-def _overrides(sets) -> dict:
+def parse_overrides(sets) -> dict:
     out = {}
     for s in sets or []:
         if "=" not in s:
@@ -61,7 +61,7 @@ def report_lines(s: dict) -> list[str]:
 
 def cmd_optimize_delta3(args, sc_or_path) -> dict:
     """Solve, re-simulate, print the summary, write ``delta3.json`` and figures to ``--out``."""
-    case = d3.load_case(_case_path(sc_or_path), _overrides(getattr(args, "sets", None)))
+    case = d3.load_case(_case_path(sc_or_path), parse_overrides(getattr(args, "sets", None)))
     quiet = getattr(args, "quiet", False) or getattr(args, "json", False)
     say = (lambda msg: None) if quiet else print
     res = d3.optimize_delta3(case, say=say)
@@ -73,7 +73,7 @@ def cmd_optimize_delta3(args, sc_or_path) -> dict:
         Path(out).mkdir(parents=True, exist_ok=True)
         (Path(out) / "delta3.json").write_text(json.dumps(s, indent=1))
         if not getattr(args, "no_plots", False):
-            from symascent.design.delta3_plots import figures
+            from symascent.plotting.delta3 import figures
             paths = figures(res, Path(out) / "figures")
             say(f"  figures: {', '.join(str(p) for p in paths)}")
     return s
