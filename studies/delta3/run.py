@@ -18,9 +18,9 @@ import statistics
 import time
 from pathlib import Path
 
+from symascent.cli.delta3 import parse_overrides, report_lines
 from symascent.design import delta3 as d3
 from symascent.design import multiphase as mp
-from symascent.cli.delta3 import parse_overrides, report_lines
 from symascent.plotting.delta3 import figures
 
 

@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+from symascent.cli.verify import add_until_ci_arguments, add_verify_arguments
 from symascent.closedloop.flight import FlightFailed
 from symascent.config.scenario import ConfigError, load, parse_value
 from symascent.design.ipopt import OptimizationFailed
@@ -17,7 +18,7 @@ from symascent.design.ipopt import OptimizationFailed
 COMMANDS = ("nominal", "lincov", "montecarlo", "compare")
 
 
-class _Parser(argparse.ArgumentParser):
+class ArgParser(argparse.ArgumentParser):
     def error(self, message):  # one line, status 2
         print(f"symascent: error: {message}", file=sys.stderr)
         raise SystemExit(2)
@@ -34,8 +35,8 @@ def _common(p):
 
 
 def parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="symascent", description=__doc__.splitlines()[0])
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    p = ArgParser(prog="symascent", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True, parser_class=ArgParser)
     _common(sub.add_parser("nominal", help="fly the error-free nominal ascent"))
     _common(sub.add_parser("lincov", help="linear covariance analysis about the nominal"))
     _common(sub.add_parser("budget", help="exact error budget: each source group's share of every 3σ"))
@@ -43,7 +44,8 @@ def parser() -> argparse.ArgumentParser:
     q = sub.add_parser("size", help="cheapest hardware grades meeting 3σ requirements (Ipopt over LinCov)")
     _common(q)
     add_size_arguments(q)
-    _common(sub.add_parser("optimize-nominal", help="propellant-optimal ascent (Ipopt) and optimised closed-loop profile"))
+    _common(sub.add_parser("optimize-nominal",
+                           help="propellant-optimal ascent (Ipopt) and optimised closed-loop profile"))
     for name, hlp in (("montecarlo", "compiled Monte Carlo of the same closed-loop map"),
                       ("compare", "LinCov against Monte Carlo (seed Tables 7.3-7.7)")):
         q = sub.add_parser(name, help=hlp)
@@ -55,6 +57,12 @@ def parser() -> argparse.ArgumentParser:
         q.add_argument("--scheduler", default=None, help="Dask scheduler address ('local' starts a local cluster)")
         q.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
         q.add_argument("--rerun", type=int, default=None, metavar="I", help="re-run sample I alone and print it")
+        add_until_ci_arguments(q)
+    q = sub.add_parser("verify", help="verify probabilistic requirements from Monte Carlo samples (order statistics)")
+    _common(q)
+    add_verify_arguments(q)
+    sub.add_parser("report",
+                   help="self-contained HTML report of output folders: symascent report DIR [DIR …] [--out FILE]")
     return p
 
 
@@ -84,8 +92,8 @@ def _say(args, msg):
 
 
 def cmd_nominal(args, sc) -> dict:
-    from symascent.closedloop.assembly import ClosedLoop, STATE
     from symascent.closedloop import flight as simulate
+    from symascent.closedloop.assembly import STATE, ClosedLoop
     from symascent.io import results
     t0 = time.perf_counter()
     cl = ClosedLoop(sc)
@@ -121,6 +129,10 @@ def is_multiphase_case(case: str) -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["report"]:                                   # no scenario to load
+        from symascent.cli.verify import cmd_report
+        return cmd_report(argv[1:])
     args = parser().parse_args(argv)
     if args.command == "optimize-nominal" and is_multiphase_case(args.case):
         from symascent.cli.delta3 import cmd_optimize_delta3
@@ -149,6 +161,8 @@ def main(argv: list[str] | None = None) -> int:
     elif args.command in ("montecarlo", "compare"):
         from symascent.cli import montecarlo as mc_cli
         handler = mc_cli.cmd_montecarlo if args.command == "montecarlo" else mc_cli.cmd_compare
+    elif args.command == "verify":
+        from symascent.cli.verify import cmd_verify as handler
     try:
         out = handler(args, sc)
     except ConfigError as exc:        # bad input: one line naming the key or option, status 2
@@ -158,6 +172,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"symascent: failed: {exc}", file=sys.stderr)
         return 1
     # anything else is a bug and keeps its traceback
+    if args.out:                                                 # a self-contained HTML report of the run
+        from symascent.io.report import write_report
+        write_report(args.out)
     if args.json:
         print(json.dumps(out))
     return 0

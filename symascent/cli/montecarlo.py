@@ -8,13 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
-from symascent.closedloop.assembly import ClosedLoop, STATE
+from symascent import lincov, montecarlo
 from symascent.analysis import compare
-from symascent import lincov
-from symascent import montecarlo
-from symascent.io import results
 from symascent.closedloop import flight as simulate
+from symascent.closedloop.assembly import STATE, ClosedLoop
 from symascent.config.scenario import ConfigError
+from symascent.io import results
 
 
 def progress_bar(done: int, total: int, t0: float) -> None:
@@ -32,19 +31,31 @@ def _mc(args, sc):
     if args.resume and not args.out:
         raise ConfigError("--resume: needs --out DIR (where the interrupted run wrote its batches)")
     t0 = time.perf_counter()
-    data = montecarlo.run(sc, args.samples, args.seed, batch=args.batch, workers=args.workers,
-                          scheduler=args.scheduler, out=args.out, resume=args.resume,
-                          progress=None if args.quiet or args.json else progress_bar)
-    cl = ClosedLoop(sc)
-    fl = simulate.nominal(cl)
-    st = montecarlo.statistics(cl, fl, data, args.seed)
+    if getattr(args, "until_ci", None) is not None:             # precision-driven sample count
+        from symascent.analysis.verify import run_until_ci
+        if args.resume or args.scheduler:
+            raise ConfigError("--until-ci: cannot be combined with --resume or --scheduler")
+        cl = ClosedLoop(sc)
+        fl = simulate.nominal(cl)
+        data, st, prec = run_until_ci(sc, cl, fl, args.until_ci, args.samples, args.seed, args.batch,
+                                      args.workers, args.max_n, quiet=args.quiet or args.json)
+        st["until_ci"] = prec
+    else:
+        data = montecarlo.run(sc, args.samples, args.seed, batch=args.batch, workers=args.workers,
+                              scheduler=args.scheduler, out=args.out, resume=args.resume,
+                              progress=None if args.quiet or args.json else progress_bar)
+        cl = ClosedLoop(sc)
+        fl = simulate.nominal(cl)
+        st = montecarlo.statistics(cl, fl, data, args.seed)
     wall = time.perf_counter() - t0
     st["wall_s"] = wall
-    st["samples_per_s"] = args.samples / wall
-    failed = [{"index": int(i), "reason": str(r)} for i, r, ok in zip(data["indices"], data["reason"], data["ok"]) if not ok]
+    st["samples_per_s"] = len(data["ok"]) / wall
+    failed = [{"index": int(i), "reason": str(r)}
+              for i, r, ok in zip(data["indices"], data["reason"], data["ok"]) if not ok]
     st["failed"] = failed
     if args.out:
-        results.save(args.out, "montecarlo", {k: data[k] for k in ("indices", "ok", "sources", "t_fc", "t_meco", "z_key")},
+        keep = ("indices", "ok", "sources", "t_fc", "t_meco", "z_key")
+        results.save(args.out, "montecarlo", {k: data[k] for k in keep},
                      results.metadata(sc, "montecarlo", summary=montecarlo.public(st), seed=args.seed,
                                       failed=failed))
     return cl, fl, data, st
@@ -71,6 +82,10 @@ def cmd_montecarlo(args, sc) -> dict:
     if not args.json and not args.quiet:
         print(f"case {sc.meta.name}: {st['n_samples']} samples ({st['n_failed']} failed) in {st['wall_s']:.1f} s "
               f"({st['samples_per_s']:.1f} samples/s); fractional error {100 * st['fractional_error']:.2f} %")
+        if "until_ci" in st:
+            u = st["until_ci"]
+            print(f"  --until-ci {u['rel']:g}: N = {u['n_reached']} ({'met' if u['met'] else 'cap reached'}; worst "
+                  f"relative 95 % half-width {u['worst_rel_half_width']:.4f} at {u['worst_entry']})")
         for k, v in st["insertion_3sigma"].items():
             print(f"  insertion 3σ {k:16s} {v:.6g}")
     return pub
@@ -92,10 +107,10 @@ def cmd_compare(args, sc) -> dict:
            "lincov_to_mc_time_ratio": t_lc / st["wall_s"],
            "bootstrap99_lincov_inside_fraction": float(np.mean([v["inside"] for v in boot.values()]))}
     if args.out:
-        paths = compare.write_tables(lc, mc, pd, args.out)
+        compare.write_tables(lc, mc, pd, args.out)
         (Path(args.out) / f"bootstrap99_{sc.meta.name}.json").write_text(json.dumps(boot, indent=1))
         if not args.no_plots:
-            from symascent.plotting.covariance import lincov_figures, hair_plot
+            from symascent.plotting.covariance import hair_plot, lincov_figures
             ov = montecarlo.sigma_histories(fl, data)
             lincov_figures(res, Path(args.out) / "figures", overlay=ov, case=sc.meta.name, prefix="mc_vs_lc")
             hair_plot(fl, data, Path(args.out) / "figures", res=res, case=sc.meta.name)

@@ -28,16 +28,16 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from symascent.config.geometry import geometry
+from symascent.config.scenario import Scenario
+from symascent.fsw import control, guidance, navigation, peg
+from symascent.fsw.errormodel import NAV_MODELED
+from symascent.fsw.params import fsw_params
 from symascent.math import quaternion as qt
 from symascent.math import smath as sm
-from symascent.config.scenario import Scenario
 from symascent.math.layout import Block, Layout
-from symascent.truth.errors import ERROR_SIZES, NOISE_SIZES, error_states
-from symascent.fsw.errormodel import NAV_MODELED
-from symascent.config.geometry import geometry
 from symascent.truth import models as plant
-from symascent.fsw import control, guidance, navigation, peg
-from symascent.fsw.params import fsw_params
+from symascent.truth.errors import ERROR_SIZES, NOISE_SIZES, error_states
 
 MODES = ("vr", "po", "peg", "fc")
 DESIGN = ("omega_acs_radps", "zeta_acs")
@@ -107,7 +107,8 @@ class ClosedLoop:
 
     def _measure(self, x, z, eta_acc, eta_gyro, a_ng_b):
         acc = plant.imu_measure(a_ng_b, z["acc_sf"], z["acc_nonortho"], z["acc_ortho"], z["acc_bias"], eta_acc)
-        gyr = plant.imu_measure(x["omega_b"], z["gyro_sf"], z["gyro_nonortho"], z["gyro_ortho"], z["gyro_bias"], eta_gyro)
+        gyr = plant.imu_measure(x["omega_b"], z["gyro_sf"], z["gyro_nonortho"], z["gyro_ortho"], z["gyro_bias"],
+                                eta_gyro)
         return acc, gyr
 
     def _compensate(self, z, acc, gyr):

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from symascent.closedloop.assembly import ClosedLoop, NOISE, STATE
+from symascent.closedloop.assembly import NOISE, STATE, ClosedLoop
 from symascent.closedloop.flightplan import EPS_S, FlightPlan, ascent_plan
 from symascent.math import orbit
 
@@ -150,7 +150,8 @@ def _time_of(plan: FlightPlan, tr, ws: WalkState, b: int) -> float | None:
 class Walker:
     """One forward walk of a flight plan over a batch of states (see the module docstring)."""
 
-    def __init__(self, plan: FlightPlan, kern, noise, record: bool = False, observer=None, max_steps: int | None = None):
+    def __init__(self, plan: FlightPlan, kern, noise, record: bool = False, observer=None,
+                 max_steps: int | None = None):
         """``kern``: how maps are evaluated (:class:`SingleKernels` or a batch); ``noise(k)`` → (B, nw);
         ``observer``: an object with ``before(k, t, Z, act, ws)`` and ``after(k, t, t_end, Z, Znew, act, ws)``
         called around every step (Monte Carlo histories)."""

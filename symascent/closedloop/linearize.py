@@ -15,7 +15,7 @@ from functools import cached_property
 
 import casadi as ca
 
-from symascent.closedloop.assembly import ClosedLoop, MODES, NOISE, SOURCES, STATE
+from symascent.closedloop.assembly import MODES, NOISE, SOURCES, STATE, ClosedLoop
 
 
 class Linearization:
@@ -90,7 +90,7 @@ class Linearization:
     def rate(self) -> ca.Function:
         """Continuous-time rate of a mode's step in tangent coordinates: ∂[F(z, 0, t, h) ⊖ z]/∂h at h=0."""
         S = self._sym
-        z, w, t, h, d = S["z"], S["w"], S["t"], S["h"], S["d"]
+        z, t, h, d = S["z"], S["t"], S["h"], S["d"]
         outs = []
         for m in MODES:
             g = STATE.local(self.cl.step_function(m)(z, ca.DM.zeros(NOISE.n), t, h, d), z)

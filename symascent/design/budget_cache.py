@@ -12,12 +12,12 @@ from pathlib import Path
 
 import numpy as np
 
+from symascent import lincov
 from symascent.closedloop.assembly import ClosedLoop
 from symascent.config.scenario import ConfigError
 from symascent.design.jsonable import jsonable
 from symascent.io.compile import cache_dir
 from symascent.lincov import budget as lincov_budget
-from symascent import lincov
 
 
 @dataclass
@@ -36,7 +36,8 @@ class Budget:
         except ValueError:
             raise ConfigError(f"requirements.{name}: unknown output (use an insertion_3sigma.* entry or a key-point "
                               f"RSS such as key_points.t_meco.nav_error_3sigma.position_m.rss; known: "
-                              f"{', '.join(n for n in self.names if n.startswith('insertion') or 't_meco' in n)})") from None
+                              f"{', '.join(n for n in self.names if n.startswith('insertion') or 't_meco' in n)})"
+                              ) from None
 
     def three_sigma(self) -> dict:
         return {n: float(3 * np.sqrt(self.V[i].sum())) for i, n in enumerate(self.names)}

@@ -27,8 +27,8 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from symascent.config import ConfigError
-from symascent.truth.earth import exponential as ex
 from symascent.design import multiphase as mp
+from symascent.truth.earth import exponential as ex
 
 DEFAULT_CASE = Path(__file__).resolve().parents[1] / "scenarios" / "delta3_gto.toml"
 DEG = np.pi / 180.0
@@ -187,8 +187,8 @@ def target_frame(case: dict):
     """Target semi-latus rectum p, unit normal ŵ, perigee P̂ and Q̂ = ŵ × P̂."""
     t = case["target"]
     a, e = t["semi_major_axis_m"], t["eccentricity"]
-    i, O, w = (t[k] * DEG for k in ("inclination_deg", "raan_deg", "arg_perigee_deg"))
-    cO, sO, ci, si, cw, sw = np.cos(O), np.sin(O), np.cos(i), np.sin(i), np.cos(w), np.sin(w)
+    i, raan, w = (t[k] * DEG for k in ("inclination_deg", "raan_deg", "arg_perigee_deg"))
+    cO, sO, ci, si, cw, sw = np.cos(raan), np.sin(raan), np.cos(i), np.sin(i), np.cos(w), np.sin(w)
     P = np.array([cO * cw - sO * sw * ci, sO * cw + cO * sw * ci, sw * si])
     W = np.array([si * sO, -si * cO, ci])
     return a * (1 - e * e), W, P, np.cross(W, P)
@@ -280,11 +280,11 @@ def elements(r, v, mu) -> dict:
     e = np.linalg.norm(ev)
     a = 1.0 / (2.0 / np.linalg.norm(r) - v @ v / mu)
     i = np.arccos(h[2] / np.linalg.norm(h))
-    O = np.arctan2(n[1], n[0]) % (2 * np.pi)
+    raan = np.arctan2(n[1], n[0]) % (2 * np.pi)
     w = np.arccos(np.clip(n @ ev / (np.linalg.norm(n) * e), -1, 1))
     w = w if ev[2] >= 0 else 2 * np.pi - w
     nu = np.arctan2(np.cross(ev, r) @ h / np.linalg.norm(h), ev @ r)
-    return {"a_m": float(a), "e": float(e), "i_deg": float(i / DEG), "raan_deg": float(O / DEG),
+    return {"a_m": float(a), "e": float(e), "i_deg": float(i / DEG), "raan_deg": float(raan / DEG),
             "argp_deg": float(w / DEG), "true_anomaly_deg": float(nu / DEG)}
 
 

@@ -215,8 +215,8 @@ class ProfileLoop:
                      for k in ("peg_init", "peg_update", "fc_event")}
             funcs.update({"step_" + m: (lambda f_: lambda z, w, t, h, d: f_(z, w, t, h, d)[0].ravel())(V["step_" + m])
                           for m in ("peg", "fc")})
-            funcs.update({"step_" + m: (lambda f_: lambda z, w, t, h, d: f_(z, w, t, h, d, p3, dur)[0].ravel())(V["step_" + m])
-                          for m in ("vr", "po")})
+            funcs.update({"step_" + m: (lambda f_: lambda z, w, t, h, d: f_(z, w, t, h, d, p3, dur)[0].ravel())(
+                V["step_" + m]) for m in ("vr", "po")})
         fl = simulate.fly(cl, z0, funcs=funcs)
         grad = None
         if sens:

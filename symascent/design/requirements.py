@@ -20,6 +20,7 @@ class Requirements:
     catalogue: str | None = None
     source: str = ""
     description: str = ""
+    verification: dict = field(default_factory=dict)   # name → {"probability": p, "confidence": c} (verify)
 
 
 def _flatten(d: dict, prefix: str = "") -> dict:
@@ -54,7 +55,12 @@ def load_requirements(path: str | Path) -> Requirements:
     if not isinstance(req, dict) or not req:
         raise ConfigError(f"requirements: {p} has no [requirements] table of 3σ limits")
     limits = {}
+    verification = verification_keys(req)          # optional probability / confidence per requirement
     for name, v in _flatten(req).items():
+        if name.rpartition(".")[2] in ("probability", "confidence") and name.rpartition(".")[0] in verification:
+            continue
+        if name.endswith(".limit") and name[:-6] in verification:
+            name = name[:-6]
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
             raise ConfigError(f"requirements.{name}: expected a positive 3σ limit, got {v!r}")
         limits[name] = float(v)
@@ -89,5 +95,23 @@ def load_requirements(path: str | Path) -> Requirements:
             raise ConfigError("catalogue: expected a path")
         cat = str(Path(cat) if Path(cat).is_absolute() else p.parent / cat)
     desc = data.get("description", "")
-    return Requirements(limits, design, variables, cat, str(p), desc if isinstance(desc, str) else "")
+    return Requirements(limits, design, variables, cat, str(p), desc if isinstance(desc, str) else "",
+                        verification={n: v for n, v in verification.items() if v})
 
+
+def verification_keys(req: dict) -> dict:
+    """Requirements written as tables ``"NAME" = {limit = L, probability = p, confidence = c}``: name → the
+    optional {probability, confidence} given (checked in :mod:`symascent.analysis.verify`)."""
+    out = {}
+    for name, v in _flatten(req).items():
+        base, _, last = name.rpartition(".")
+        if last == "limit":
+            out.setdefault(base, {})
+    for name, v in _flatten(req).items():
+        base, _, last = name.rpartition(".")
+        if last in ("probability", "confidence"):
+            if base not in out:
+                raise ConfigError(f"requirements.{name}: a requirement with {last} needs a limit "
+                                  f"(write \"{base}\" = {{limit = …, {last} = …}})")
+            out[base][last] = v
+    return out

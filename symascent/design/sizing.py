@@ -31,7 +31,6 @@ brute-force grid and the Pareto front).  The rest of the sizing: :mod:`symascent
 """
 from __future__ import annotations
 
-import importlib
 import time
 from dataclasses import dataclass, field
 
@@ -230,27 +229,18 @@ def pareto_front(model: Model, name: str, limits=None, n: int = 25) -> dict:
         try:
             s = solve(m, x0)
         except InfeasibleRequirement:
-            cost.append(np.nan); grades.append([np.nan] * len(model.items)); duals.append(np.nan); feas.append(False)
+            cost.append(np.nan)
+            grades.append([np.nan] * len(model.items))
+            duals.append(np.nan)
+            feas.append(False)
             continue
         x0 = s.g
-        cost.append(s.cost); grades.append(s.g.tolist()); duals.append(float(s.duals[j])); feas.append(True)
+        cost.append(s.cost)
+        grades.append(s.g.tolist())
+        duals.append(float(s.duals[j]))
+        feas.append(True)
     order = np.argsort(limits)
     return {"name": name, "limits": limits[order].tolist(), "cost": np.array(cost)[order].tolist(),
             "grades": np.array(grades)[order].tolist(), "duals": np.array(duals)[order].tolist(),
             "feasible": np.array(feas)[order].tolist(), "items": model.item_names, "best_achievable": best_j,
             "units": model.catalogue.units}
-
-
-#: names that moved out of this module in the split by job, still reachable as ``sizing.NAME`` for
-#: callers not yet updated (tests/test_design_sens.py); import them from their modules instead
-MOVED = {"load_catalogue": "symascent.design.catalogue", "Catalogue": "symascent.design.catalogue",
-         "load_requirements": "symascent.design.requirements", "compute_budget": "symascent.design.budget_cache",
-         "DesignModel": "symascent.design.sizing_design", "solve_design": "symascent.design.sizing_design",
-         "verify_lincov": "symascent.design.verification", "sized_scenario": "symascent.design.verification",
-         "verify_montecarlo": "symascent.design.verification", "size": "symascent.design.sizing_result"}
-
-
-def __getattr__(name):
-    if name in MOVED:
-        return getattr(importlib.import_module(MOVED[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -12,8 +12,15 @@ from symascent.config.scenario import ConfigError
 from symascent.design.budget_cache import Budget
 from symascent.design.catalogue import Catalogue, item_arrays, item_matrix
 from symascent.design.ipopt import NumpyCallback, solve_opti
-from symascent.design.sizing import (InfeasibleRequirement, Model, SizingError, Solution, check_feasible,
-                                     make_solution, solve)
+from symascent.design.sizing import (
+    InfeasibleRequirement,
+    Model,
+    SizingError,
+    Solution,
+    check_feasible,
+    make_solution,
+    solve,
+)
 from symascent.lincov.design_sens import DESIGN_VARIABLES, DesignSensitivity
 
 

@@ -7,12 +7,11 @@ import time
 
 import numpy as np
 
+from symascent import lincov, montecarlo
 from symascent.closedloop import flight as simulate
 from symascent.closedloop.assembly import ClosedLoop
 from symascent.config.units import DEG
 from symascent.design.catalogue import GROUP_KEYS, Catalogue
-from symascent import lincov
-from symascent import montecarlo
 
 #: columns of ``montecarlo.statistics(...)["_insertion_dev"]``
 MC_INSERTION_COLUMNS = ("burn_time_s", "altitude_m", "speed_mps", "fpa_deg", "inclination_deg", "raan_deg",

@@ -12,14 +12,15 @@ with λ the adjoint row of the output.  Contributions are grouped as in Tables 7
 """
 from __future__ import annotations
 
-import numpy as np
-
 from dataclasses import dataclass
+
+import numpy as np
 
 from symascent.closedloop.assembly import NOISE, SOURCES, ClosedLoop
 from symascent.closedloop.outputs import KEY_POINTS, nav_error_matrix
 from symascent.config.units import DEG
 from symascent.lincov.propagate import LinCovResult
+from symascent.lincov.propagate import run as run_lincov
 from symascent.truth.errors import error_states, white_noises
 
 R2D2 = (1 / DEG) ** 2
@@ -101,7 +102,8 @@ class Budget:
         out = {}
         for i, n in enumerate(self.names):
             out[n] = {"total_3sigma": float(3 * np.sqrt(tot[i])),
-                      "contributions_3sigma": {g: float(3 * np.sqrt(max(self.V[i, k], 0))) for k, g in enumerate(self.groups)},
+                      "contributions_3sigma": {g: float(3 * np.sqrt(max(self.V[i, k], 0)))
+                                               for k, g in enumerate(self.groups)},
                       "variance_fraction": {g: float(self.V[i, k] / tot[i]) if tot[i] > 0 else 0.0
                                             for k, g in enumerate(self.groups)}}
         return out
@@ -125,7 +127,7 @@ def group_sum(sc, src: np.ndarray, nwc: np.ndarray) -> tuple[list, np.ndarray]:
 def variance_contributions(cl: ClosedLoop, res: LinCovResult | None = None) -> Budget:
     """The exact budget from one forward LinCov and one adjoint sweep through the same maps."""
     sc = cl.scenario
-    res = res or lincov.run(cl)
+    res = res or run_lincov(cl)
     names, outs = output_rows(res)
     # stack all output rows into one adjoint matrix, remembering which rows belong to which output
     inject, owner = {}, []

@@ -33,14 +33,14 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from symascent import lincov
+from symascent.closedloop import flight as simulate
 from symascent.closedloop.assembly import DESIGN, NOISE, STATE, ClosedLoop
 from symascent.closedloop.flightplan import ascent_plan
 from symascent.closedloop.linearize import Linearization
 from symascent.closedloop.sources import noise_variances, source_variances
 from symascent.lincov import budget
 from symascent.lincov.engine import Propagator
-from symascent import lincov
-from symascent.closedloop import flight as simulate
 
 #: design variables: name → (scenario key, index into the map's design vector d or None)
 DESIGN_VARIABLES = {"omega_acs_radps": ("control.natural_freq_radps", 0),
@@ -247,10 +247,6 @@ class DesignSensitivity:
                 t_fc = float(v)
             else:
                 d[idx] = v
-        if t_fc != sc.profile.fine_count_s:
-            sc_d = sc.replace(**{"profile.fine_count_s": t_fc})
-        else:
-            sc_d = sc
         nd = len(self.design) if derivatives else 0
         P = 3                                    # JVP kernels carry 3 directions (unused ones zero)
         dD = np.zeros((len(DESIGN), P))
@@ -293,7 +289,7 @@ class DesignSensitivity:
         m_row = np.zeros(na)
         m_row[pos[STATE.tslice("m").start]] = 1.0
         r2d2 = budget.R2D2
-        rows_meco, rows_ev, owner = [], [], []      # (row, d row per direction, factor)
+        rows_meco, rows_ev = [], []      # (output, row, d row per direction, factor); burn-time outputs
 
         def unit(b, k):
             r = np.zeros(na)

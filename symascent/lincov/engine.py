@@ -107,7 +107,8 @@ class Propagator:
         src = plan.phase(tr.source).mode
         f_minus = np.asarray(lin.rate(zm, te, self.d)[MODES.index(src)]).ravel()[act]
         p = np.array(tr.params, float)
-        _, dpsi, dpsi_dt, _ = (np.asarray(x) for x in lin.trigger_gradient(tr.trigger, plan.maps[tr.trigger])(zm, te, p))
+        grad = lin.trigger_gradient(tr.trigger, plan.maps[tr.trigger])
+        _, dpsi, dpsi_dt, _ = (np.asarray(x) for x in grad(zm, te, p))
         dpsi = dpsi.ravel()[act]
         psidot = float(dpsi @ f_minus + dpsi_dt.ravel()[0])
         jump_rate = G @ f_minus + Gt.ravel()

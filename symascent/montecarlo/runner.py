@@ -9,10 +9,9 @@ from pathlib import Path
 import numpy as np
 
 from symascent.closedloop import flight as simulate
-from symascent.config.scenario import ConfigError
 from symascent.closedloop.assembly import ClosedLoop
+from symascent.config.scenario import ConfigError
 from symascent.montecarlo.batch import BatchKernels, fly_batch
-
 
 _CACHE: dict = {}
 
@@ -93,8 +92,9 @@ def run(sc, n: int, seed: int, batch: int = 50, workers: int = 1, scheduler: str
         finally:
             client.close()
     elif workers > 1:
-        from concurrent.futures import ProcessPoolExecutor, as_completed as as_done
         import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+        from concurrent.futures import as_completed as as_done
         with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as ex:
             futs = {ex.submit(run_batch, sc, seed, chunks[j], B, ff): j for j in todo}
             for fut in as_done(futs):

@@ -21,7 +21,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from symascent.closedloop.outputs import OUTPUTS
-from symascent.plotting.nominal import MODE_COLORS, T_SPLIT_S, mode_legend, save_figure, mode_bar, mode_spans
+from symascent.plotting.nominal import MODE_COLORS, T_SPLIT_S, mode_bar, mode_legend, mode_spans, save_figure
 
 _RAD2DEG = 180.0 / np.pi
 LC_COLOR = "tab:blue"

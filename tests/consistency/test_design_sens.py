@@ -8,6 +8,12 @@ from symascent.closedloop.assembly import ClosedLoop
 from symascent.config import scenario as config
 from symascent.config.scenario import ConfigError
 from symascent.design import sizing
+from symascent.design.budget_cache import compute_budget
+from symascent.design.catalogue import load_catalogue
+from symascent.design.requirements import load_requirements
+from symascent.design.sizing_design import DesignModel
+from symascent.design.sizing_result import size
+from symascent.design.verification import sized_scenario, verify_lincov
 from symascent.lincov import budget
 from symascent.lincov.design_sens import DesignSensitivity, supported_outputs
 
@@ -76,14 +82,14 @@ def _req(tmp_path, body):
 ])
 def test_bad_design_variables_are_named(tmp_path, body, named):
     with pytest.raises(ConfigError, match=named.replace(".", r"\.")):
-        sizing.load_requirements(_req(tmp_path, body))
+        load_requirements(_req(tmp_path, body))
 
 
 def test_start_outside_the_bounds_is_refused(tmp_path):
-    reqs = sizing.load_requirements(_req(tmp_path, "[design_variables.omega_acs_radps]\nmin = 4.0\nmax = 5.0\n"))
-    cat = sizing.load_catalogue(reqs.catalogue)
+    reqs = load_requirements(_req(tmp_path, "[design_variables.omega_acs_radps]\nmin = 4.0\nmax = 5.0\n"))
+    cat = load_catalogue(reqs.catalogue)
     with pytest.raises(ConfigError, match="omega_acs_radps.*outside"):
-        sizing.DesignModel(config.load("baseline"), cat, reqs.limits, reqs.variables)
+        DesignModel(config.load("baseline"), cat, reqs.limits, reqs.variables)
 
 
 @pytest.mark.slow
@@ -93,16 +99,16 @@ def test_sizing_with_acs_design_variables_within_300_s():
     import time
     from pathlib import Path
     req = Path(__file__).resolve().parents[2] / "studies" / "sizing" / "requirements_design.toml"
-    reqs = sizing.load_requirements(req)
-    cat = sizing.load_catalogue(reqs.catalogue)
+    reqs = load_requirements(req)
+    cat = load_catalogue(reqs.catalogue)
     sc0 = config.load("baseline")
     DesignSensitivity(sc0, design=tuple(reqs.variables), outputs=list(reqs.limits))._kernels   # compile/cache
     t0 = time.perf_counter()
-    sc, _, _, sol = sizing.size(sc0, reqs, cat)
+    sc, _, _, sol = size(sc0, reqs, cat)
     wall = time.perf_counter() - t0
     assert sol.status == "Solve_Succeeded"
     assert wall <= 300, wall
-    fixed = sizing.solve(sizing.Model(sizing.compute_budget(sc0), cat, reqs.limits))
+    fixed = sizing.solve(sizing.Model(compute_budget(sc0), cat, reqs.limits))
     assert sol.cost <= fixed.cost * (1 + 1e-9)          # the design freedom can only help
-    lc = sizing.verify_lincov(sizing.sized_scenario(sc, cat, sol.grades), reqs.limits)
+    lc = verify_lincov(sized_scenario(sc, cat, sol.grades), reqs.limits)
     assert lc["all_met"], lc["rel_violation"]

@@ -15,10 +15,10 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from symascent.cli.delta3 import cmd_optimize_delta3
 from symascent.config import ConfigError
 from symascent.design import delta3 as d3
 from symascent.design import multiphase as mp
-from symascent.cli.delta3 import cmd_optimize_delta3
 from symascent.truth.earth import exponential as ex
 
 BETTS_KG = 7529.712

@@ -18,7 +18,6 @@ from __future__ import annotations
 import numpy as np
 
 from symascent.math import smath as sm
-
 from symascent.truth.earth.tables import Table
 
 

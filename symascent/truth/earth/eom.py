@@ -20,7 +20,6 @@ import numpy as np
 
 from symascent.math import quaternion as qt
 from symascent.math import smath as sm
-
 from symascent.truth.earth import aero, atmosphere, geodesy, gravity
 
 NX = 14

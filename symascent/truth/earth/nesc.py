@@ -22,7 +22,6 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from symascent.math import smath as sm
-
 from symascent.truth.earth import aero, dml, geodesy, sixdof, winds
 from symascent.truth.earth.units import FT_M, PSF_PA, RANKINE_PER_K, SLUG_KG, SLUGFT2_KGM2, SLUGFT3_KGM3
 

@@ -9,7 +9,17 @@ import casadi as ca
 import numpy as np
 
 from symascent.truth.earth import aero
-from symascent.truth.earth.eom import NX, AirContext, Environment, T_ned2b_euler, context, initial_state, rates, rk4_step, unpack
+from symascent.truth.earth.eom import (
+    NX,
+    AirContext,
+    Environment,
+    T_ned2b_euler,
+    context,
+    initial_state,
+    rates,
+    rk4_step,
+    unpack,
+)
 
 __all__ = ["NX", "OUTPUT_NAMES", "AirContext", "Environment", "T_ned2b_euler", "context",
            "evaluate_outputs", "initial_state", "outputs_function", "rates", "rk4_step",

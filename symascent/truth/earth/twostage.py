@@ -16,7 +16,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from symascent.math import smath as sm
-
 from symascent.truth.earth import aero, dml
 from symascent.truth.earth.nesc import NESC_DIR
 

@@ -13,7 +13,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from symascent.math import smath as sm
-
 from symascent.truth.earth.units import FT_M
 
 
