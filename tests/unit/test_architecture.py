@@ -99,9 +99,45 @@ def violations_of(rule: str) -> dict[str, object]:
             n = len(f.read_text().splitlines())
             if n > MAX_LINES:
                 out[rel(f)] = n
+    elif rule == "one_walk":
+        # stepping a flight through time = a `while` loop whose body calls a step map; only the Walker does it
+        for f in files():
+            if rel(f) in WALKERS:
+                continue
+            for node in ast.walk(ast.parse(f.read_text())):
+                if isinstance(node, ast.While) and any(_calls_a_step(c) for c in ast.walk(node)):
+                    out[rel(f)] = f"line {node.lineno}: a time-stepping loop outside the Walker"
+    elif rule == "one_engine":
+        # the covariance algebra: the square-root update (QR) and the backward sweep over an op list
+        for f in files():
+            if rel(f) in ENGINES:
+                continue
+            src = f.read_text()
+            tree = ast.parse(src)
+            for node in ast.walk(tree):
+                if isinstance(node, ast.Attribute) and node.attr == "qr":
+                    out[rel(f)] = f"line {node.lineno}: a QR (square-root covariance update) outside the engine"
+                if (isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "range"
+                        and len(node.args) == 3 and ast.unparse(node.args[2]) == "-1"
+                        and "ops" in ast.unparse(node.args[0])):
+                    out[rel(f)] = f"line {node.lineno}: a backward sweep over an op list outside the engine"
     else:  # pragma: no cover
         raise KeyError(rule)
     return out
+
+
+#: the one forward walk, and the one propagation engine (issue 10)
+WALKERS = {"symascent/closedloop/flight.py"}
+ENGINES = {"symascent/lincov/engine.py"}
+
+
+def _calls_a_step(node) -> bool:
+    if not isinstance(node, ast.Call):
+        return False
+    f = node.func
+    name = f.attr if isinstance(f, ast.Attribute) else (f.id if isinstance(f, ast.Name) else "")
+    args = " ".join(ast.unparse(a) for a in node.args)
+    return name in ("step", "step1", "map1") or name.startswith("step_") or "step_h" in args or "step_" in args
 
 
 # -- rules that hold today ---------------------------------------------------------------------------
@@ -131,6 +167,19 @@ def test_models_do_their_arithmetic_through_smath():
             assert "casadi" not in imported_modules(f), rel(f)
 
 
+def test_the_walk_and_engine_rules_see_what_they_must(tmp_path):
+    """The one-walk and one-engine detectors are not vacuous: they flag the Walker's and the engine's own
+    code when those files are not exempt."""
+    WALKERS.discard("symascent/closedloop/flight.py")
+    ENGINES.discard("symascent/lincov/engine.py")
+    try:
+        assert "symascent/closedloop/flight.py" in violations_of("one_walk")
+        assert "symascent/lincov/engine.py" in violations_of("one_engine")
+    finally:
+        WALKERS.add("symascent/closedloop/flight.py")
+        ENGINES.add("symascent/lincov/engine.py")
+
+
 def test_the_import_parser_sees_what_it_must():
     """The checks above are not vacuous: the parser finds imports that are known to exist."""
     assert "symascent.math.smath" in imported_modules(PKG / "math" / "quaternion.py")
@@ -141,7 +190,7 @@ def test_the_import_parser_sees_what_it_must():
 
 # -- rules with files in breach today: the rest of the package is held to them ------------------------
 
-RULES = ("lincov_montecarlo", "cli_plotting", "private_imports", "module_size")
+RULES = ("lincov_montecarlo", "cli_plotting", "private_imports", "module_size", "one_walk", "one_engine")
 
 
 @pytest.mark.parametrize("rule", RULES)
