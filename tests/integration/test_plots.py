@@ -37,7 +37,8 @@ PLOT_MODULES = sorted(f"symascent.plotting.{p.stem}" for p in
 
 
 def test_plot_modules_found():
-    assert PLOT_MODULES == ["symascent.plotting.covariance", "symascent.plotting.nominal"]
+    assert {"symascent.plotting.covariance", "symascent.plotting.nominal", "symascent.plotting.budget",
+            "symascent.plotting.sizing", "symascent.plotting.trajectory", "symascent.plotting.delta3"} <= set(PLOT_MODULES)
 
 
 @pytest.mark.parametrize("module", PLOT_MODULES)
