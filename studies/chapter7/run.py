@@ -13,6 +13,7 @@ from pathlib import Path
 
 from symascent import lincov, montecarlo
 from symascent.analysis import compare
+from symascent.cli.montecarlo import progress_bar
 from symascent.closedloop import flight as simulate
 from symascent.closedloop.assembly import ClosedLoop
 from symascent.config import scenario as config
@@ -54,10 +55,11 @@ def main():
         lc = lincov.summary(cl, res)
         t_lc = time.perf_counter() - t0
         t0 = time.perf_counter()
-        data = montecarlo.run(sc, a.samples, a.seed, workers=a.workers, out=out / case, resume=True, quiet=False)
+        data = montecarlo.run(sc, a.samples, a.seed, workers=a.workers, out=out / case, resume=True,
+                              progress=progress_bar)
         st = montecarlo.statistics(cl, simulate.nominal(cl), data, a.seed)
         t_mc = time.perf_counter() - t0
-        mc = montecarlo.public(st)
+        mc = st.to_json()
         pd = compare.percent_diff(lc, mc)
         worst, where = compare.worst_entry(pd)
         boot = compare.bootstrap_table(st, lc, 0.99)

@@ -54,10 +54,10 @@ def worst_entry(pd: dict) -> tuple[float, str]:
     return best
 
 
-def bootstrap_table(mc_stats: dict, lc: dict, level: float = 0.99) -> dict:
+def bootstrap_table(mc_stats, lc: dict, level: float = 0.99) -> dict:
     """For every entry: the MC bootstrap interval of the 3σ and whether LinCov lies inside it."""
     out = {}
-    errs = mc_stats["_errors"]
+    errs = mc_stats.sample_errors
     r2d = 1 / DEG
     for kp in KEY_POINTS:
         e = errs[kp]
@@ -72,7 +72,7 @@ def bootstrap_table(mc_stats: dict, lc: dict, level: float = 0.99) -> dict:
                     out[f"{kp}.{group}.{q}{'.' + comp if comp else ''}"] = {
                         "ci": [float(ci[c, 0]), float(ci[c, 1])], "lincov": float(lcv[c]),
                         "inside": bool(ci[c, 0] <= lcv[c] <= ci[c, 1])}
-    dev = mc_stats["_insertion_dev"]
+    dev = mc_stats.insertion_deviations
     ci = bootstrap_ci(dev, level)
     for j, k in enumerate(INSERTION):
         v = lc["insertion_3sigma"][k]

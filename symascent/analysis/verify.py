@@ -156,7 +156,7 @@ def merge(parts: list[dict]) -> dict:
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
-def failures(st: dict, data: dict, sp: dict) -> tuple[int, float]:
+def failures(st, data: dict, sp: dict) -> tuple[int, float]:
     """(failures, largest |deviation| among the samples that reached MECO) of one requirement."""
     from symascent.design.verification import mc_samples
     x = np.abs(mc_samples(st, sp["name"]))
@@ -164,7 +164,7 @@ def failures(st: dict, data: dict, sp: dict) -> tuple[int, float]:
     return int(np.sum(~(x <= sp["limit"]))) + n_bad_runs, float(np.max(x)) if x.size else math.nan
 
 
-def mc_side(sp: dict, st: dict, data: dict) -> dict:
+def mc_side(sp: dict, st, data: dict) -> dict:
     from symascent import montecarlo
     from symascent.design.verification import mc_samples
     n = len(data["ok"])
@@ -293,13 +293,13 @@ def exceedance_figure(out: dict, path) -> Path:
 # ------------------------------------------------------------------------------------------------
 # precision-driven Monte Carlo (--until-ci REL)
 
-def precision_entries(st: dict) -> dict:
+def precision_entries(st) -> dict:
     """Per-sample values whose 3σ about zero is each reported insertion and key-point RSS/mass 3σ."""
     from symascent.design.verification import mc_samples
     return {n: mc_samples(st, n) for n in supported_names()}
 
 
-def half_widths(st: dict) -> dict:
+def half_widths(st) -> dict:
     """name → (3σ, bootstrap half-width): percentile bootstrap, BOOT_LEVEL, BOOT_N resamples, fixed seed."""
     from symascent.montecarlo import bootstrap_ci, three_sigma
     out = {}

@@ -39,7 +39,7 @@ def _mc(args, sc):
         fl = simulate.nominal(cl)
         data, st, prec = run_until_ci(sc, cl, fl, args.until_ci, args.samples, args.seed, args.batch,
                                       args.workers, args.max_n, quiet=args.quiet or args.json)
-        st["until_ci"] = prec
+        st.extra["until_ci"] = prec
     else:
         data = montecarlo.run(sc, args.samples, args.seed, batch=args.batch, workers=args.workers,
                               scheduler=args.scheduler, out=args.out, resume=args.resume,
@@ -48,15 +48,15 @@ def _mc(args, sc):
         fl = simulate.nominal(cl)
         st = montecarlo.statistics(cl, fl, data, args.seed)
     wall = time.perf_counter() - t0
-    st["wall_s"] = wall
-    st["samples_per_s"] = len(data["ok"]) / wall
+    st.wall_s = wall
+    st.samples_per_s = len(data["ok"]) / wall
     failed = [{"index": int(i), "reason": str(r)}
               for i, r, ok in zip(data["indices"], data["reason"], data["ok"]) if not ok]
-    st["failed"] = failed
+    st.failed = failed
     if args.out:
         keep = ("indices", "ok", "sources", "t_fc", "t_meco", "z_key")
         results.save(args.out, "montecarlo", {k: data[k] for k in keep},
-                     results.metadata(sc, "montecarlo", summary=montecarlo.public(st), seed=args.seed,
+                     results.metadata(sc, "montecarlo", summary=st.to_json(), seed=args.seed,
                                       failed=failed))
     return cl, fl, data, st
 
@@ -78,15 +78,15 @@ def cmd_montecarlo(args, sc) -> dict:
             print(json.dumps(out, indent=1))
         return out
     _, _, _, st = _mc(args, sc)
-    pub = montecarlo.public(st)
+    pub = st.to_json()
     if not args.json and not args.quiet:
-        print(f"case {sc.meta.name}: {st['n_samples']} samples ({st['n_failed']} failed) in {st['wall_s']:.1f} s "
-              f"({st['samples_per_s']:.1f} samples/s); fractional error {100 * st['fractional_error']:.2f} %")
-        if "until_ci" in st:
-            u = st["until_ci"]
+        print(f"case {sc.meta.name}: {st.n_samples} samples ({st.n_failed} failed) in {st.wall_s:.1f} s "
+              f"({st.samples_per_s:.1f} samples/s); fractional error {100 * st.fractional_error:.2f} %")
+        if "until_ci" in st.extra:
+            u = st.extra["until_ci"]
             print(f"  --until-ci {u['rel']:g}: N = {u['n_reached']} ({'met' if u['met'] else 'cap reached'}; worst "
                   f"relative 95 % half-width {u['worst_rel_half_width']:.4f} at {u['worst_entry']})")
-        for k, v in st["insertion_3sigma"].items():
+        for k, v in st.insertion_3sigma.items():
             print(f"  insertion 3σ {k:16s} {v:.6g}")
     return pub
 
@@ -98,13 +98,13 @@ def cmd_compare(args, sc) -> dict:
     lc = lincov.summary(cl, res)
     t_lc = time.perf_counter() - t0
     _, fl, data, st = _mc(args, sc)
-    mc = montecarlo.public(st)
+    mc = st.to_json()
     pd = compare.percent_diff(lc, mc)
     worst, where = compare.worst_entry(pd)
     boot = compare.bootstrap_table(st, lc, 0.99)
     out = {"lincov": lc, "montecarlo": mc, "percent_diff": pd, "max_percent_diff": worst, "worst_entry": where,
-           "wall_s": {"lincov": t_lc, "montecarlo": st["wall_s"]},
-           "lincov_to_mc_time_ratio": t_lc / st["wall_s"],
+           "wall_s": {"lincov": t_lc, "montecarlo": st.wall_s},
+           "lincov_to_mc_time_ratio": t_lc / st.wall_s,
            "bootstrap99_lincov_inside_fraction": float(np.mean([v["inside"] for v in boot.values()]))}
     if args.out:
         compare.write_tables(lc, mc, pd, args.out)
@@ -116,6 +116,6 @@ def cmd_compare(args, sc) -> dict:
             hair_plot(fl, data, Path(args.out) / "figures", res=res, case=sc.meta.name)
     if not args.json and not args.quiet:
         print(f"case {sc.meta.name}: max percent diff {worst:.2f} % at {where}; LinCov {t_lc:.1f} s, "
-              f"MC {st['wall_s']:.1f} s (ratio {t_lc / st['wall_s']:.3f}); LinCov inside the MC 99 % bootstrap "
+              f"MC {st.wall_s:.1f} s (ratio {t_lc / st.wall_s:.3f}); LinCov inside the MC 99 % bootstrap "
               f"interval for {100 * out['bootstrap99_lincov_inside_fraction']:.0f} % of entries")
     return out

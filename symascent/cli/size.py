@@ -6,6 +6,7 @@ import json
 import time
 from pathlib import Path
 
+from symascent.cli.montecarlo import progress_bar
 from symascent.config.scenario import ConfigError
 from symascent.design.catalogue import load_catalogue
 from symascent.design.jsonable import jsonable
@@ -82,12 +83,12 @@ def cmd_size(args, sc) -> dict:
     say_solution(say, sc, bud, sol, cat.units)
     sized = sized_scenario(sc, cat, sol.grades)
     lc = verify_lincov(sized, reqs.limits)
-    say(f"verifying LinCov in {lc['wall_s']:.1f} s: every requirement met: {lc['all_met']} "
-        f"(max relative violation {lc['max_rel_violation']:+.2e})")
+    say(f"verifying LinCov in {lc.wall_s:.1f} s: every requirement met: {lc.all_met} "
+        f"(max relative violation {lc.max_rel_violation:+.2e})")
     mc = None
     if getattr(args, "montecarlo", True):
-        mc = verify_montecarlo(sized, reqs.limits, samples, int(getattr(args, "seed", 1) or 1), quiet=quiet,
-                               cl=lc["_cl"])
+        mc = verify_montecarlo(sized, reqs.limits, samples, int(getattr(args, "seed", 1) or 1),
+                               progress=None if quiet else progress_bar, cl=lc.closed_loop)
         say(f"Monte Carlo N = {mc['n_samples']} ({mc['n_failed']} failed) in {mc['wall_s']:.1f} s: every requirement "
             f"met at 95 %: {mc['all_met_95']} (demonstrated: {mc['all_demonstrated_95']})")
     say_table(say, cat, sol)

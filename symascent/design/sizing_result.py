@@ -61,15 +61,15 @@ class SizingResult:
     timing_s: dict               # budget, budget_cached, solve, lincov_verification, montecarlo (s)
 
     @classmethod
-    def of(cls, sc, budget: Budget, sol: Solution, lc: dict, mc: dict | None) -> "SizingResult":
+    def of(cls, sc, budget: Budget, sol: Solution, lc, mc: dict | None) -> "SizingResult":
         """From the scenario used, its budget, the solution and the LinCov (and Monte Carlo) verification
         (:func:`~symascent.design.verification.verify_lincov`, ``verify_montecarlo``)."""
         mc_pub = None if mc is None else {k: v for k, v in mc.items() if k != "wall_s"}
         return cls(None, sol.status, sol.cost, sol.grades, design_values(sc), sol.requirements(), sol.design or None,
-                   {"lincov_all_met": lc["all_met"], "montecarlo": mc_pub, "lincov_3sigma": lc["three_sigma"],
-                    "lincov_max_rel_violation": lc["max_rel_violation"]},
+                   {"lincov_all_met": lc.all_met, "montecarlo": mc_pub, "lincov_3sigma": lc.three_sigma,
+                    "lincov_max_rel_violation": lc.max_rel_violation},
                    {"budget": budget.wall_s, "budget_cached": budget.cached, "solve": sol.solve_s,
-                    "lincov_verification": lc["wall_s"], "montecarlo": None if mc is None else mc["wall_s"]})
+                    "lincov_verification": lc.wall_s, "montecarlo": None if mc is None else mc["wall_s"]})
 
     def to_json(self) -> dict:
         """The ``--json`` summary (plain Python numbers, lists and dicts)."""

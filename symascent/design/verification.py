@@ -4,6 +4,7 @@ defines ``all_met_95``)."""
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -13,7 +14,7 @@ from symascent.closedloop.assembly import ClosedLoop
 from symascent.config.units import DEG
 from symascent.design.catalogue import GROUP_KEYS, Catalogue
 
-#: columns of ``montecarlo.statistics(...)["_insertion_dev"]``
+#: columns of ``montecarlo.statistics(...).insertion_deviations``
 MC_INSERTION_COLUMNS = ("burn_time_s", "altitude_m", "speed_mps", "fpa_deg", "inclination_deg", "raan_deg",
                         "propellant_kg")
 MC_LEVEL = 0.95
@@ -48,30 +49,45 @@ def lookup(summary: dict, name: str) -> float:
     return float(v[3] if len(parts) > 4 and parts[4] == "rss" else v)
 
 
-def verify_lincov(sc_sized, limits: dict) -> dict:
+@dataclass
+class LinCovCheck:
+    """A fresh LinCov of a sized scenario against the limits (the summary and the ClosedLoop are kept for
+    reuse by the Monte Carlo; :meth:`to_json` leaves them out)."""
+    three_sigma: dict
+    rel_violation: dict
+    max_rel_violation: float
+    all_met: bool
+    wall_s: float
+    summary: dict
+    closed_loop: ClosedLoop
+
+    def to_json(self) -> dict:
+        return {"three_sigma": self.three_sigma, "rel_violation": self.rel_violation,
+                "max_rel_violation": self.max_rel_violation, "all_met": self.all_met, "wall_s": self.wall_s}
+
+
+def verify_lincov(sc_sized, limits: dict) -> LinCovCheck:
     """Fresh LinCov of the sized scenario: each requirement's 3σ, its relative violation and ``all_met``
-    (violation ≤ 1e-6); ``_summary`` and ``_cl`` (the LinCov summary and the ClosedLoop, reused by the
-    Monte Carlo) are dropped from the JSON form."""
+    (violation ≤ 1e-6)."""
     t0 = time.perf_counter()
     cl = ClosedLoop(sc_sized)
     res = lincov.run(cl)
     summ = lincov.summary(cl, res)
     vals = {n: lookup(summ, n) for n in limits}
     rel = {n: vals[n] / limits[n] - 1 for n in limits}
-    return {"three_sigma": vals, "rel_violation": rel, "max_rel_violation": max(rel.values()),
-            "all_met": bool(max(rel.values()) <= 1e-6), "wall_s": time.perf_counter() - t0,
-            "_summary": summ, "_cl": cl}
+    return LinCovCheck(vals, rel, max(rel.values()), bool(max(rel.values()) <= 1e-6), time.perf_counter() - t0,
+                       summ, cl)
 
 
-def mc_samples(stats: dict, name: str) -> np.ndarray:
+def mc_samples(stats, name: str) -> np.ndarray:
     """Per-sample deviations whose 3σ about zero is the Monte Carlo value of requirement ``name``;
     for an RSS entry the per-sample norm (its second moment is the sum of the axes')."""
     parts = name.split(".")
     if parts[0] == "insertion_3sigma":
-        return np.asarray(stats["_insertion_dev"])[:, MC_INSERTION_COLUMNS.index(parts[1])]
+        return np.asarray(stats.insertion_deviations)[:, MC_INSERTION_COLUMNS.index(parts[1])]
     kp, grp, q = parts[1], parts[2], parts[3]
     pre = "e_" if grp == "nav_error_3sigma" else "d_"
-    e = np.asarray(stats["_errors"][kp][pre + q], float)
+    e = np.asarray(stats.sample_errors[kp][pre + q], float)
     if q in ("attitude_deg", "angular_velocity_dps"):
         e = e / DEG
     if e.ndim == 2 and e.shape[1] > 1:
@@ -80,12 +96,12 @@ def mc_samples(stats: dict, name: str) -> np.ndarray:
 
 
 def verify_montecarlo(sc_sized, limits: dict, n: int = 500, seed: int = 1, batch: int = 50, workers: int = 1,
-                      quiet: bool = True, cl=None) -> dict:
+                      progress=None, cl=None) -> dict:
     """Monte Carlo of the sized scenario; per requirement the MC 3σ, its percentile-bootstrap 95 % interval
     and met_95 = (lower bound ≤ limit): the MC does not show, at 95 % confidence, that the requirement is
     exceeded.  ``demonstrated_95`` = (upper bound ≤ limit) is the stronger statement that it is met."""
     t0 = time.perf_counter()
-    data = montecarlo.run(sc_sized, n, seed, batch=batch, workers=workers, quiet=quiet)
+    data = montecarlo.run(sc_sized, n, seed, batch=batch, workers=workers, progress=progress)
     cl = cl or ClosedLoop(sc_sized)
     st = montecarlo.statistics(cl, simulate.nominal(cl), data, seed)
     reqs = {}
@@ -95,10 +111,10 @@ def verify_montecarlo(sc_sized, limits: dict, n: int = 500, seed: int = 1, batch
         lo, hi = (float(v) for v in montecarlo.bootstrap_ci(x, MC_LEVEL, seed=seed)[0])
         reqs[name] = {"limit": L, "mc_3sigma": val, "lo95": lo, "hi95": hi, "met_95": bool(lo <= L),
                       "demonstrated_95": bool(hi <= L)}
-    return {"n_samples": int(st["n_samples"]), "n_failed": int(st["n_failed"]), "seed": int(seed),
+    return {"n_samples": int(st.n_samples), "n_failed": int(st.n_failed), "seed": int(seed),
             "all_met_95": bool(all(r["met_95"] for r in reqs.values())),
             "all_demonstrated_95": bool(all(r["demonstrated_95"] for r in reqs.values())),
-            "fractional_error": float(st["fractional_error"]),
+            "fractional_error": float(st.fractional_error),
             "definition": "met_95: lower bound of the percentile-bootstrap 95 % interval of the MC 3σ <= limit",
             "requirements": reqs, "wall_s": time.perf_counter() - t0}
 

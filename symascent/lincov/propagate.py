@@ -83,6 +83,12 @@ class LinCovResult:
         return self.output_rows[-1]
 
     output_rows: np.ndarray | None = None     # (K, 7, na) output Jacobians at the recorded states
+    closed_loop: ClosedLoop | None = None
+
+    def to_json(self) -> dict:
+        """The design-note §5 ``lincov`` summary (:func:`symascent.lincov.summary.summary`)."""
+        from symascent.lincov.summary import summary
+        return summary(self.closed_loop, self)
 
 
 def _batched(f: ca.Function, args: list[np.ndarray]):
@@ -153,7 +159,8 @@ def _run(cl, flight, lin) -> LinCovResult:
     sig_nav = {"r": Nn[:, 0:3], "v": Nn[:, 3:6], "theta": Nn[:, 6:9]}
     res = LinCovResult(np.array(rec.times), sig_disp, sig_nav, sig_filter, np.sqrt(np.maximum(np.array(rec.out), 0)),
                        rec.key, 0.0, rec.key["t_meco"]["C"], fl, eng, G0[act], S0, Q,
-                       event_sigma_s=rec.event_sigma, min_eig_rel=rec.min_eig, timing=timing, output_rows=H_all)
+                       event_sigma_s=rec.event_sigma, min_eig_rel=rec.min_eig, timing=timing, output_rows=H_all,
+                       closed_loop=cl)
     tr, _ = res.end_event()
     res.burn_time_sigma_s = rec.event_sigma[tr.name] if tr is not None else 0.0
     res.wall_s = time.perf_counter() - t_wall

@@ -4,17 +4,19 @@ from symascent.montecarlo.batch import HIST_EVERY_S, BatchKernels, BatchResult, 
 from symascent.montecarlo.runner import run, run_batch
 from symascent.montecarlo.sampling import SampleDraw, draw, max_steps
 from symascent.montecarlo.statistics import (
-           bootstrap_ci,
-           fractional_error,
-           insertion_values,
-           nominal_key_states,
-           public,
-           sample_errors,
-           sigma_histories,
-           statistics,
-           three_sigma,
+    INSERTION_COLUMNS,
+    MonteCarloStats,
+    bootstrap_ci,
+    fractional_error,
+    insertion_values,
+    nominal_key_states,
+    sample_errors,
+    sigma_histories,
+    statistics,
+    three_sigma,
 )
 
 __all__ = ["HIST_EVERY_S", "BatchKernels", "BatchResult", "fly_batch", "run", "run_batch", "SampleDraw", "draw",
-           "max_steps", "bootstrap_ci", "fractional_error", "insertion_values", "nominal_key_states", "public",
+           "max_steps", "INSERTION_COLUMNS", "MonteCarloStats", "bootstrap_ci", "fractional_error", "insertion_values",
+           "nominal_key_states",
            "sample_errors", "sigma_histories", "statistics", "three_sigma"]

@@ -3,6 +3,8 @@ and true navigation errors; post-event quantities aligned to each sample's own e
 percentile-bootstrap intervals."""
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
 
 from symascent.closedloop import flight as simulate
@@ -72,7 +74,7 @@ def insertion_values(Z: np.ndarray, radius_m: float) -> np.ndarray:
     return v
 
 
-def statistics(cl: ClosedLoop, fl: Flight, data: dict, seed: int) -> dict:
+def statistics(cl: ClosedLoop, fl: Flight, data: dict, seed: int) -> "MonteCarloStats":
     """The design-note §5 summary of a Monte Carlo, plus bootstrap intervals and per-entry arrays."""
     sc = cl.scenario
     ok = data["ok"].astype(bool)
@@ -100,18 +102,41 @@ def statistics(cl: ClosedLoop, fl: Flight, data: dict, seed: int) -> dict:
     for j, k in enumerate(orbit.QUANTITIES):
         ins[k] = float(three_sigma(iv[:, j:j + 1])[0])
     ins["propellant_kg"] = kps["t_meco"]["dispersion_3sigma"]["mass_kg"]
-    return {"case": sc.meta.name, "method": "montecarlo", "n_samples": int(len(ok)),
-            "n_failed": int((~ok).sum()), "seed": int(seed),
-            "nominal": {k: v for k, v in nom.items()},
-            "key_points": kps, "insertion_3sigma": ins,
-            "fractional_error": fractional_error(max(N, 2)),
-            "_errors": boot, "_insertion_dev": np.column_stack([(data["t_meco"][ok] - fl.t_meco), iv,
-                                                                 data["z_key"][ok, -1][:, STATE.slice("m")][:, 0]
-                                                                 - fl.z[-1][STATE.slice("m")][0]])}
+    dev = np.column_stack([(data["t_meco"][ok] - fl.t_meco), iv,
+                           data["z_key"][ok, -1][:, STATE.slice("m")][:, 0] - fl.z[-1][STATE.slice("m")][0]])
+    return MonteCarloStats(sc.meta.name, int(len(ok)), int((~ok).sum()), int(seed), dict(nom), kps, ins,
+                           fractional_error(max(N, 2)), boot, dev)
 
 
-def public(stats: dict) -> dict:
-    return {k: v for k, v in stats.items() if not k.startswith("_")}
+#: columns of :attr:`MonteCarloStats.insertion_deviations`
+INSERTION_COLUMNS = ("burn_time_s",) + orbit.QUANTITIES + ("propellant_kg",)
+
+
+@dataclass
+class MonteCarloStats:
+    """Statistics of a Monte Carlo (seed §7.1): the design-note §5 summary fields, and the per-sample
+    arrays behind them (for bootstrap intervals, order statistics and requirement verification)."""
+    case: str
+    n_samples: int
+    n_failed: int
+    seed: int
+    nominal: dict
+    key_points: dict                 # design-note §5 KP objects
+    insertion_3sigma: dict
+    fractional_error: float          # seed Eq. 7.3 at the number of successful samples
+    sample_errors: dict              # key point → {"d_<quantity>" | "e_<quantity>": (N, k) per-sample errors, SI}
+    insertion_deviations: np.ndarray  # (N, 7) sample − nominal, columns INSERTION_COLUMNS (deg for angles)
+    wall_s: float = 0.0
+    samples_per_s: float = 0.0
+    failed: list = field(default_factory=list)       # [{"index", "reason"}] of the failed samples
+    extra: dict = field(default_factory=dict)        # e.g. the --until-ci stopping record
+
+    def to_json(self) -> dict:
+        """The design-note §5 ``montecarlo`` summary (plus wall time, rate, failures)."""
+        return {"case": self.case, "method": "montecarlo", "n_samples": self.n_samples, "n_failed": self.n_failed,
+                "seed": self.seed, "nominal": self.nominal, "key_points": self.key_points,
+                "insertion_3sigma": self.insertion_3sigma, "fractional_error": self.fractional_error,
+                "wall_s": self.wall_s, "samples_per_s": self.samples_per_s, "failed": self.failed, **self.extra}
 
 
 def sigma_histories(fl: Flight, data: dict) -> dict:

@@ -111,4 +111,4 @@ def test_sizing_with_acs_design_variables_within_300_s():
     fixed = sizing.solve(sizing.Model(compute_budget(sc0), cat, reqs.limits))
     assert sol.cost <= fixed.cost * (1 + 1e-9)          # the design freedom can only help
     lc = verify_lincov(sized_scenario(sc, cat, sol.grades), reqs.limits)
-    assert lc["all_met"], lc["rel_violation"]
+    assert lc.all_met, lc.rel_violation

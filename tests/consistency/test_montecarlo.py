@@ -46,7 +46,7 @@ def test_forced_failure_is_isolated_and_reported():
     np.testing.assert_array_equal(bad["z_key"][keep], clean["z_key"][keep])
     cl = ClosedLoop(SC)
     st = montecarlo.statistics(cl, simulate.nominal(cl), bad, 3)
-    assert st["n_failed"] == 1 and st["n_samples"] == 4
+    assert st.n_failed == 1 and st.n_samples == 4
 
 
 def test_drawn_accelerometer_bias_reaches_the_measurements():
@@ -93,10 +93,10 @@ def test_small_n_agreement_with_lincov_within_fractional_error():
     eps = montecarlo.fractional_error(N)      # 8.9 % for N = 64 (seed Eq. 7.3)
     tol = 3.5 * eps                           # a LinCov off by a factor 1.5 or more fails
     for k, v in lc["insertion_3sigma"].items():
-        m = mc["insertion_3sigma"][k]
+        m = mc.insertion_3sigma[k]
         assert abs(m - v) / v <= tol, (k, m, v, tol)
     for kp in ("t_peg", "t_meco"):
         for q in ("position_m", "velocity_mps", "attitude_deg"):
-            m = mc["key_points"][kp]["dispersion_3sigma"][q][-1]
+            m = mc.key_points[kp]["dispersion_3sigma"][q][-1]
             v = lc["key_points"][kp]["dispersion_3sigma"][q][-1]
             assert abs(m - v) / v <= tol, (kp, q, m, v)

@@ -66,7 +66,7 @@ def test_extension_uses_the_same_per_index_seeds(tmp_path, capsys):
     cl = ClosedLoop(SC)
     fl = simulate.nominal(cl)
     st = montecarlo.statistics(cl, fl, data, 1)
-    x = np.sort(np.abs(st["_insertion_dev"][:, 1]))[::-1]
+    x = np.sort(np.abs(st.insertion_deviations[:, 1]))[::-1]
     L = float(0.5 * (x[0] + x[1]))                     # exactly one failure among the 10
     a = verify.run_range(SC, 1, 0, 4)
     b = verify.run_range(SC, 1, 4, 10, batch=3)
@@ -78,7 +78,7 @@ def test_extension_uses_the_same_per_index_seeds(tmp_path, capsys):
     r = d["requirements"][0]
     N = d["n_samples"]
     assert d["extended"] and d["n_rounds"][0] == 4 and N == d["n_rounds"][-1] and 8 <= N <= 10
-    k = int(np.sum(np.abs(st["_insertion_dev"][:N, 1]) > L))   # failures of the fixed run's first N samples
+    k = int(np.sum(np.abs(st.insertion_deviations[:N, 1]) > L))   # failures of the fixed run's first N samples
     assert r["n_failures"] == k and r["verdict"] == vs.verdict(N, k, P, C)
     assert r["verdict"] != "not-enough-samples" or N == 10
     rc, out = run_cli(capsys, ["verify", "--requirements", str(f), "-n", "4", "--no-extend", "--json"])
