@@ -53,12 +53,15 @@ def run(cases, out: Path, h_s: float, plots: bool):
         res = nesc.compare(t, y, tools)
         summary[cid] = {"wall_s": wall, "columns": {
             r.column: {"ours_worst": r.ours_worst, "ours_by_tool": r.ours_by_tool,
-                       "spread": r.spread, "threshold": r.threshold, "passed": r.passed}
+                       "spread": r.spread, "threshold": r.threshold, "zero_valued": r.zero_valued,
+                       "fp_tie": r.fp_tie, "passed": r.passed}
             for r in res}}
         for r in res:
             nearest = min(r.ours_by_tool.values())
+            zero = " (zero-valued)" if r.zero_valued else ""
             rows.append(f"| {cid} | {r.column} | {r.ours_worst:.3e} | {r.spread:.3e} | "
-                        f"{r.threshold:.3e} | {nearest:.3e} | {'pass' if r.passed else 'FAIL'} |")
+                        f"{r.threshold:.3e}{zero} | {nearest:.3e} | "
+                        f"{'pass' if r.passed else 'FAIL'} |")
         if plots:
             overlay(cid, case, t, y, tools, out)
         print(f"case {cid}: flown in {wall:.3f} s warm, "

@@ -2,13 +2,15 @@
 
 For every case and every column the tools report (altitude, latitude, longitude, Earth-relative
 NED velocity, density, pressure, temperature, speed of sound): our worst |difference| against the
-tools must not exceed the tools' own spread (or 1e-6 × max|value| where the tools agree better).
-See symascent.truth.earth.nesc for the definitions.
+tools must not exceed the tools' own spread, or 1e-6 relative where the tools agree better; a
+zero-valued column (latitude of an equatorial drop, V_E without rotation or wind) has the absolute
+floor 1e-6 × the scale of its vector over the case, and exact floating-point ties pass.  See
+symascent.truth.earth.nesc for the definitions (and test_metric_* below for the rule itself).
 
 Measured shortfalls are marked ``xfail(strict=True)`` with the numbers (ours / spread / ours vs the
 nearest tool).  Every one of them is our difference to sim_02 exceeding sim_02's difference to the
-other tools by a small margin (we lie just outside the tools' envelope, on the sim_04 side), or a
-float-noise tie on a quantity that is zero to 1e-13; in every column we agree with the nearest tool
+other tools by a small margin (we lie just outside the tools' envelope, on the sim_04 side); in
+every column we agree with the nearest tool
 better than the tools' spread, by a factor 3.7 (speed of sound, case 01) to > 1e6 (second test).
 Strict xfail means any change in these numbers that makes a column pass turns the test red, so
 the list must be kept exact.
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import functools
 
+import numpy as np
 import pytest
 
 from symascent.truth.earth import nesc
@@ -28,22 +31,17 @@ KNOWN_SHORTFALLS = {
     ("01", "ambientPressure_lbf_ft2"): "ours 0.3322 (vs sim_02) > spread 0.3209; nearest tool 0.0113",
     ("01", "ambientTemperature_dgR"): "ours 0.0008407 (vs sim_02) > spread 0.0008405; nearest tool 1.62e-07",
     ("01", "speedOfSound_ft_s"): "ours 0.002103 (vs sim_02) > spread 0.001664; nearest tool 0.000455",
-    ("04", "latitude_deg"): "ours 7.83e-07 (vs sim_02) > spread 7.83e-07; nearest tool 7.14e-21",
-    ("04", "feVelocity_ft_s_Y"): "ours 1.212e-13 (vs sim_06) > spread 1.211e-13; nearest tool 1.22e-16",
     ("04", "speedOfSound_ft_s"): "ours 0.07387 (vs sim_02) > spread 0.07342; nearest tool 0.000451",
-    ("05", "latitude_deg"): "ours 7.83e-07 (vs sim_02) > spread 7.83e-07; nearest tool 3.35e-21",
     ("05", "speedOfSound_ft_s"): "ours 0.07412 (vs sim_02) > spread 0.07367; nearest tool 0.000451",
     ("06", "feVelocity_ft_s_Y"): "ours 0.0006102 (vs sim_02) > spread 0.0006101; nearest tool 3.37e-08",
     ("06", "feVelocity_ft_s_Z"): "ours 0.01704 (vs sim_02) > spread 0.01702; nearest tool 1.4e-05",
     ("06", "airDensity_slug_ft3"): "ours 3.957e-07 (vs sim_02) > spread 3.955e-07; nearest tool 3.61e-10",
     ("06", "ambientPressure_lbf_ft2"): "ours 0.3085 (vs sim_02) > spread 0.298; nearest tool 0.0109",
     ("06", "speedOfSound_ft_s"): "ours 0.002198 (vs sim_02) > spread 0.001759; nearest tool 0.000454",
-    ("07", "latitude_deg"): "ours 8.593e-18 (vs sim_06) > spread 8.593e-18; nearest tool 0",
     ("07", "feVelocity_ft_s_Z"): "ours 0.01705 (vs sim_02) > spread 0.01703; nearest tool 1.4e-05",
     ("07", "airDensity_slug_ft3"): "ours 3.956e-07 (vs sim_02) > spread 3.953e-07; nearest tool 3.61e-10",
     ("07", "ambientPressure_lbf_ft2"): "ours 0.3084 (vs sim_02) > spread 0.298; nearest tool 0.0109",
     ("07", "speedOfSound_ft_s"): "ours 0.002199 (vs sim_02) > spread 0.00176; nearest tool 0.000454",
-    ("08", "latitude_deg"): "ours 8.667e-18 (vs sim_06) > spread 8.667e-18; nearest tool 0",
     ("08", "feVelocity_ft_s_Y"): "ours 0.006156 (vs sim_02) > spread 0.006156; nearest tool 5.18e-07",
     ("08", "feVelocity_ft_s_Z"): "ours 0.01741 (vs sim_02) > spread 0.01739; nearest tool 1.39e-05",
     ("08", "airDensity_slug_ft3"): "ours 3.955e-07 (vs sim_02) > spread 3.953e-07; nearest tool 3.61e-10",
@@ -90,7 +88,7 @@ def test_within_tools_spread(cid, col):
     res, _ = _results(cid)
     assert col in res, f"case {cid}: column {col} not reported by two tools"
     r = res[col]
-    assert r.ours_worst <= r.threshold, (r.ours_by_tool, r.spread)
+    assert r.passed, (r.ours_by_tool, r.spread, r.threshold)
 
 
 @pytest.mark.parametrize("cid", CASES)
@@ -99,10 +97,47 @@ def test_nearest_tool_closer_than_spread(cid):
     tools' spread in every column, i.e. we coincide with a member of the ensemble."""
     res, _ = _results(cid)
     for col, r in res.items():
-        assert min(r.ours_by_tool.values()) <= r.threshold, (cid, col, r.ours_by_tool, r.spread)
+        assert min(r.ours_by_tool.values()) <= r.threshold + r.fp_tie, (cid, col, r.ours_by_tool, r.spread)
 
 
 @pytest.mark.parametrize("cid", CASES)
 def test_case_flies_fast(cid):
     _, wall = _results(cid)
     assert wall < 5.0
+
+
+def _tools(**cols):
+    n = 5
+    t = np.linspace(0.0, 1.0, n)
+    base = {"time": t, "altitudeMsl_ft": 1000.0 - 100.0 * t, "latitude_deg": 0.0 * t,
+            "longitude_deg": 0.0 * t, "feVelocity_ft_s_X": 0.0 * t, "feVelocity_ft_s_Y": 0.0 * t,
+            "feVelocity_ft_s_Z": 100.0 + 0.0 * t}
+    out = {}
+    for s, over in cols.items():
+        d = dict(base, **{k: v * np.ones(n) for k, v in over.items()})
+        out[s] = np.rec.fromarrays(list(d.values()), names=list(d))
+    return t, out
+
+
+def test_metric_zero_valued_column_gets_the_vector_floor():
+    """V_E ≡ 0 in the tools (to 1e-13): the bound is 1e-6 × the speed (100 ft/s), not 1e-6 × 1e-13."""
+    t, tools = _tools(a={"feVelocity_ft_s_Y": 1e-13}, b={})
+    y = {"alt_m": (1000.0 - 100.0 * t) * nesc.FT_M, "lat_rad": 0 * t, "lon_rad": 0 * t,
+         "v_north_mps": 0 * t, "v_east_mps": 5e-5 * nesc.FT_M + 0 * t,
+         "v_down_mps": 100.0 * nesc.FT_M + 0 * t}
+    r = {x.column: x for x in nesc.compare(t, y, tools)}["feVelocity_ft_s_Y"]
+    assert r.zero_valued and r.threshold == pytest.approx(1e-4)
+    assert r.passed                                  # 5e-5 ft/s ≤ 1e-6 × 100 ft/s
+    y["v_east_mps"] = 2e-4 * nesc.FT_M + 0 * t
+    assert not {x.column: x for x in nesc.compare(t, y, tools)}["feVelocity_ft_s_Y"].passed
+
+
+def test_metric_non_zero_column_keeps_its_own_relative_bound():
+    """A small but non-zero V_E (1 ft/s ≫ 1e-6 × 100 ft/s) keeps max(spread, 1e-6 × 1 ft/s)."""
+    t, tools = _tools(a={"feVelocity_ft_s_Y": 1.0}, b={"feVelocity_ft_s_Y": 1.0 + 1e-7})
+    y = {"alt_m": (1000.0 - 100.0 * t) * nesc.FT_M, "lat_rad": 0 * t, "lon_rad": 0 * t,
+         "v_north_mps": 0 * t, "v_east_mps": (1.0 + 5e-5) * nesc.FT_M + 0 * t,
+         "v_down_mps": 100.0 * nesc.FT_M + 0 * t}
+    r = {x.column: x for x in nesc.compare(t, y, tools)}["feVelocity_ft_s_Y"]
+    assert not r.zero_valued and r.threshold == pytest.approx(1e-6, rel=1e-3)
+    assert not r.passed                              # 5e-5 ft/s > 1e-6 ft/s: not loosened

@@ -7,7 +7,21 @@ to ``/work/shared/reference/nesc`` and can be overridden with ``SYMASCENT_NESC_D
 Metric (issue 11): for every column that the tools report, our worst |difference| against each
 tool (our history interpolated at that tool's times) and the tools' spread (largest difference
 between two tools over the case, on the first tool's time grid).  A column passes when
-ours ≤ spread, or ours ≤ 1e-6 × max|value| where the tools agree better than that.
+ours ≤ max(spread, 1e-6 × S) + ε_fp ("the spread, or 1e-6 relative where the tools agree to better
+than that"), with
+
+* S = max|value| of the column over the tools (the clause's "relative"), except for a
+  **zero-valued column**: one whose tools' values all lie within 1e-6 of the scale G of the
+  vector it is a component of (max|value| ≤ 1e-6 G), i.e. a column that is zero at the clause's
+  own resolution (latitude of an equatorial drop, V_E without rotation or wind).  Relative to
+  zero is undefined, so there S = G: the absolute floor is 1e-6 × G.  G is the case's scale of the
+  vector: for velocity components the largest Earth-relative speed over the case; for latitude
+  and longitude the largest distance of the vehicle from its start over the case, as an angle
+  at the Earth's radius (both from the tools' data).  No non-zero column is affected.
+* ε_fp = 16 ε_double × Q, a floating-point tie allowance: Q is the magnitude the column is
+  computed from (1 rad for angles, R for altitude, speed + ω R for Earth-relative velocities,
+  max|value| for the atmosphere), so ε_fp (≈ 2e-13 deg, 7e-8 ft, 1e-11 ft/s) only decides exact
+  ties, e.g. our latitude of 7e-21 deg against tools at 0 and 7.83e-7 deg.
 """
 from __future__ import annotations
 
@@ -29,6 +43,11 @@ NESC_DIR = Path(os.environ.get("SYMASCENT_NESC_DIR", "/work/shared/reference/nes
 CASES_TOML = Path(__file__).resolve().parents[2] / "scenarios" / "nesc_atmos.toml"
 DEG = np.pi / 180.0
 REL_FLOOR = 1e-6
+FP_TIE = 16.0 * float(np.finfo(float).eps)
+R_SCALE_FT = 6378137.0 / FT_M               # Earth radius for the metric's scales (ft)
+OMEGA_R_FTPS = 7.292115e-5 * R_SCALE_FT     # Earth-rotation speed at the equator (ft/s)
+_VEL = ("feVelocity_ft_s_X", "feVelocity_ft_s_Y", "feVelocity_ft_s_Z")
+_ANG = ("latitude_deg", "longitude_deg")
 
 # NESC column -> (our output name, factor from our SI value to the NESC unit)
 COLUMNS = {
@@ -131,8 +150,10 @@ class ColumnResult:
     ours_worst: float              # max over tools of max |ours − tool|
     ours_by_tool: dict
     spread: float
-    scale: float
+    scale: float                   # S of the module docstring (max|value|, or G if zero-valued)
     tools: tuple
+    zero_valued: bool = False
+    fp_tie: float = 0.0            # ε_fp
 
     @property
     def threshold(self) -> float:
@@ -140,7 +161,7 @@ class ColumnResult:
 
     @property
     def passed(self) -> bool:
-        return self.ours_worst <= self.threshold
+        return self.ours_worst <= self.threshold + self.fp_tie
 
 
 def compare(t, y, tools: dict) -> list[ColumnResult]:
@@ -162,6 +183,38 @@ def compare(t, y, tools: dict) -> list[ColumnResult]:
                 m = (ta >= tb[0] - 1e-9) & (ta <= tb[-1] + 1e-9)
                 spread = max(spread, float(np.max(np.abs(_interp(tb, yb, ta[m]) - ya[m]))))
         scale = max(float(np.max(np.abs(d[col]))) for d in have.values())
-        res.append(ColumnResult(col, max(by_tool.values()), by_tool, spread, scale,
-                                tuple(names)))
+        g, q = _vector_scale(col, tools), _fp_magnitude(col, tools, scale)
+        zero = g is not None and scale <= REL_FLOOR * g
+        res.append(ColumnResult(col, max(by_tool.values()), by_tool, spread,
+                                g if zero else scale, tuple(names), zero, FP_TIE * q))
     return res
+
+
+def _vector_scale(col, tools):
+    """G: the case's scale of the vector the column is a component of (None: not a component)."""
+    if col in _VEL:
+        v = [np.sqrt(sum(d[c] ** 2 for c in _VEL)) for d in tools.values()
+             if all(c in d.dtype.names for c in _VEL)]
+        return max(float(np.max(x)) for x in v) if v else None
+    if col in _ANG:
+        ext = []
+        for d in tools.values():
+            if not all(c in d.dtype.names for c in (*_ANG, "altitudeMsl_ft")):
+                continue
+            lat, lon, alt = np.radians(d["latitude_deg"]), np.radians(d["longitude_deg"]), \
+                d["altitudeMsl_ft"]
+            horiz = R_SCALE_FT * np.hypot(lat - lat[0], np.cos(lat[0]) * (lon - lon[0]))
+            ext.append(float(np.max(np.hypot(horiz, alt - alt[0]))))
+        return float(np.degrees(max(ext) / R_SCALE_FT)) if ext else None
+    return None
+
+
+def _fp_magnitude(col, tools, scale):
+    """Q: the magnitude the column is computed from (for the floating-point tie allowance)."""
+    if col in _ANG:
+        return float(np.degrees(1.0))
+    if col == "altitudeMsl_ft":
+        return R_SCALE_FT
+    if col in _VEL:
+        return (_vector_scale(col, tools) or 0.0) + OMEGA_R_FTPS
+    return scale
