@@ -5,7 +5,8 @@ heading east, pitch 55.220° above the horizontal, 0.1 ft/s along body x, zero r
 launch site; stage-1 burn to depletion (state event, exact crossing by the secant method on the
 partial step), 96.79 s coast, stage drop (mass and c.m./MRC jump), stage-2 burn to depletion.
 Reports event times, the final orbit (perigee/apogee altitude, inclination), max dynamic pressure,
-and writes ``case17.json`` and ``case17.png`` to ``--out`` (default ``out/nesc``).
+the state at 200 s (where the NESC tools' histories end), and writes ``case17.json`` and
+``case17.png`` to ``--out`` (default ``out/nesc``).
 """
 from __future__ import annotations
 
@@ -30,11 +31,14 @@ def environment(earth: str) -> tuple[sixdof.Environment, float]:
     return sixdof.Environment(geodesy.WGS84, "j2", "us76"), geodesy.A_WGS84_M
 
 
-def run(earth="round", h_s=0.01, lift_scale=1.0, pitch_deg=55.220):
+def run(earth="round", h_s=0.01, lift_scale=1.0, pitch_deg=55.220, inertia_rate=False):
     env, r_ref = environment(earth)
     t0 = time.perf_counter()
-    res = twostage.fly_case17(env, h_s, lift_scale=lift_scale, pitch_deg=pitch_deg)
+    res = twostage.fly_case17(env, h_s, lift_scale=lift_scale, pitch_deg=pitch_deg,
+                              inertia_rate=inertia_rate)
     wall = time.perf_counter() - t0
+    T4, X4 = twostage.coast_to(env, res, h_s=h_s)
+    y4 = sixdof.evaluate_outputs(env, T4[-1:], X4[-1:])
     x = res["x_final"]
     oe = twostage.orbit_elements(x[0:3], x[3:6], gravity.MU_WGS84_M3PS2, r_ref)
     qmax, t_qmax = twostage.max_dynamic_pressure(env, res["phases"])
@@ -43,12 +47,17 @@ def run(earth="round", h_s=0.01, lift_scale=1.0, pitch_deg=55.220):
     gam1 = np.degrees(np.arctan2(-y1["v_down_mps"][0], np.hypot(y1["v_north_mps"][0],
                                                                   y1["v_east_mps"][0])))
     out = {"earth": earth, "step_s": h_s, "lift_scale": lift_scale, "pitch_deg": pitch_deg,
-           "wall_s": wall, "fpa_stage1_burnout_deg": float(gam1),
+           "inertia_rate": inertia_rate, "wall_s": wall, "fpa_stage1_burnout_deg": float(gam1),
            "t_stage1_burnout_s": float(res["t_stage1_burnout_s"]),
            "t_staging_s": float(res["t_staging_s"]),
            "t_stage2_burnout_s": float(res["t_stage2_burnout_s"]),
            "max_qbar_pa": qmax, "t_max_qbar_s": t_qmax,
-           **{k: float(v) for k, v in oe.items()}}
+           **{k: float(v) for k, v in oe.items()},
+           # state at 200 s, where the NESC tools' histories end
+           "alt_200s_m": float(y4["alt_m"][0]),
+           "speed_200s_mps": float(np.sqrt(y4["v_north_mps"][0] ** 2 + y4["v_east_mps"][0] ** 2
+                                           + y4["v_down_mps"][0] ** 2)),
+           "pitch_200s_deg": twostage.pitch_deg_of(env, T4[-1], X4[-1])}
     return out, res, env
 
 
@@ -84,17 +93,19 @@ def main(argv=None):
                     help="diagnostic only: also fly these initial pitch angles (deg)")
     ap.add_argument("--lift-scale", type=float, default=1.0,
                     help="diagnostic only: scale the model's C_L (default 1 = the model)")
+    ap.add_argument("--inertia-rate", action="store_true",
+                    help="integrate d(Jω)/dt = M (adds −J̇ω) instead of J ω̇ = M − ω × Jω")
     a = ap.parse_args(argv)
     out_dir = Path(a.out)
     out_dir.mkdir(parents=True, exist_ok=True)
-    out, res, env = run(a.earth, a.step, a.lift_scale)
+    out, res, env = run(a.earth, a.step, a.lift_scale, inertia_rate=a.inertia_rate)
     for k, v in out.items():
         print(f"{k:22s} {v}")
     if a.sweep:
         out["sweep"] = []
         print("pitch_deg  fpa_bo1_deg  perigee_km  apogee_km")
         for p in a.sweep:
-            o, _, _ = run(a.earth, a.step, a.lift_scale, p)
+            o, _, _ = run(a.earth, a.step, a.lift_scale, p, a.inertia_rate)
             out["sweep"].append(o)
             print(f"{p:9.3f}  {o['fpa_stage1_burnout_deg']:11.2f}  {o['perigee_alt_m'] / 1e3:10.1f}"
                   f"  {o['apogee_alt_m'] / 1e3:9.1f}")

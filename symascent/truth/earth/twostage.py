@@ -6,8 +6,12 @@ the mass drop from the phase's reference mass (314 000 kg lift-off, 99 000 kg se
 ignition), so the state mass m carries the propellant.  Aerodynamic forces and moments are computed
 about the moment reference centre and transferred to the c.m. with the DAVE-ML
 ``bodyPositionOfCmWrtMrc`` (+fwd, +right, +down = body axes).  Thrust acts along body x through
-the c.m. (the model's thrust moments are zero).  Chosen: the J̇ω term of the variable-mass Euler
-equation (jet damping) is neglected, as the NESC model defines no such effect.
+the c.m. (the model's thrust moments are zero).  Chosen (default): the rotational equation is
+J ω̇ = M − ω × J ω with the current J — no J̇ω and no jet-damping term, as the NESC model defines
+neither.  ``inertia_rate=True`` instead integrates d(J ω)/dt = M, i.e. adds −J̇ ω to the moment
+(J̇ = dJ/dm ṁ, exact because the DAVE-ML inertia is linear in the fuel consumed): some simulations
+do this, and it is not negligible here — in vacuum it keeps J ω constant, so a residual pitch rate
+grows by J_ignition / J_burnout (×4.4 over the stage-2 burn).
 """
 from __future__ import annotations
 
@@ -39,9 +43,10 @@ class TwoStage:
     """Vehicle with ``loads(ctx)`` and ``inertia_b(ctx)`` for :func:`sixdof.rates`."""
 
     def __init__(self, phase: Phase, models_dir=NESC_DIR / "models", method="linear",
-                 lift_scale: float = 1.0):
+                 lift_scale: float = 1.0, inertia_rate: bool = False):
         self.phase = phase
         self.lift_scale = lift_scale     # 1: the model; other values only for diagnostics
+        self.inertia_rate = inertia_rate
         self.aero = dml.load(str(models_dir / "twostage_aero.dml"), method)
         self.inertia = dml.load(str(models_dir / "twostage_inertia.dml"), method)
         self.prop = dml.load(str(models_dir / "twostage_prop.dml"), method)
@@ -52,6 +57,11 @@ class TwoStage:
         self.m_stage1_burnout_kg = c["stg1burnoutMass"]
         self.m_stage2_ignition_kg = c["stg2igniteMass"]
         self.m_stage2_burnout_kg = c["stg2burnoutMass"]
+        m_full, m_empty = ((self.m_liftoff_kg, self.m_stage1_burnout_kg) if phase.staged == 0.0
+                           else (self.m_stage2_ignition_kg, self.m_stage2_burnout_kg))
+        j_full, j_empty = (np.diag([float(v) for v in (mp["XIXX"], mp["XIYY"], mp["XIZZ"])])
+                           for mp in (self.mass_properties(m_full), self.mass_properties(m_empty)))
+        self.dJ_dm = (j_full - j_empty) / (m_full - m_empty)     # constant within a phase
 
     def mass_properties(self, m_kg):
         ph = self.phase
@@ -88,7 +98,10 @@ class TwoStage:
                                 "stg2firing": self.phase.firing2})
         f_t = sm.vec(p["thrust"], p["thrustY"], p["thrustZ"])
         m_t = sm.vec(p["thrustll"], p["thrustlm"], p["thrustln"])
-        return f_a + f_t, m_a + m_t, p["mdot"]
+        m_cm = m_a + m_t
+        if self.inertia_rate:            # d(Jω)/dt = M:  −J̇ω = (dJ/dm) ṁ_prop ω
+            m_cm = m_cm + p["mdot"] * sm.mtimes(sm.mat(self.dJ_dm.tolist()), ctx.omega_b)
+        return f_a + f_t, m_cm, p["mdot"]
 
 
 COAST_S = 96.79          # NESC: coast between stage-1 depletion and staging
@@ -120,11 +133,12 @@ def initial_state(env, vehicle, pitch_deg=55.220, v_body_ftps=0.1):
 
 
 def fly_case17(env, h_s=0.01, models_dir=NESC_DIR / "models", lift_scale=1.0,
-               pitch_deg=55.220):
+               pitch_deg=55.220, inertia_rate=False):
     """Fly NESC case 17: stage-1 burn to depletion, 96.79 s coast, staging, stage-2 burn to
     depletion.  Returns a dict with the events, the history and the vehicles per phase."""
     from symascent.truth.earth import events, sixdof
-    v1, vc, v2 = (TwoStage(p, models_dir, lift_scale=lift_scale) for p in (LIFTOFF, COAST, STAGE2))
+    v1, vc, v2 = (TwoStage(p, models_dir, lift_scale=lift_scale, inertia_rate=inertia_rate)
+                  for p in (LIFTOFF, COAST, STAGE2))
     x0 = initial_state(env, v1, pitch_deg)
     s1 = sixdof.step_function_h(env, v1)
     t_bo1, x_bo1, T1, X1 = events.until_event(
@@ -150,3 +164,28 @@ def max_dynamic_pressure(env, phases):
         if q[k] > best[0]:
             best = (float(q[k]), float(T[k]))
     return best
+
+
+ORBIT_COAST = Phase("orbit coast", 1.0, 0.0, 0.0)
+T_NESC_END_S = 200.0     # the NESC tools' case-17 histories end at 200 s
+
+
+def coast_to(env, res, t_end_s=T_NESC_END_S, h_s=0.01, models_dir=NESC_DIR / "models"):
+    """State at ``t_end_s`` after stage-2 burnout (unpowered, second stage only): (T, X)."""
+    from symascent.truth.earth import events, sixdof
+    v = TwoStage(ORBIT_COAST, models_dir)
+    t0 = res["t_stage2_burnout_s"]
+    _, _, T, X = events.for_duration(sixdof.step_function_h(env, v), res["x_final"], t0, h_s,
+                                     t_end_s - t0)
+    return T, X
+
+
+def pitch_deg_of(env, t_s, x):
+    """Euler pitch of body x above the local horizontal (deg) at state x (numpy)."""
+    from symascent.math import quaternion as qt
+    from symascent.truth.earth import geodesy, sixdof
+    y = sixdof.evaluate_outputs(env, np.array([t_s]), np.asarray(x)[None, :])
+    T_i2b = np.asarray(qt.qdcm(x[6:10]), float)
+    T_i2ned = geodesy.T_e2ned(y["lat_rad"][0], y["lon_rad"][0]) @ geodesy.T_i2e(t_s, env.earth)
+    xb_ned = (T_i2ned @ T_i2b.T)[:, 0]
+    return float(np.degrees(np.arcsin(-xb_ned[2])))
