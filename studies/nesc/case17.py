@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from symascent.closedloop import case17
 from symascent.truth.earth import geodesy, gravity, sixdof, twostage
 from symascent.truth.earth.units import FT_M
 
@@ -34,10 +35,10 @@ def environment(earth: str) -> tuple[sixdof.Environment, float]:
 def run(earth="round", h_s=0.01, lift_scale=1.0, pitch_deg=55.220, inertia_rate=False):
     env, r_ref = environment(earth)
     t0 = time.perf_counter()
-    res = twostage.fly_case17(env, h_s, lift_scale=lift_scale, pitch_deg=pitch_deg,
+    res = case17.fly_case17(env, h_s, lift_scale=lift_scale, pitch_deg=pitch_deg,
                               inertia_rate=inertia_rate)
     wall = time.perf_counter() - t0
-    T4, X4 = twostage.coast_to(env, res, h_s=h_s)
+    T4, X4 = case17.coast_to(env, res, h_s=h_s)
     y4 = sixdof.evaluate_outputs(env, T4[-1:], X4[-1:])
     x = res["x_final"]
     oe = twostage.orbit_elements(x[0:3], x[3:6], gravity.MU_WGS84_M3PS2, r_ref)

@@ -38,7 +38,8 @@ PLOT_MODULES = sorted(f"symascent.plotting.{p.stem}" for p in
 
 def test_plot_modules_found():
     assert {"symascent.plotting.covariance", "symascent.plotting.nominal", "symascent.plotting.budget",
-            "symascent.plotting.sizing", "symascent.plotting.trajectory", "symascent.plotting.delta3"} <= set(PLOT_MODULES)
+            "symascent.plotting.sizing", "symascent.plotting.trajectory",
+            "symascent.plotting.delta3"} <= set(PLOT_MODULES)
 
 
 @pytest.mark.parametrize("module", PLOT_MODULES)

@@ -7,6 +7,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from symascent.closedloop import case17
 from symascent.truth.earth import geodesy, gravity, sixdof, twostage
 from symascent.truth.earth.units import FT_M
 
@@ -18,7 +19,7 @@ G0_DML = 9.8066  # the g0 of twostage_prop.dml's massDot
 @functools.cache
 def _flight(inertia_rate=False):
     env = sixdof.Environment(geodesy.round_rotating(R_M), "point", "us76")
-    return env, twostage.fly_case17(env, H_S, inertia_rate=inertia_rate)
+    return env, case17.fly_case17(env, H_S, inertia_rate=inertia_rate)
 
 
 def test_event_times_are_exact():
@@ -99,7 +100,7 @@ def test_altitude_at_200_s_inside_the_nesc_tools_envelope(inertia_rate):
     public third-party implementations that hold them quote the altitude at 200 s as 251.4 km
     (sim_04, sim_05) and 234.5 km (sim_06).  Ours lies inside, with or without the J̇ω term."""
     env, r = _flight(inertia_rate)
-    T, X = twostage.coast_to(env, r, h_s=H_S)
+    T, X = case17.coast_to(env, r, h_s=H_S)
     alt = float(sixdof.evaluate_outputs(env, T[-1:], X[-1:])["alt_m"][0])
     assert T[-1] == pytest.approx(200.0)
     assert 234.5e3 <= alt <= 251.4e3

@@ -132,28 +132,6 @@ def initial_state(env, vehicle, pitch_deg=55.220, v_body_ftps=0.1):
                                 vehicle.m_liftoff_kg, env.earth)
 
 
-def fly_case17(env, h_s=0.01, models_dir=NESC_DIR / "models", lift_scale=1.0,
-               pitch_deg=55.220, inertia_rate=False):
-    """Fly NESC case 17: stage-1 burn to depletion, 96.79 s coast, staging, stage-2 burn to
-    depletion.  Returns a dict with the events, the history and the vehicles per phase."""
-    from symascent.truth.earth import events, sixdof
-    v1, vc, v2 = (TwoStage(p, models_dir, lift_scale=lift_scale, inertia_rate=inertia_rate)
-                  for p in (LIFTOFF, COAST, STAGE2))
-    x0 = initial_state(env, v1, pitch_deg)
-    s1 = sixdof.step_function_h(env, v1)
-    t_bo1, x_bo1, T1, X1 = events.until_event(
-        s1, x0, 0.0, h_s, lambda x: x[13] - v1.m_stage1_burnout_kg, 1000.0)
-    t_stg, x_stg, T2, X2 = events.for_duration(sixdof.step_function_h(env, vc), x_bo1, t_bo1,
-                                               h_s, COAST_S)
-    x_ign = x_stg.copy()
-    x_ign[13] = v2.m_stage2_ignition_kg             # stage drop: mass (and c.m./MRC) jump
-    t_bo2, x_bo2, T3, X3 = events.until_event(
-        sixdof.step_function_h(env, v2), x_ign, t_stg, h_s,
-        lambda x: x[13] - v2.m_stage2_burnout_kg, 2000.0)
-    return {"t_stage1_burnout_s": t_bo1, "t_staging_s": t_stg, "t_stage2_burnout_s": t_bo2,
-            "phases": [(v1, T1, X1), (vc, T2, X2), (v2, T3, X3)], "x_final": x_bo2}
-
-
 def max_dynamic_pressure(env, phases):
     """(max q̄ in Pa, time) over the sampled history of all phases."""
     from symascent.truth.earth import sixdof
@@ -168,16 +146,6 @@ def max_dynamic_pressure(env, phases):
 
 ORBIT_COAST = Phase("orbit coast", 1.0, 0.0, 0.0)
 T_NESC_END_S = 200.0     # the NESC tools' case-17 histories end at 200 s
-
-
-def coast_to(env, res, t_end_s=T_NESC_END_S, h_s=0.01, models_dir=NESC_DIR / "models"):
-    """State at ``t_end_s`` after stage-2 burnout (unpowered, second stage only): (T, X)."""
-    from symascent.truth.earth import events, sixdof
-    v = TwoStage(ORBIT_COAST, models_dir)
-    t0 = res["t_stage2_burnout_s"]
-    _, _, T, X = events.for_duration(sixdof.step_function_h(env, v), res["x_final"], t0, h_s,
-                                     t_end_s - t0)
-    return T, X
 
 
 def pitch_deg_of(env, t_s, x):
