@@ -9,13 +9,19 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 import tomllib
+import warnings
 from dataclasses import dataclass, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any, get_type_hints
 
 BUILTIN = ("baseline", "high_cost", "low_cost")
+
+#: float keys that also accept a word, resolved to a number by :func:`build` (symascent.config.geometry)
+GEOMETRY_OPTIONS = {"site.rotation_angle_deg": "first_opportunity", "profile.azimuth_deg": "in_plane"}
+OPPORTUNITIES = ("northerly", "southerly")
 
 
 class ConfigError(ValueError):
@@ -43,7 +49,9 @@ class Site:
     latitude_deg: float = 26.0
     longitude_deg: float = 311.0
     altitude_m: float = 0.0
-    rotation_angle_deg: float = 0.0       # planet rotation angle Ξ at lift-off (inertial = fixed at t0)
+    rotation_angle_deg: float = 0.0       # planet rotation angle Ξ at lift-off, or "first_opportunity"
+    opportunity: str = "northerly"        # pass used by "first_opportunity" (and "in_plane"): or "southerly"
+    plane_tolerance_m: float = 1000.0     # warn when an explicit geometry leaves the pad farther off the plane
 
 
 @dataclass(frozen=True)
@@ -71,7 +79,7 @@ class Profile:
     vertical_rise_s: float = 3.0          # end of vertical rise
     peg_start_s: float = 13.0             # end of pitch-over, PEG engaged
     pitch_angle_deg: float = 58.4         # pitch-over eigenaxis slew angle from the vertical
-    azimuth_deg: float = 293.1            # heading of the pitch plane, from north through east
+    azimuth_deg: float = 293.1            # heading of the pitch plane, from north through east, or "in_plane"
     slew_ramp_s: float = 2.0              # accel/decel time of the trapezoidal rate profile
     fine_count_s: float = 4.0             # t_fc: PEG → fine count when t_go reaches this
 
@@ -257,10 +265,14 @@ def _coerce(cls, data: dict, prefix: str):
             if not isinstance(v, (list, tuple)) or len(v) != 3 or not all(
                     isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
                 raise ConfigError(f"{key}: expected a list of 3 numbers, got {v!r}")
+            if not all(math.isfinite(x) for x in v):
+                raise ConfigError(f"{key}: must be finite, got {v!r}")
             kwargs[f.name] = tuple(float(x) for x in v)
         elif t is float:
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ConfigError(f"{key}: expected a number, got {v!r}")
+            if not math.isfinite(v):
+                raise ConfigError(f"{key}: must be finite, got {v!r}")
             kwargs[f.name] = float(v)
         elif t is int:
             if isinstance(v, bool) or not (isinstance(v, int) or (isinstance(v, float) and v.is_integer())):
@@ -276,8 +288,6 @@ def _coerce(cls, data: dict, prefix: str):
 
 
 def _check(sc: Scenario) -> None:
-    import math
-
     def pos(key, v, strict=True):
         vals = v if isinstance(v, tuple) else (v,)
         for x in vals:
@@ -309,6 +319,16 @@ def _check(sc: Scenario) -> None:
         raise ConfigError(f"target.fpa_deg: must be within (-90, 90), got {sc.target.fpa_deg}")
     if not 0 <= sc.target.inclination_deg <= 180:
         raise ConfigError(f"target.inclination_deg: must be within [0, 180], got {sc.target.inclination_deg}")
+    inc, lat = sc.target.inclination_deg, sc.site.latitude_deg
+    reach = inc if inc <= 90 else 180.0 - inc           # highest latitude the plane reaches
+    if abs(lat) > reach + 1e-9:
+        raise ConfigError(f"target.inclination_deg: a plane of inclination {inc:g} deg reaches latitudes up to "
+                          f"{reach:g} deg only and cannot contain the pad (site.latitude_deg = {lat:g})")
+    if sc.site.opportunity not in OPPORTUNITIES:
+        raise ConfigError(f"site.opportunity: expected one of {', '.join(OPPORTUNITIES)}, got {sc.site.opportunity!r}")
+    pos("site.plane_tolerance_m", sc.site.plane_tolerance_m)
+    if sc.site.altitude_m <= -sc.planet.radius_m:
+        raise ConfigError(f"site.altitude_m: must exceed -planet.radius_m, got {sc.site.altitude_m}")
     p = sc.profile
     pos("profile.vertical_rise_s", p.vertical_rise_s)
     if p.peg_start_s <= p.vertical_rise_s:
@@ -353,11 +373,32 @@ def _check(sc: Scenario) -> None:
     walk(e, "errors.")
 
 
+def _take_options(data: dict) -> tuple[dict, dict]:
+    """``data`` with the geometry words (:data:`GEOMETRY_OPTIONS`) replaced by 0.0, and the words found."""
+    data = copy.deepcopy(data)
+    found = {}
+    for key, word in GEOMETRY_OPTIONS.items():
+        table, name = key.split(".")
+        sub = data.get(table)
+        if isinstance(sub, dict) and isinstance(sub.get(name), str):
+            if sub[name] != word:
+                raise ConfigError(f"{key}: expected a number or \"{word}\", got {sub[name]!r}")
+            found[key] = word
+            sub[name] = 0.0
+    return data, found
+
+
 def build(data: dict) -> Scenario:
+    """The validated scenario of a merged dictionary; the geometry words are resolved to numbers here (the
+    scenario is frozen and everything downstream sees floats)."""
     data = dict(data)
     data.pop("extends", None)
+    data, options = _take_options(data)
     sc = _coerce(Scenario, data, "")
     _check(sc)
+    if options:
+        from symascent.config.geometry import resolve
+        sc = resolve(sc, options)
     return sc
 
 
@@ -368,8 +409,11 @@ def _read(source: str | Path, depth: int = 0) -> dict:
     if str(source) in BUILTIN:
         text = resources.files("symascent").joinpath(f"scenarios/{source}.toml").read_text()
         where = f"built-in case '{source}'"
-    elif p.suffix == ".toml" and p.exists():
-        text = p.read_text()
+    elif p.suffix == ".toml" and p.is_file():
+        try:
+            text = p.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"case: cannot read {p}: {exc}") from None
         where = str(p)
     else:
         raise ConfigError(f"case: '{source}' is neither a built-in case ({', '.join(BUILTIN)}) "
@@ -384,7 +428,11 @@ def _read(source: str | Path, depth: int = 0) -> dict:
             raise ConfigError(f"extends: expected a case name or path, got {parent!r}")
         if parent not in BUILTIN and not Path(parent).is_absolute() and p.exists():
             parent = str(p.parent / parent)
+    named = isinstance(data.get("meta"), dict) and "name" in data["meta"]
+    if parent is not None:
         data = merge(_read(parent, depth + 1), {k: v for k, v in data.items() if k != "extends"})
+    if str(source) not in BUILTIN and not named and isinstance(data.get("meta", {}), dict):
+        data.setdefault("meta", {})["name"] = p.stem          # a file's own name, not its parent's
     return data
 
 
@@ -404,4 +452,22 @@ def load(case: str | Path = "baseline", overrides: dict | None = None) -> Scenar
             if not key or any(not part for part in key.split(".")):
                 raise ConfigError(f"--set: malformed key '{key}'")
         data = merge(data, _nest(overrides))
-    return build(data)
+    sc = build(data)
+    _warn_off_plane(sc)
+    return sc
+
+
+def _warn_off_plane(sc: Scenario) -> None:
+    """Warn when an explicit launch geometry leaves the pad more than ``site.plane_tolerance_m`` off the
+    target plane (PEG then has to fly the plane change; the seed's geometry has the pad in the plane)."""
+    from symascent.config.geometry import plane_offset_m
+    off = plane_offset_m(sc)
+    if abs(off) > sc.site.plane_tolerance_m:
+        warnings.warn(f"site: the pad is {abs(off) / 1000:.3f} km off the target plane at lift-off (more than "
+                      f"site.plane_tolerance_m = {sc.site.plane_tolerance_m:g} m); set site.rotation_angle_deg = "
+                      f"\"first_opportunity\" and profile.azimuth_deg = \"in_plane\" to launch in plane",
+                      GeometryWarning, stacklevel=3)
+
+
+class GeometryWarning(UserWarning):
+    """An explicit launch geometry that leaves the pad off the target plane."""
