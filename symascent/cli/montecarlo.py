@@ -15,6 +15,16 @@ from symascent.closedloop.assembly import STATE, ClosedLoop
 from symascent.config.scenario import ConfigError
 from symascent.io import results
 
+_LINE = {"open": False}
+
+
+def close_progress_line() -> None:
+    """End an unfinished progress line (before an error message, which must start on its own line)."""
+    if _LINE["open"]:
+        sys.stderr.write("\n")
+        sys.stderr.flush()
+        _LINE["open"] = False
+
 
 def progress_bar(done: int, total: int, t0: float) -> None:
     """One progress line on stderr, rewritten in place."""
@@ -23,14 +33,30 @@ def progress_bar(done: int, total: int, t0: float) -> None:
     bar = "#" * int(30 * done / total)
     sys.stderr.write(f"\rmontecarlo [{bar:<30s}] {done}/{total} samples  {el:6.1f} s elapsed  ETA {eta:6.1f} s")
     sys.stderr.flush()
+    _LINE["open"] = True
     if done == total:
-        sys.stderr.write("\n")
+        close_progress_line()
+
+
+class Progress:
+    """The runner's progress callback: remembers how many samples were already done when it first reported
+    (the ones a ``--resume`` loaded rather than computed) and forwards to the bar unless quiet."""
+
+    def __init__(self, show: bool):
+        self.show, self.resumed = show, None
+
+    def __call__(self, done: int, total: int, t0: float) -> None:
+        if self.resumed is None:
+            self.resumed = done
+        if self.show:
+            progress_bar(done, total, t0)
 
 
 def _mc(args, sc):
     if args.resume and not args.out:
         raise ConfigError("--resume: needs --out DIR (where the interrupted run wrote its batches)")
     t0 = time.perf_counter()
+    resumed = 0
     if getattr(args, "until_ci", None) is not None:             # precision-driven sample count
         from symascent.analysis.verify import run_until_ci
         if args.resume or args.scheduler:
@@ -41,15 +67,17 @@ def _mc(args, sc):
                                       args.workers, args.max_n, quiet=args.quiet or args.json)
         st["until_ci"] = prec
     else:
+        prog = Progress(show=not (args.quiet or args.json))
         data = montecarlo.run(sc, args.samples, args.seed, batch=args.batch, workers=args.workers,
-                              scheduler=args.scheduler, out=args.out, resume=args.resume,
-                              progress=None if args.quiet or args.json else progress_bar)
+                              scheduler=args.scheduler, out=args.out, resume=args.resume, progress=prog)
+        resumed = prog.resumed or 0
         cl = ClosedLoop(sc)
         fl = simulate.nominal(cl)
         st = montecarlo.statistics(cl, fl, data, args.seed)
     wall = time.perf_counter() - t0
     st["wall_s"] = wall
-    st["samples_per_s"] = len(data["ok"]) / wall
+    st["n_resumed"] = int(resumed)                # loaded from --out by --resume, not computed now
+    st["samples_per_s"] = (len(data["ok"]) - resumed) / wall      # over the samples computed in this run
     failed = [{"index": int(i), "reason": str(r)}
               for i, r, ok in zip(data["indices"], data["reason"], data["ok"]) if not ok]
     st["failed"] = failed
@@ -80,8 +108,9 @@ def cmd_montecarlo(args, sc) -> dict:
     _, _, _, st = _mc(args, sc)
     pub = montecarlo.public(st)
     if not args.json and not args.quiet:
-        print(f"case {sc.meta.name}: {st['n_samples']} samples ({st['n_failed']} failed) in {st['wall_s']:.1f} s "
-              f"({st['samples_per_s']:.1f} samples/s); fractional error {100 * st['fractional_error']:.2f} %")
+        res = f", {st['n_resumed']} resumed" if st.get("n_resumed") else ""
+        print(f"case {sc.meta.name}: {st['n_samples']} samples ({st['n_failed']} failed{res}) in {st['wall_s']:.1f} s "
+              f"({st['samples_per_s']:.1f} computed samples/s); fractional error {100 * st['fractional_error']:.2f} %")
         if "until_ci" in st:
             u = st["until_ci"]
             print(f"  --until-ci {u['rel']:g}: N = {u['n_reached']} ({'met' if u['met'] else 'cap reached'}; worst "

@@ -18,12 +18,26 @@ from symascent.plotting.sizing import pareto_figure
 
 def add_size_arguments(q) -> None:
     """The ``size`` sub-command's own options (the CLI adds the common ones: --case, --set, --out, --json,
-    --quiet, --no-plots)."""
+    --quiet, --no-plots).  ``-n 0`` is an error (use --no-montecarlo to skip the Monte Carlo)."""
+    from symascent.cli.verify import nonnegative_int
     q.add_argument("--requirements", required=True, metavar="FILE", help="TOML file of 3σ requirements")
-    q.add_argument("-n", "--samples", type=int, default=500, help="Monte Carlo verification samples")
-    q.add_argument("--seed", type=int, default=1, help="root seed of the Monte Carlo verification")
+    q.add_argument("-n", "--samples", type=_mc_samples, default=500,
+                   help="Monte Carlo verification samples (at least 2; --no-montecarlo skips it)")
+    q.add_argument("--seed", type=nonnegative_int, default=1, help="root seed of the Monte Carlo verification")
     q.add_argument("--no-montecarlo", dest="montecarlo", action="store_false",
                    help="verify with LinCov only (skip the Monte Carlo)")
+
+
+def _mc_samples(text: str) -> int:
+    import argparse
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer of at least 2, got '{text}'") from None
+    if v < 2:
+        raise argparse.ArgumentTypeError(f"the Monte Carlo verification needs at least 2 samples, got '{text}' "
+                                         "(--no-montecarlo verifies with LinCov only)")
+    return v
 
 
 def say_solution(say, sc, bud, sol, units: str) -> None:
@@ -73,7 +87,7 @@ def cmd_size(args, sc) -> dict:
     t0 = time.perf_counter()
     quiet = getattr(args, "quiet", False) or getattr(args, "json", False)
     say = (lambda *a: None) if quiet else print
-    samples = int(getattr(args, "samples", 500) or 500)
+    samples = int(getattr(args, "samples", 500))         # (was `or 500`: -n 0 silently ran N = 500)
     if getattr(args, "montecarlo", True) and samples < 2:
         raise ConfigError(f"--samples: the Monte Carlo verification needs at least 2 samples, got {args.samples}")
     reqs = load_requirements(args.requirements)
@@ -86,7 +100,7 @@ def cmd_size(args, sc) -> dict:
         f"(max relative violation {lc['max_rel_violation']:+.2e})")
     mc = None
     if getattr(args, "montecarlo", True):
-        mc = verify_montecarlo(sized, reqs.limits, samples, int(getattr(args, "seed", 1) or 1), quiet=quiet,
+        mc = verify_montecarlo(sized, reqs.limits, samples, int(getattr(args, "seed", 1)), quiet=quiet,
                                cl=lc["_cl"])
         say(f"Monte Carlo N = {mc['n_samples']} ({mc['n_failed']} failed) in {mc['wall_s']:.1f} s: every requirement "
             f"met at 95 %: {mc['all_met_95']} (demonstrated: {mc['all_demonstrated_95']})")

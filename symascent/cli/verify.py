@@ -19,6 +19,17 @@ def _positive_int(text: str) -> int:
     return v
 
 
+def nonnegative_int(text: str) -> int:
+    """argparse type: an integer ≥ 0 (seeds, sample indices)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got '{text}'") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got '{text}'")
+    return v
+
+
 def _positive_float(text: str) -> float:
     try:
         v = float(text)
@@ -41,14 +52,15 @@ def add_verify_arguments(q) -> None:
                    help="TOML file of requirements (the sizing file; optional probability / confidence each)")
     q.add_argument("-n", "--samples", type=_positive_int, default=None,
                    help="initial samples (default: the largest zero-failure sample size of the requirements)")
-    q.add_argument("--seed", type=int, default=1, help="root seed (sample i uses SeedSequence(seed) spawn i)")
+    q.add_argument("--seed", type=nonnegative_int, default=1,
+                   help="root seed (sample i uses SeedSequence(seed) spawn i)")
     q.add_argument("--batch", type=_positive_int, default=50, help="samples stepped together per kernel call")
     q.add_argument("--workers", type=_positive_int, default=1, help="local worker processes")
     q.add_argument("--no-extend", dest="extend", action="store_false",
                    help="do not run more samples when N is too small for a verdict")
     q.add_argument("--max-n", type=_positive_int, default=20000, metavar="N", help="sample cap when extending")
     q.add_argument("--sized", action="store_true",
-                   help="verify at the grades `symascent size` chooses for these requirements (else the case as given)")
+                   help="verify at the grades 'symascent size' chooses for these requirements (else the case as given)")
 
 
 HEAD = ("requirement", "limit", "p/c", "N", "fail", "N0", "verdict", "LC 3σ", "LC P(meet)", "margin σ")
