@@ -51,7 +51,7 @@ class Site:
     altitude_m: float = 0.0
     rotation_angle_deg: float = 0.0       # planet rotation angle Ξ at lift-off, or "first_opportunity"
     opportunity: str = "northerly"        # pass used by "first_opportunity" (and "in_plane"): or "southerly"
-    plane_tolerance_m: float = 1000.0     # warn when an explicit geometry leaves the pad farther off the plane
+    plane_tolerance_m: float = 100.0      # warn when an explicit geometry leaves the pad farther off the plane
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,159 @@
+"""The reference of every scenario key, rendered from the dataclasses of :mod:`symascent.config.scenario`
+(name, type, default) and the table below (meaning, valid range); ``docs/scenario-keys.md`` is its output
+(``python3 -m symascent.config.keys > docs/scenario-keys.md``; a test checks the committed file is current).
+Units come from the key's suffix."""
+from __future__ import annotations
+
+import dataclasses
+from typing import get_type_hints
+
+from symascent.config.scenario import GEOMETRY_OPTIONS, Scenario, Vec3
+
+#: key suffix → unit (longest suffix first when matching)
+UNITS = {
+    "_deg_rtsec": "deg/√s", "_mps_rtsec": "m/s/√s", "_n_rtsec": "N/√s", "_nm_rtsec": "N·m/√s",
+    "_m3ps2": "m³/s²", "_kgm2": "kg·m²", "_radps2": "rad/s²", "_mps2": "m/s²", "_radps": "rad/s",
+    "_mps": "m/s", "_dps": "deg/s", "_dph": "deg/h", "_deg": "deg", "_arcsec": "arcsec", "_ppm": "ppm",
+    "_rad": "rad", "_ug": "µg", "_kg": "kg", "_nm": "N·m", "_n": "N", "_s": "s", "_m": "m",
+}
+
+#: dotted key → (meaning, valid range)
+DOC = {
+    "meta.name": ("case name used in outputs and file names; a file defaults to its own stem", "any"),
+    "meta.description": ("free text recorded in the outputs", "any"),
+    "planet.radius_m": ("spherical planet radius", "> 0"),
+    "planet.rate_dps": ("planet rotation rate about the inertial z axis", "finite"),
+    "planet.mu_m3ps2": ("gravitational parameter", "> 0"),
+    "site.latitude_deg": ("pad latitude (planetocentric)", "[-90, 90]; within the plane's highest latitude "
+                          "(inclination, or 180 - inclination if retrograde)"),
+    "site.longitude_deg": ("pad longitude, east positive", "finite"),
+    "site.altitude_m": ("pad altitude above the spherical radius", "> -planet.radius_m"),
+    "site.rotation_angle_deg": ("planet rotation angle Ξ at lift-off (inertial frame = planet frame at Ξ = 0); "
+                                "\"first_opportunity\": the smallest Ξ in [0, 360) that puts the pad in the "
+                                "target plane on a pass of direction site.opportunity", "finite or the word"),
+    "site.opportunity": ("pass direction used by \"first_opportunity\": the orbit moves north (argument of "
+                         "latitude in (-90, 90)) or south over the pad", "northerly, southerly"),
+    "site.plane_tolerance_m": ("warn when an explicit geometry leaves the pad farther than this off the target "
+                               "plane at lift-off. Measured on the baseline: 316 m off gives a RAAN insertion "
+                               "error of 1.4e-4 deg, beyond Table 6.1's 1e-4 deg, while the baseline's own 5 m "
+                               "gives 5e-5 deg; 100 m keeps the added plane error near 3e-5 deg. A wrong "
+                               "latitude or rotation angle puts the pad hundreds of km off", "> 0"),
+    "vehicle.wet_mass_kg": ("mass at lift-off", "> 0"),
+    "vehicle.dry_mass_kg": ("mass with the propellant spent", "(0, wet mass)"),
+    "vehicle.inertia_wet_kgm2": ("principal moments of inertia (body x, y, z) at lift-off", "each > 0"),
+    "vehicle.inertia_dry_kgm2": ("principal moments of inertia at burnout (interpolated linearly in mass)",
+                                 "each > 0"),
+    "vehicle.thrust_n": ("main-engine thrust along body x", "> 0; thrust-to-weight at lift-off > 1"),
+    "vehicle.isp_s": ("specific impulse", "> 0"),
+    "vehicle.g0_mps2": ("standard gravity of the mass-flow law ṁ = T / (Isp g0)", "> 0"),
+    "target.altitude_m": ("insertion altitude above the spherical radius", "> 0"),
+    "target.speed_mps": ("inertial insertion speed", "> 0"),
+    "target.fpa_deg": ("insertion flight-path angle", "(-90, 90)"),
+    "target.inclination_deg": ("target-plane inclination", "[0, 180]; the plane must reach the pad latitude"),
+    "target.raan_deg": ("target-plane right ascension of the ascending node (inertial frame)", "finite"),
+    "profile.vertical_rise_s": ("end of the vertical rise", "> 0, whole sim.dt_s steps"),
+    "profile.peg_start_s": ("end of the pitch-over; PEG engaged", "> vertical rise, whole sim.dt_s steps"),
+    "profile.pitch_angle_deg": ("pitch-over eigenaxis slew angle from the vertical", "finite"),
+    "profile.azimuth_deg": ("heading of the pitch plane, from north through east; \"in_plane\": the heading of "
+                            "the target plane's motion at the pad", "finite or the word"),
+    "profile.slew_ramp_s": ("acceleration/deceleration time of the trapezoidal pitch-over rate profile",
+                            "> 0, two ramps within the pitch-over"),
+    "profile.fine_count_s": ("PEG hands over to fine count when the time-to-go reaches this", "> 0"),
+    "guidance.period_s": ("PEG call period", "> 0, whole sim.dt_s steps"),
+    "guidance.cold_start_passes": ("PEG passes on the frozen state at engagement", "≥ 1"),
+    "guidance.limiter_passes": ("of those, passes with the smooth λ̇ limiter", "[0, cold_start_passes]"),
+    "guidance.limiter_deg": ("limit on K·abs(λ̇) in the limited passes", "> 0"),
+    "guidance.kepler_iterations": ("unrolled Newton steps of the coast-arc Kepler solve", "≥ 1"),
+    "guidance.cold_start_angle_deg": ("prograde guess of the cutoff position", "finite"),
+    "control.natural_freq_radps": ("attitude-control natural frequency ω (Rose 2012 Eqs. 3.114-3.115)", "> 0"),
+    "control.damping": ("attitude-control damping ratio ζ", "> 0"),
+    "sim.dt_s": ("step of the discrete map (control and navigation rate)", "> 0"),
+    "sim.t_max_s": ("the flight fails if MECO has not happened by then", "> 0"),
+    "errors.scale": ("multiplies every 3σ below (high_cost 0.1, low_cost 10)", "≥ 0"),
+    "errors.initial.position_north_m": ("3σ initial true-position dispersion, north (Rose 2012 Table 7.1)", "≥ 0"),
+    "errors.initial.position_east_m": ("3σ initial true-position dispersion, east", "≥ 0"),
+    "errors.initial.position_down_m": ("3σ initial true-position dispersion, down", "≥ 0"),
+    "errors.initial.attitude_deg": ("3σ initial true-attitude dispersion per axis", "each ≥ 0"),
+    "errors.initial.mass_kg": ("3σ lift-off mass dispersion", "≥ 0"),
+    "errors.knowledge.position_north_m": ("3σ initial navigation position error, north (Rose 2012 Table 7.2)",
+                                          "≥ 0"),
+    "errors.knowledge.position_east_m": ("3σ initial navigation position error, east", "≥ 0"),
+    "errors.knowledge.position_down_m": ("3σ initial navigation position error, down", "≥ 0"),
+    "errors.knowledge.attitude_deg": ("3σ initial navigation attitude error per axis", "each ≥ 0"),
+    "errors.slosh.frequency_radps": ("slosh frequency", "≥ 0"),
+    "errors.slosh.translational_mps2": ("3σ translational slosh amplitudes c1, c2 per axis", "≥ 0"),
+    "errors.slosh.rotational_radps2": ("3σ rotational slosh amplitudes d1, d2 per axis", "≥ 0"),
+    "errors.thruster.misalignment_tau_s": ("correlation time of the thrust misalignment", "> 0"),
+}
+
+#: meanings shared by the sensor/actuator groups (errors.gyro, .accelerometer, .thruster, .acs; Table 7.1)
+GROUP_DOC = {
+    "scale_factor_ppm": ("3σ scale-factor error", "≥ 0"),
+    "misalignment_arcsec": ("3σ misalignment (orthogonal and non-orthogonal, per axis)", "≥ 0"),
+    "misalignment_rad": ("3σ misalignment", "≥ 0"),
+    "bias_dph": ("3σ bias", "≥ 0"), "bias_ug": ("3σ bias", "≥ 0"), "bias_nm": ("3σ bias", "≥ 0"),
+    "bias_n": ("3σ bias per body axis", "each ≥ 0"),
+    "noise_deg_rtsec": ("angle random walk (3σ)", "≥ 0"),
+    "noise_mps_rtsec": ("velocity random walk (3σ)", "≥ 0"),
+    "noise_n_rtsec": ("white force noise (3σ)", "≥ 0"), "noise_nm_rtsec": ("white torque noise (3σ)", "≥ 0"),
+    "tau_s": ("correlation time of the first-order Gauss-Markov errors", "> 0"),
+}
+
+GROUP_NAMES = {"gyro": "gyro", "accelerometer": "accelerometer", "thruster": "main-engine thrust",
+               "acs": "attitude-control torque", "slosh": "propellant slosh"}
+
+
+def unit(name: str) -> str:
+    for suf in sorted(UNITS, key=len, reverse=True):
+        if name.endswith(suf):
+            return UNITS[suf]
+    return "-"
+
+
+def rows() -> list[dict]:
+    """One row per scenario key: key, type, unit, default, meaning, range."""
+    out = []
+
+    def walk(cls, prefix, inst):
+        hints = get_type_hints(cls)
+        for f in dataclasses.fields(cls):
+            t, key, val = hints[f.name], prefix + f.name, getattr(inst, f.name)
+            if dataclasses.is_dataclass(t):
+                walk(t, key + ".", val)
+                continue
+            tname = "3 numbers" if t == Vec3 else t.__name__
+            if key in GEOMETRY_OPTIONS:
+                tname += f' or "{GEOMETRY_OPTIONS[key]}"'
+            if key in DOC:
+                meaning, rng = DOC[key]
+            else:
+                group = prefix.split(".")[-2]
+                meaning, rng = GROUP_DOC[f.name]
+                meaning = f"{GROUP_NAMES.get(group, group)}: {meaning}"
+            default = list(val) if isinstance(val, tuple) else val
+            out.append({"key": key, "type": tname, "unit": unit(f.name), "default": default,
+                        "meaning": meaning, "range": rng})
+
+    walk(Scenario, "", Scenario())
+    return out
+
+
+def render() -> str:
+    """``docs/scenario-keys.md``."""
+    lines = ["# Scenario keys", "",
+             "Every key of a scenario file (TOML) and of `--set KEY=VALUE`. Generated from the configuration "
+             "dataclasses by `python3 -m symascent.config.keys > docs/scenario-keys.md`; do not edit by hand "
+             "(a test checks this file is current). Defaults are those of the dataclasses, which equal the "
+             "built-in `baseline` case. Every number must be finite; a value outside its range is bad input "
+             "(exit status 2, one line naming the key). The sensor and actuator 3σ values are those of "
+             "Rose (2012) Tables 7.1-7.2.", "",
+             "| key | type | unit | default | meaning | valid range |", "|---|---|---|---|---|---|"]
+    for r in rows():
+        d = r["default"]
+        d = f'"{d}"' if isinstance(d, str) else str(d)
+        lines.append(f"| `{r['key']}` | {r['type']} | {r['unit']} | {d} | {r['meaning']} | {r['range']} |")
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":  # pragma: no cover
+    print(render(), end="")
