@@ -6,6 +6,7 @@ tangent of the budget's adjoint sweep with compiled kernels (symascent/lincov/de
 
     python3 studies/design_gradient/run.py
 """
+import argparse
 import json
 import time
 
@@ -34,7 +35,9 @@ def fd_column(d0, i, rel):
     return (4 * central(h / 2) - central(h)) / 3
 
 
-def main():
+def main(argv=None):
+    argparse.ArgumentParser(description=__doc__.split("\n\n")[0].replace("\n", " "),
+                            epilog="example: python3 studies/design_gradient/run.py > gradient.json").parse_args(argv)
     cl = ClosedLoop(config.load("baseline"))
     d0 = cl.design0()
     t0 = time.perf_counter()

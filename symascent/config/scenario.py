@@ -298,6 +298,8 @@ def _check(sc: Scenario) -> None:
     pos("planet.mu_m3ps2", sc.planet.mu_m3ps2)
     if not -90 <= sc.site.latitude_deg <= 90:
         raise ConfigError(f"site.latitude_deg: must be within [-90, 90], got {sc.site.latitude_deg}")
+    if sc.site.altitude_m <= -sc.planet.radius_m:
+        raise ConfigError(f"site.altitude_m: must exceed -planet.radius_m, got {sc.site.altitude_m}")
     v = sc.vehicle
     pos("vehicle.wet_mass_kg", v.wet_mass_kg)
     pos("vehicle.dry_mass_kg", v.dry_mass_kg)
@@ -327,8 +329,6 @@ def _check(sc: Scenario) -> None:
     if sc.site.opportunity not in OPPORTUNITIES:
         raise ConfigError(f"site.opportunity: expected one of {', '.join(OPPORTUNITIES)}, got {sc.site.opportunity!r}")
     pos("site.plane_tolerance_m", sc.site.plane_tolerance_m)
-    if sc.site.altitude_m <= -sc.planet.radius_m:
-        raise ConfigError(f"site.altitude_m: must exceed -planet.radius_m, got {sc.site.altitude_m}")
     p = sc.profile
     pos("profile.vertical_rise_s", p.vertical_rise_s)
     if p.peg_start_s <= p.vertical_rise_s:
