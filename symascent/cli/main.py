@@ -33,7 +33,7 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescript
     """Defaults shown (except for flags and unset options); descriptions and examples kept as written."""
 
     def _get_help_string(self, action):
-        if action.default in (None, False, argparse.SUPPRESS) or action.default == []:
+        if action.nargs == 0 or action.default in (None, argparse.SUPPRESS) or action.default == []:
             return action.help
         return super()._get_help_string(action)
 
