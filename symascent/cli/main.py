@@ -248,14 +248,11 @@ def main(argv: list[str] | None = None) -> int:
         from symascent.cli.verify import cmd_report
         return cmd_report(argv[1:])
     args = parser().parse_args(argv)
-    try:
-        if getattr(args, "out", None):
-            check_out(args.out)
-    except ConfigError as exc:
-        return _error(exc)
     if args.command == "optimize-nominal" and is_multiphase_case(args.case):
         from symascent.cli.delta3 import cmd_optimize_delta3
         try:
+            if args.out:
+                check_out(args.out)
             out = cmd_optimize_delta3(args, args.case)
         except ConfigError as exc:
             return _error(exc)
@@ -264,6 +261,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         sc = _load(args)
+        if getattr(args, "out", None):            # before any work: a bad --out must not cost a run
+            check_out(args.out)
     except ConfigError as exc:
         return _error(exc)
     handler = {"nominal": cmd_nominal, "geometry": cmd_geometry}.get(args.command)
