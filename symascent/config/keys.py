@@ -144,9 +144,9 @@ def render() -> str:
              "Every key of a scenario file (TOML) and of `--set KEY=VALUE`. Generated from the configuration "
              "dataclasses by `python3 -m symascent.config.keys > docs/scenario-keys.md`; do not edit by hand "
              "(a test checks this file is current). Defaults are those of the dataclasses, which equal the "
-             "built-in `baseline` case. Every number must be finite; a value outside its range is bad input "
-             "(exit status 2, one line naming the key). The sensor and actuator 3σ values are those of "
-             "Rose (2012) Tables 7.1-7.2.", "",
+             "built-in `baseline` case except for `meta`. Every number must be finite; a value outside its "
+             "range is bad input (exit status 2, one line naming the key). The sensor and actuator 3σ "
+             "values are those of Rose (2012) Tables 7.1-7.2.", "",
              "| key | type | unit | default | meaning | valid range |", "|---|---|---|---|---|---|"]
     for r in rows():
         d = r["default"]
