@@ -1,5 +1,6 @@
 """Side-by-side timing of two checkouts of symascent (e.g. before/after a refactor), alternating runs in one
-session so that machine load affects both alike; prints the new/old ratio of each (min over repeats).
+session so that machine load affects both alike; prints the new/old ratio (min over repeats) of the wall
+time and of the process CPU time (less sensitive to other load on the machine).
 
     python3 studies/benchmarks/compare_trees.py --old /path/to/old/checkout [--repeats 3]
 
@@ -42,21 +43,24 @@ PRELUDE = """import sys, time
 sys.path.insert(0, {root!r})
 from symascent.config import load
 REQ = {req!r}
-_t = []
+_t, _c = [], []
 def T():
     _t.append(time.perf_counter())
+    _c.append(time.process_time())
 {body}
-print(_t[-1] - _t[-2])
+print(_t[-1] - _t[-2], _c[-1] - _c[-2])
 """
 
 
-def timed(root: Path, flavour: str, job: str) -> float:
+def timed(root: Path, flavour: str, job: str) -> tuple[float, float]:
+    """(wall, process CPU) seconds of one job in a fresh interpreter."""
     code = PRELUDE.format(root=str(root), req=str(root / "studies" / "sizing" / "requirements.toml"),
                           body=SNIPPETS[flavour][job])
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root)
     if out.returncode != 0:
         raise RuntimeError(f"{flavour} {job} failed:\n{out.stderr[-2000:]}")
-    return float(out.stdout.strip().splitlines()[-1])
+    wall, cpu = (float(x) for x in out.stdout.strip().splitlines()[-1].split())
+    return wall, cpu
 
 
 def main(argv=None):
@@ -73,7 +77,10 @@ def main(argv=None):
         for _ in range(a.repeats):
             t_old.append(timed(a.old, "old", job))
             t_new.append(timed(NEW, "new", job))
-        res[job] = {"old_s": min(t_old), "new_s": min(t_new), "ratio_new_over_old": min(t_new) / min(t_old)}
+        w_old, w_new = min(t[0] for t in t_old), min(t[0] for t in t_new)
+        c_old, c_new = min(t[1] for t in t_old), min(t[1] for t in t_new)
+        res[job] = {"old_wall_s": w_old, "new_wall_s": w_new, "ratio_wall": w_new / w_old,
+                    "old_cpu_s": c_old, "new_cpu_s": c_new, "ratio_cpu": c_new / c_old}
         print(job, json.dumps(res[job]), flush=True)
     print(json.dumps(res, indent=1))
 

@@ -175,6 +175,11 @@ class Walker:
         self.ws = ws
         self.stale = np.ones(B, bool)          # closed-form crossing times to evaluate again
         self.cross = {}
+        # per phase: its time-triggered exits, and whether a trigger without a closed form leaves it
+        self.timed = {i: [tr for tr in plan.leaving(ph.name) if not tr.state_triggered]
+                      for i, ph in enumerate(plan.phases)}
+        self.generic = np.array([any(tr.state_triggered and tr.crossing is None for tr in plan.leaving(ph.name))
+                                 for ph in plan.phases])
         end = plan.end.name
         k = 0
         while not ws.done.all():
@@ -201,17 +206,16 @@ class Walker:
         self._calls(k, t, Z, act)
         t_cross = self._crossings(t, t_end, Z, act)
         Znew = Z.copy()
-        special = np.zeros(len(Z), bool)
-        for b in np.where(act)[0]:
-            special[b] = self._due_inside(b, t, t_end, t_cross)
+        special = self._due_inside(t, t_end, t_cross, act)
         for i, ph in enumerate(plan.phases):
             sel = (ws.phase == i) & act & ~special
             if sel.any():
                 Znew[sel] = kern.step(ph.mode, Z, Wk, t, np.full(len(Z), plan.dt_s))[sel]
         # generic state triggers without a closed form: a sign change over the full step
-        for b in np.where(act & ~special)[0]:
-            if self._bracketed(b, t, t_end, Z[b], Znew[b], t_cross):
-                special[b] = True
+        if self.generic.any():
+            for b in np.where(act & ~special & self.generic[ws.phase])[0]:
+                if self._bracketed(b, t, t_end, Z[b], Znew[b], t_cross):
+                    special[b] = True
         if self.record and act[0] and not special[0]:
             self._rec(Op("step", t, plan.dt_s, plan.phases[ws.phase[0]].mode, k), Z[0])
         for b in np.where(special & act)[0]:
@@ -301,22 +305,21 @@ class Walker:
         self.stale[:] = False
         return out
 
-    def _due_inside(self, b, t, t_end, t_cross) -> bool:
-        """Whether a transition falls inside this step for sample b (closed-form triggers and times)."""
-        ph = self.plan.phases[self.ws.phase[b]]
-        for tr in self.plan.leaving(ph.name):
-            if tr.state_triggered:
-                if tr.name in t_cross and not np.isnan(t_cross[tr.name][b]):
-                    return True
+    def _due_inside(self, t, t_end, t_cross, act) -> np.ndarray:
+        """Samples with a transition inside this step (closed-form triggers, times after events, the end)."""
+        ws = self.ws
+        due = np.zeros(len(act), bool)
+        for te in t_cross.values():
+            due |= ~np.isnan(te)
+        for i, timed in self.timed.items():
+            sel = (ws.phase == i) & act
+            if not sel.any():
                 continue
-            T = _time_of(self.plan, tr, self.ws, b)
-            if T is None:
-                continue
-            if tr.target is None and T < t_end + _EPS:
-                return True
-            if t + _EPS < T < t_end - _EPS:
-                return True
-        return False
+            for tr in timed:
+                T = tr.at_s if tr.at_s is not None else ws.times[tr.after] + tr.delay_s
+                inside = (T < t_end + _EPS) if tr.target is None else ((t + _EPS < T) & (T < t_end - _EPS))
+                due |= sel & inside
+        return due & act
 
     def _bracketed(self, b, t, t_end, z0, z1, t_cross) -> bool:
         ph = self.plan.phases[self.ws.phase[b]]

@@ -87,8 +87,8 @@ def _linear_maps_to(res, j_end):
 def test_event_time_shaping_against_retriggered_nonlinear_flights(setup):
     """δt_e = −∂Ψ/∂z δz⁻ / Ψ̇ with δz⁻ the linearly propagated dispersion at the nominal crossing, against
     the crossing time of the re-triggered nonlinear flight (first order: relative error O(ε))."""
-    cl, plan, fl = setup
-    res = lincov.run(cl, fl)
+    cl, plan, _ = setup
+    fl, res = _lincov(cl, plan, (True, False))
     j = next(j for j, op in enumerate(fl.ops) if op.transition == "altitude_5km")
     lop = res.propagator.ops[j]
     assert lop.event == "altitude_5km"
@@ -106,11 +106,21 @@ def test_event_time_shaping_against_retriggered_nonlinear_flights(setup):
     assert errs[1] < 2e-2 and errs[1] < 0.7 * errs[0], errs      # first order: halves with ε
 
 
-def _residuals(cl, plan):
+_RUNS: dict = {}
+
+
+def _lincov(cl, plan, key):
+    """Nominal and LinCov of a declared plan, once per variant for the whole module."""
+    if key not in _RUNS:
+        fl = simulate.nominal(cl, plan=plan)
+        _RUNS[key] = (fl, lincov.run(cl, fl))
+    return _RUNS[key]
+
+
+def _residuals(cl, plan, key):
     """(relative residual, dispersion) of the final state at ε = 0.02 and 0.01 of one random draw of all
     initial sources: nonlinear flight vs the product of LinCov's op maps."""
-    fl = simulate.nominal(cl, plan=plan)
-    res = lincov.run(cl, fl)
+    fl, res = _lincov(cl, plan, key)
     rng = np.random.default_rng(3)
     xi = rng.standard_normal(SOURCES.n) * np.sqrt(lincov.source_variances(cl.scenario))
     truth = np.concatenate([np.arange(STATE.tslice(b).start, STATE.tslice(b).stop)
@@ -137,7 +147,7 @@ def test_whole_flight_with_declared_events_is_second_order(alt_jump):
     map the relative residual is 1.6 % at ε = 0.02; with the 20 kg drop at the crossing the flight is far
     more nonlinear (55 %, in the nearly vanishing ω_z component) but still exactly second order."""
     cl = ClosedLoop(load("baseline"))
-    (r1, n1), (r2, n2) = _residuals(cl, declared_plan(cl, alt_jump))
+    (r1, n1), (r2, n2) = _residuals(cl, declared_plan(cl, alt_jump), (alt_jump, False))
     assert r1 / r2 == pytest.approx(4.0, rel=0.15)
     if not alt_jump:
         assert r1 / n1 < 2e-2
@@ -148,7 +158,7 @@ def test_clock_aligned_shaping_is_wrong_at_equal_absolute_time():
     fine count's convention) leaves a first-order residual against the flight at equal absolute time
     (measured: residual ratio 1.0 on halving ε instead of 4)."""
     cl = ClosedLoop(load("baseline"))
-    (r1, n1), (r2, n2) = _residuals(cl, declared_plan(cl, alt_jump=False, align_clock=True))
+    (r1, n1), (r2, n2) = _residuals(cl, declared_plan(cl, alt_jump=False, align_clock=True), (False, True))
     assert r1 / r2 < 2.5
 
 
