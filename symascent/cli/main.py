@@ -14,7 +14,8 @@ import time
 import warnings
 from pathlib import Path
 
-from symascent.cli.verify import add_until_ci_arguments, add_verify_arguments, nonnegative_int
+from symascent.cli.argtypes import nonnegative_int, positive_int
+from symascent.cli.verify import add_until_ci_arguments, add_verify_arguments
 from symascent.closedloop.flight import FlightFailed
 from symascent.config.scenario import ConfigError, load, parse_value
 from symascent.design.ipopt import OptimizationFailed
@@ -43,16 +44,6 @@ def close_progress_line() -> None:
     mod = sys.modules.get("symascent.cli.montecarlo")
     if mod is not None:
         mod.close_progress_line()
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got '{text}'") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got '{text}'")
-    return v
 
 
 def _common(p, out=True, plots=True):
@@ -117,11 +108,11 @@ def parser() -> argparse.ArgumentParser:
     for name in ("montecarlo", "compare"):
         q = _sub(sub, name)
         _common(q)
-        q.add_argument("-n", "--samples", type=_positive_int, default=500, help="number of samples")
+        q.add_argument("-n", "--samples", type=positive_int, default=500, help="number of samples")
         q.add_argument("--seed", type=nonnegative_int, default=1,
                        help="root seed (sample i uses SeedSequence(seed).spawn index i)")
-        q.add_argument("--batch", type=_positive_int, default=50, help="samples stepped together per kernel call")
-        q.add_argument("--workers", type=_positive_int, default=1, help="local worker processes")
+        q.add_argument("--batch", type=positive_int, default=50, help="samples stepped together per kernel call")
+        q.add_argument("--workers", type=positive_int, default=1, help="local worker processes")
         q.add_argument("--scheduler", default=None, help="Dask scheduler address ('local' starts a local cluster)")
         q.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
         q.add_argument("--rerun", type=nonnegative_int, default=None, metavar="I",

@@ -20,25 +20,13 @@ from symascent.plotting.sizing import pareto_figure
 def add_size_arguments(q) -> None:
     """The ``size`` sub-command's own options (the CLI adds the common ones: --case, --set, --out, --json,
     --quiet, --no-plots).  ``-n 0`` is an error (use --no-montecarlo to skip the Monte Carlo)."""
-    from symascent.cli.verify import nonnegative_int
+    from symascent.cli.argtypes import mc_samples, nonnegative_int
     q.add_argument("--requirements", required=True, metavar="FILE", help="TOML file of 3σ requirements")
-    q.add_argument("-n", "--samples", type=_mc_samples, default=500,
+    q.add_argument("-n", "--samples", type=mc_samples, default=500,
                    help="Monte Carlo verification samples (at least 2; --no-montecarlo skips it)")
     q.add_argument("--seed", type=nonnegative_int, default=1, help="root seed of the Monte Carlo verification")
     q.add_argument("--no-montecarlo", dest="montecarlo", action="store_false",
                    help="verify with LinCov only (skip the Monte Carlo)")
-
-
-def _mc_samples(text: str) -> int:
-    import argparse
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer of at least 2, got '{text}'") from None
-    if v < 2:
-        raise argparse.ArgumentTypeError(f"the Monte Carlo verification needs at least 2 samples, got '{text}' "
-                                         "(--no-montecarlo verifies with LinCov only)")
-    return v
 
 
 def say_solution(say, sc, bud, sol, units: str) -> None:

@@ -2,63 +2,32 @@
 options of ``montecarlo`` / ``compare`` (their loop is :func:`symascent.verify.run_until_ci`)."""
 from __future__ import annotations
 
-import argparse
 import json
-import math
 import sys
 from pathlib import Path
 
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got '{text}'") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got '{text}'")
-    return v
-
-
-def nonnegative_int(text: str) -> int:
-    """argparse type: an integer ≥ 0 (seeds, sample indices)."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got '{text}'") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got '{text}'")
-    return v
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got '{text}'") from None
-    if not (v > 0 and math.isfinite(v)):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got '{text}'")
-    return v
+from symascent.cli.argtypes import nonnegative_int, positive_float, positive_int
 
 
 def add_until_ci_arguments(q) -> None:
-    q.add_argument("--until-ci", type=_positive_float, default=None, metavar="REL",
+    q.add_argument("--until-ci", type=positive_float, default=None, metavar="REL",
                    help="add --batch samples after the first -n until every reported 3σ's 95 %% bootstrap "
                         "half-width is within REL of its value (or --max-n)")
-    q.add_argument("--max-n", type=_positive_int, default=20000, metavar="N", help="sample cap of --until-ci")
+    q.add_argument("--max-n", type=positive_int, default=20000, metavar="N", help="sample cap of --until-ci")
 
 
 def add_verify_arguments(q) -> None:
     q.add_argument("--requirements", required=True, metavar="FILE",
                    help="TOML file of requirements (the sizing file; optional probability / confidence each)")
-    q.add_argument("-n", "--samples", type=_positive_int, default=None,
+    q.add_argument("-n", "--samples", type=positive_int, default=None,
                    help="initial samples (default: the largest zero-failure sample size of the requirements)")
     q.add_argument("--seed", type=nonnegative_int, default=1,
                    help="root seed (sample i uses SeedSequence(seed) spawn i)")
-    q.add_argument("--batch", type=_positive_int, default=50, help="samples stepped together per kernel call")
-    q.add_argument("--workers", type=_positive_int, default=1, help="local worker processes")
+    q.add_argument("--batch", type=positive_int, default=50, help="samples stepped together per kernel call")
+    q.add_argument("--workers", type=positive_int, default=1, help="local worker processes")
     q.add_argument("--no-extend", dest="extend", action="store_false",
                    help="do not run more samples when N is too small for a verdict")
-    q.add_argument("--max-n", type=_positive_int, default=20000, metavar="N", help="sample cap when extending")
+    q.add_argument("--max-n", type=positive_int, default=20000, metavar="N", help="sample cap when extending")
     q.add_argument("--sized", action="store_true",
                    help="verify at the grades 'symascent size' chooses for these requirements (else the case as given)")
 

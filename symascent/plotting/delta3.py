@@ -8,8 +8,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+
+from symascent.plotting.nominal import save_figure
 
 COLORS = ("tab:red", "tab:orange", "tab:blue", "tab:green")
 
@@ -50,10 +51,7 @@ def figures(res, outdir) -> list:
     paths = []
 
     def save(fig, name):
-        FigureCanvasAgg(fig)
-        p = outdir / name
-        fig.savefig(p, dpi=110)
-        paths.append(p)
+        paths.append(save_figure(fig, outdir / name))
 
     fig = Figure(figsize=(11.0, 7.5), layout="constrained")
     axs = fig.subplots(2, 2)

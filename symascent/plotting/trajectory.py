@@ -5,13 +5,13 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from symascent.closedloop.assembly import STATE, ClosedLoop
 from symascent.config.geometry import geometry
 from symascent.config.scenario import Scenario
 from symascent.math import quaternion as qt
+from symascent.plotting.nominal import save_figure
 
 
 def downrange_km(r, t, r_site0, omega_p_i, radius_m):
@@ -62,10 +62,7 @@ def optimize_figures(histories: dict, outdir, title: str = "") -> list:
     paths = []
 
     def save(fig, name):
-        FigureCanvasAgg(fig)
-        p = outdir / name
-        fig.savefig(p, dpi=110)
-        paths.append(p)
+        paths.append(save_figure(fig, outdir / name))
 
     # altitude vs downrange (with the first 20 s enlarged)
     fig = Figure(figsize=(9.0, 5.5), layout="constrained")
