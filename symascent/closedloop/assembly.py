@@ -1,6 +1,6 @@
 """The closed-loop assembly: one discrete-time step map z_{k+1} = Φ(z_k, w_k, t_k, h; mode, d).
 
-This is the only module that sees both the plant (:mod:`symascent.plant`) and the flight software
+This is the only module that sees both the plant (:mod:`symascent.truth`) and the flight software
 (:mod:`symascent.fsw`).  They meet here through IMU measurements and ACS commands.  The map is built
 once as CasADi SX expressions over a named :class:`~symascent.layout.Layout`:
 

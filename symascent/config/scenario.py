@@ -3,7 +3,7 @@
 A scenario file may ``extends = "baseline"`` (a built-in name or a path) and then override any key.
 ``overrides`` given as ``{"dotted.key": value}`` (the CLI's ``--set``) are applied last.  Every
 error names the offending key.  Units are in the key names (SI inside, degrees etc. only here, at the
-edge; :mod:`symascent.scenario` converts).
+edge; :mod:`symascent.config.units`, :mod:`symascent.config.geometry` and :mod:`symascent.truth.errors` convert).
 """
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """Exact design sensitivities of the error budget: V[output, group](d) and ∂V/∂d for closed-loop design
 parameters d (ACS natural frequency and damping, fine-count duration), by AD through LinCov.
 
-The error budget of :mod:`symascent.budget` is, for every output row r (an insertion quantity at MECO,
+The error budget of :mod:`symascent.lincov.budget` is, for every output row r (an insertion quantity at MECO,
 the burn-time row at the fine-count event, a navigation-error row at MECO),
 
     V_r = Σ_s (λ₀ᵀ G0)_s² S0_s + Σ_k Σ_c (λ_{k+1}ᵀ B_k)_c² Q_c,     λ_k = A_kᵀ λ_{k+1},  λ_N = r,

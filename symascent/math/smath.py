@@ -1,6 +1,6 @@
 """The one numerics boundary of symascent.
 
-Every model in :mod:`symascent.plant` and :mod:`symascent.fsw` does its arithmetic through this
+Every model in :mod:`symascent.truth` and :mod:`symascent.fsw` does its arithmetic through this
 module, so the same function evaluates on Python floats, numpy arrays and CasADi symbols (SX, MX) or
 numeric matrices (DM).  Only this module knows which backend is in play.
 

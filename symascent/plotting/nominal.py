@@ -1,6 +1,6 @@
 """Figures of the nominal reference trajectory (seed Figures 6.1–6.15).
 
-:func:`nominal_histories` turns a :class:`~symascent.simulate.Flight` into named numpy time
+:func:`nominal_histories` turns a :class:`~symascent.closedloop.flight.Flight` into named numpy time
 histories (one sample per step start plus the state at MECO); :func:`nominal_figures` draws them
 as PNG files.  Figures are built on :class:`matplotlib.figure.Figure` with the Agg canvas, so
 pyplot is never imported, no window is opened and no global figure registry is touched.
