@@ -2,7 +2,8 @@
 
 Case definitions are in ``symascent/scenarios/nesc_atmos.toml`` (US customary, as NESC gives
 them); this module is their single conversion point to SI.  The reference data directory defaults
-to ``/work/shared/reference/nesc`` and can be overridden with ``SYMASCENT_NESC_DIR``.
+to the copy shipped in ``symascent/data/nesc`` (see its NOTICE.md) and can be overridden with
+``SYMASCENT_NESC_DIR``.
 
 Metric (issue 11): for every column that the tools report, our worst |difference| against each
 tool (our history interpolated at that tool's times) and the tools' spread (largest difference
@@ -39,7 +40,7 @@ from symascent.math import smath as sm
 from symascent.truth.earth import aero, dml, geodesy, sixdof, winds
 from symascent.truth.earth.units import FT_M, PSF_PA, RANKINE_PER_K, SLUG_KG, SLUGFT2_KGM2, SLUGFT3_KGM3
 
-NESC_DIR = Path(os.environ.get("SYMASCENT_NESC_DIR", "/work/shared/reference/nesc"))
+NESC_DIR = Path(os.environ.get("SYMASCENT_NESC_DIR", Path(__file__).resolve().parents[2] / "data" / "nesc"))
 CASES_TOML = Path(__file__).resolve().parents[2] / "scenarios" / "nesc_atmos.toml"
 DEG = np.pi / 180.0
 REL_FLOOR = 1e-6
