@@ -17,11 +17,19 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from symascent.closedloop.assembly import NOISE, STATE, ClosedLoop
+from symascent.closedloop.assembly import MEM_BLOCKS, NOISE, STATE, ClosedLoop
 from symascent.closedloop.flightplan import EPS_S, FlightPlan, ascent_plan
 from symascent.math import orbit
 
 _EPS = EPS_S
+_TRUTH_NAMES = {"r_i", "v_i", "q_ib", "omega_b", "m"}
+_PEG_NAMES = {b.name for b in MEM_BLOCKS}
+_OMEGA = STATE.slice("omega_b")
+_TGO = STATE.slice("tgo_prev").start
+
+
+def _block_at(i: int) -> str:
+    return next(bl.name for bl in STATE.blocks if STATE.slice(bl.name).start <= i < STATE.slice(bl.name).stop)
 
 
 @dataclass
@@ -174,15 +182,19 @@ class Walker:
         ws.marks = {t.name: np.full((B, Z.shape[1]), np.nan) for t in plan.transitions}
         self.ws = ws
         self.stale = np.ones(B, bool)          # closed-form crossing times to evaluate again
+        self.guided = np.array([ph.call is not None for ph in plan.phases])   # phases with PEG calls
         self.cross = {}
         end = plan.end.name
         k = 0
         while not ws.done.all():
             t = k * plan.dt_s
             if t > plan.t_max_s or (self.max_steps is not None and k >= self.max_steps):
+                itg = STATE.slice("tgo_prev").start
                 for b in np.where(~ws.done)[0]:
+                    ph = plan.phases[ws.phase[b]]
+                    tgo = f", PEG t_go {Z[b, itg]:.4g} s" if ph.call is not None else ""
                     ws.reason[b] = ws.reason[b] or (f"{'MECO' if end == 'meco' else end} not reached by "
-                                                    f"sim.t_max_s = {plan.t_max_s} s")
+                                                    f"sim.t_max_s = {plan.t_max_s} s (still in phase {ph.name}{tgo})")
                     ws.done[b] = True
                 break
             Z = self.step(k, t, Z)
@@ -216,13 +228,67 @@ class Walker:
             self._rec(Op("step", t, plan.dt_s, plan.phases[ws.phase[0]].mode, k), Z[0])
         for b in np.where(special & act)[0]:
             Znew[b] = self._split_step(b, k, t, t_end, Z[b], Wk[b], t_cross)
-        bad = act & ~np.all(np.isfinite(Znew), axis=1)
-        for b in np.where(bad)[0]:
-            ws.reason[b] = ws.reason[b] or f"non-finite state at t = {t:.1f} s"
-            ws.done[b] = True
+        self._monitor(t, t_end, Z, Znew, act)
         if self.observer is not None:
             self.observer.after(k, t, t_end, Z, Znew, act, ws)
         return Znew
+
+    # -- physical failures ---------------------------------------------------------------------------
+    def _fail(self, b, cause, te, detail=""):
+        ws = self.ws
+        ph = self.plan.phases[ws.phase[b]].name
+        ws.reason[b] = ws.reason[b] or f"{cause} at t = {te:.2f} s in phase {ph}{f' ({detail})' if detail else ''}"
+        ws.done[b] = True
+
+    def _monitor(self, t, t_end, Z, Znew, act):
+        """Physical failures over the step [t, t_end] of the samples active at its start, named with their
+        cause, time and phase: a non-finite state (by the part of it that went first: guidance memory,
+        attitude, or the state blocks named), a true body rate beyond ``plan.max_body_rate_dps``, PEG
+        t_go non-finite or non-positive in a guidance phase, and the plan's failure transitions
+        (propellant depletion).  Numpy on the batch (no map call for ``state_index`` triggers)."""
+        plan, ws = self.plan, self.ws
+        live = act.copy()
+        for ZZ, tt, where in ((Z, t, "after the guidance map at the step start"), (Znew, t_end, "")):
+            fin = np.isfinite(ZZ)
+            for b in np.where(live & ~fin.all(axis=1))[0]:
+                blocks = [bl.name for bl in STATE.blocks if not fin[b, STATE.slice(bl.name)].all()]
+                truth = [n for n in blocks if n in _TRUTH_NAMES]
+                sep = "; " if where else ""
+                if not truth and set(blocks) & _PEG_NAMES:
+                    self._fail(b, "guidance did not converge", tt, f"PEG {', '.join(blocks)} non-finite{sep}{where}")
+                elif "omega_b" in blocks or "q_ib" in blocks:
+                    self._fail(b, "attitude diverged", tt, "body rate non-finite")
+                else:
+                    self._fail(b, "non-finite state", tt, ", ".join(blocks))
+                live[b] = False
+        rate = np.degrees(np.sqrt(np.sum(Znew[:, _OMEGA] ** 2, axis=1)))
+        for b in np.where(live & (rate > plan.max_body_rate_dps))[0]:
+            self._fail(b, "attitude diverged", t_end,
+                       f"body rate {rate[b]:.4g} deg/s > sim.max_body_rate_dps = {plan.max_body_rate_dps:g}")
+            live[b] = False
+        guided = self.guided[ws.phase]
+        tgo = Znew[:, _TGO]
+        for b in np.where(live & guided & ~ws.done & ~(tgo > 0))[0]:
+            self._fail(b, "guidance did not converge", t_end, f"PEG t_go = {tgo[b]:.4g} s")
+            live[b] = False
+        for tr in plan.failures:
+            p = np.array(tr.params, float)
+            sel = live if tr.source == "*" else live & (ws.phase == plan.phase_index(tr.source))
+            if tr.state_index is not None:          # vectorised, no map call
+                F0, F1 = Z[:, tr.state_index] - p[0], Znew[:, tr.state_index] - p[0]
+            else:
+                F0, F1 = np.full(len(Z), np.nan), np.full(len(Z), np.nan)
+                for b in np.where(sel)[0]:
+                    F0[b] = self.kern.trigger1(tr.trigger, Z[b], t, p)
+                    F1[b] = self.kern.trigger1(tr.trigger, Znew[b], t_end, p)
+            for b in np.where(sel & (F0 > 0) & (F1 <= 0))[0]:
+                t1 = min(t_end, ws.times[plan.end.name][b]) if ws.done[b] else t_end
+                te = t + (t1 - t) * F0[b] / (F0[b] - F1[b])
+                what = (f"{_block_at(tr.state_index)} fell to {p[0]:g} before {plan.end.name}"
+                        if tr.state_index is not None else f"trigger {tr.trigger} crossed zero")
+                self._fail(b, tr.failure, te, what)
+                ws.times[tr.name][b] = te
+                live[b] = False
 
     # -- pieces of a step ---------------------------------------------------------------------------
     def _grid_transitions(self, k, t, Z, act):

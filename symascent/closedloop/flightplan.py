@@ -15,6 +15,14 @@ state-triggered transition is an *event*: the covariance is shaped at the nomina
 gradient of Ψ (seed §5.4, generalised to the whole state), clock-aligned (``align_clock``: post-event
 dispersions at equal time since the event, seed §7.1.1) or at equal absolute time.
 
+A **failure transition** (``failure`` set: the cause, e.g. "propellant depleted") is a terminal state-
+triggered transition from any phase (``source="*"``): when its trigger crosses zero the flight ends
+*failed* with the cause, the time and the phase (the nominal raises
+:class:`~symascent.closedloop.flight.FlightFailed`, a Monte Carlo sample is marked failed).  It is not
+an event of LinCov (it never fires on a flight that succeeds).  A trigger that is one state
+component minus a level (``state_index``: Ψ = z[state_index] − params[0]) is checked on the numpy state
+after every step, with no map call; the seed's burnout (Ψ = m − m_dry) is one.
+
 Fine count and MECO are two declarations of :func:`ascent_plan`; adding an event is declaring one
 more transition (see :meth:`FlightPlan.with_transition`).  All maps are CasADi Functions held by name
 in :attr:`FlightPlan.maps`; every analysis (nominal, Monte Carlo, LinCov, budget, design
@@ -28,6 +36,7 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 
+from symascent.closedloop.assembly import STATE
 from symascent.config.scenario import ConfigError
 
 EPS_S = 1e-9     # time tolerance of the event logic (s)
@@ -56,6 +65,8 @@ class Transition:
     crossing: str | None = None        # optional closed-form crossing time (z, p) -> t (Ψ affine in t, state frozen)
     params: tuple = ()                 # p of the trigger (e.g. the fine-count duration)
     align_clock: bool = False          # clock-aligned shaping (statistics at equal time since the event)
+    failure: str | None = None         # a terminal failure with this cause (source "*": any phase)
+    state_index: int | None = None     # Ψ = z[state_index] − params[0] (checked in numpy, no map call)
 
     @property
     def state_triggered(self) -> bool:
@@ -71,11 +82,21 @@ class FlightPlan:
     key_points: tuple = ()                     # (key-point name, transition name | "start" | "end")
     dt_s: float = 0.1
     t_max_s: float = 600.0
+    max_body_rate_dps: float = 60.0            # attitude diverged beyond this true body rate (|ω_b|)
 
     def __post_init__(self):
         names = {p.name for p in self.phases}
         known = {t.name for t in self.transitions}
         for tr in self.transitions:
+            if tr.failure is not None:
+                if not tr.state_triggered or tr.target is not None:
+                    raise ConfigError(f"flight plan: failure transition '{tr.name}' must be state-triggered and "
+                                      "terminal (target None)")
+                if tr.source != "*" and tr.source not in names:
+                    raise ConfigError(f"flight plan: transition '{tr.name}' leaves unknown phase '{tr.source}'")
+                if tr.trigger is not None and tr.trigger not in self.maps:
+                    raise ConfigError(f"flight plan: transition '{tr.name}' uses unknown map '{tr.trigger}'")
+                continue
             if tr.source not in names:
                 raise ConfigError(f"flight plan: transition '{tr.name}' leaves unknown phase '{tr.source}'")
             if tr.target is not None and tr.target not in names:
@@ -111,23 +132,32 @@ class FlightPlan:
         return next(t for t in self.transitions if t.name == name)
 
     def leaving(self, phase: str) -> list:
-        return [t for t in self.transitions if t.source == phase]
+        """The (non-failure) transitions that end phase ``phase``."""
+        return [t for t in self.transitions if t.source == phase and t.failure is None]
 
     @property
     def end(self) -> Transition:
-        """The transition that ends the flight (its target is None)."""
-        return next(t for t in self.transitions if t.target is None)
+        """The transition that ends the flight successfully (its target is None)."""
+        return next(t for t in self.transitions if t.target is None and t.failure is None)
+
+    @property
+    def failures(self) -> list:
+        """The failure transitions (a flight crossing one of their triggers ends failed)."""
+        return [t for t in self.transitions if t.failure is not None]
+
+    def failures_of(self, phase: str) -> list:
+        return [t for t in self.failures if t.source in ("*", phase)]
 
     @property
     def events(self) -> list:
-        """The state-triggered transitions (LinCov shapes the covariance at each)."""
-        return [t for t in self.transitions if t.state_triggered]
+        """The state-triggered transitions of a successful flight (LinCov shapes the covariance at each)."""
+        return [t for t in self.transitions if t.state_triggered and t.failure is None]
 
     @property
     def aligned_event(self) -> Transition | None:
         """The last clock-aligned event (Monte Carlo statistics after it are aligned to each sample's own
         crossing time, seed §7.1.1)."""
-        al = [t for t in self.transitions if t.state_triggered and t.align_clock]
+        al = [t for t in self.events if t.align_clock]
         return al[-1] if al else None
 
     def call_steps(self, phase: Phase) -> int:
@@ -154,7 +184,8 @@ class FlightPlan:
 def ascent_plan(cl) -> FlightPlan:
     """The seed's flight (§6.2): vertical rise, pitch-over, PEG (engaged by a cold start, then one call
     every guidance period), fine count when t_go reaches t_fc (state-triggered, clock-aligned), MECO t_fc
-    later (time-triggered after the fine count, a final partial step)."""
+    later (time-triggered after the fine count, a final partial step); burnout (the truth mass reaching
+    the dry mass, Ψ = m − m_dry) from any phase is a failure."""
     sc = cl.scenario
     p, g = sc.profile, sc.guidance
     maps = {"step_" + m: cl.step_function(m) for m in ("vr", "po", "peg", "fc")}
@@ -167,9 +198,14 @@ def ascent_plan(cl) -> FlightPlan:
              Transition("peg_engage", "pitch_over", "peg", jump="peg_init", at_s=p.peg_start_s),
              Transition("fine_count", "peg", "fine_count", jump="fc_event", trigger="psi_fc", crossing="crossing_fc",
                         params=(p.fine_count_s,), align_clock=True),
-             Transition("meco", "fine_count", None, after="fine_count", delay_s=p.fine_count_s))
+             Transition("meco", "fine_count", None, after="fine_count", delay_s=p.fine_count_s),
+             Transition("depletion", "*", None, trigger="psi_depleted", params=(sc.vehicle.dry_mass_kg,),
+                        state_index=STATE.slice("m").start, failure="propellant depleted"))
+    im = STATE.slice("m").start
+    maps["psi_depleted"] = trigger_function("psi_depleted", ca.SX.sym("z", STATE.n), ca.SX.sym("t"),
+                                            lambda z, t, p_: z[im] - p_[0])
     kp = (("t0", "start"), ("t_po", "pitch_over"), ("t_peg", "peg_engage"), ("t_fc", "fine_count"), ("t_meco", "meco"))
-    return FlightPlan(phases, trans, maps, kp, sc.sim.dt_s, sc.sim.t_max_s)
+    return FlightPlan(phases, trans, maps, kp, sc.sim.dt_s, sc.sim.t_max_s, sc.sim.max_body_rate_dps)
 
 
 def trigger_function(name: str, z: ca.SX, t: ca.SX, expr, n_params: int = 1) -> ca.Function:

@@ -96,6 +96,7 @@ class Control:
 class Sim:
     dt_s: float = 0.1                     # step of the discrete map (control/navigation rate)
     t_max_s: float = 600.0                # give up if MECO has not happened by then
+    max_body_rate_dps: float = 60.0       # attitude diverged: true |ω_b| beyond this (seed nominal peak 7.9)
 
 
 @dataclass(frozen=True)
@@ -329,6 +330,7 @@ def _check(sc: Scenario) -> None:
     pos("control.damping", sc.control.damping)
     pos("sim.dt_s", sc.sim.dt_s)
     pos("sim.t_max_s", sc.sim.t_max_s)
+    pos("sim.max_body_rate_dps", sc.sim.max_body_rate_dps)
     for name, val in (("guidance.period_s", g.period_s), ("profile.vertical_rise_s", p.vertical_rise_s),
                       ("profile.peg_start_s", p.peg_start_s)):
         n = val / sc.sim.dt_s

@@ -24,7 +24,8 @@ class BatchKernels:
         self.B = B
         plan = plan or ascent_plan(cl)
         base = {k: f for k, f in plan.maps.items() if k.startswith("step_") or
-                any(k in (t.jump, t.crossing, t.trigger) for t in plan.transitions) or
+                any(k in (t.jump, t.crossing, t.trigger if t.state_index is None else None)
+                    for t in plan.transitions) or
                 any(k == ph.call for ph in plan.phases)}
         compiled = dict(zip(base, compile_many(list(base.values()))))
         self.single = {k: numpy_call(f) for k, f in compiled.items()}

@@ -21,7 +21,8 @@ def _context(sc, B: int):
     if key not in _CACHE:
         cl = ClosedLoop(sc)
         _CACHE.clear()
-        _CACHE[key] = (cl, BatchKernels(cl, B), simulate.nominal(cl))
+        nom = simulate.nominal(cl)                  # a failing nominal is named before any compile
+        _CACHE[key] = (cl, BatchKernels(cl, B), nom)
     return _CACHE[key]
 
 
@@ -32,7 +33,7 @@ def run_batch(sc, root_seed: int, indices, B: int, force_fail=()) -> dict:
     pad = idx + [idx[-1]] * (B - len(idx))
     r = fly_batch(cl, kern, nom, root_seed, pad, force_fail)
     n = len(idx)
-    return {"indices": np.asarray(idx), "ok": r.ok[:n], "reason": np.array(r.reason[:n], dtype="U80"),
+    return {"indices": np.asarray(idx), "ok": r.ok[:n], "reason": np.array(r.reason[:n], dtype="U200"),
             "sources": r.sources[:n], "t_fc": r.t_fc[:n], "t_meco": r.t_meco[:n],
             "z_key": r.z_key[:n], "z_hist": r.z_hist[:n]}
 
