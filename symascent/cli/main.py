@@ -128,12 +128,31 @@ def is_multiphase_case(case: str) -> bool:
     return p.suffix == ".toml" and p.exists() and "[[phases]]" in p.read_text()
 
 
+def _compile_messages(args) -> None:
+    """Kernel compiles announced on stderr (io/compile.py's logger) unless --quiet."""
+    import logging
+
+    from symascent.io.compile import log
+    for h in [h for h in log.handlers if getattr(h, "symascent_cli", False)]:
+        log.removeHandler(h)
+    if getattr(args, "quiet", False):
+        log.setLevel(logging.WARNING)
+        return
+    h = logging.StreamHandler(sys.stderr)
+    h.symascent_cli = True
+    h.setFormatter(logging.Formatter("%(message)s"))
+    log.addHandler(h)
+    log.setLevel(logging.INFO)
+    log.propagate = False
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["report"]:                                   # no scenario to load
         from symascent.cli.verify import cmd_report
         return cmd_report(argv[1:])
     args = parser().parse_args(argv)
+    _compile_messages(args)
     if args.command == "optimize-nominal" and is_multiphase_case(args.case):
         from symascent.cli.delta3 import cmd_optimize_delta3
         try:

@@ -2,14 +2,19 @@
 
 Cache directory: ``$SYMASCENT_CACHE_DIR`` or ``~/.cache/symascent``.  When no C compiler is found
 (or compilation fails) the CasADi virtual machine is used, with a warning.
+
+Compiles are announced on the ``symascent.compile`` logger (which kernels, and how long the compile
+took); the CLI sends it to stderr unless ``--quiet``.
 """
 from __future__ import annotations
 
 import hashlib
+import logging
 import os
 import shutil
 import subprocess
 import threading
+import time
 import warnings
 from pathlib import Path
 
@@ -18,6 +23,7 @@ import numpy as np
 
 CFLAGS = ["-O1", "-fPIC", "-shared"]  # -O1: ~9 s for a 70k-instruction Jacobian, ~2x the speed of -O0
 _warned = False
+log = logging.getLogger("symascent.compile")
 
 
 def cache_dir() -> Path:
@@ -72,9 +78,19 @@ def compile_many(fs: list[ca.Function], flags: list[str] | None = None, jobs: in
     if todo:
         # one compiler per kernel across processes sharing the cache: a lock file per kernel, the C
         # source and the library written under names unique to this process, renamed atomically
-        with _Locks([so.with_suffix(".lock") for so in todo]):
+        t0 = time.perf_counter()
+        locks = _Locks([so.with_suffix(".lock") for so in todo])
+        with locks:
+            if locks.waited:
+                log.info("symascent: waited %.1f s for another process compiling the same kernels",
+                         time.perf_counter() - t0)
             todo = {so: f for so, f in todo.items() if not so.exists()}   # another process may have finished it
-            _compile_all(todo, d, cc, flags, jobs or os.cpu_count() or 1)
+            if todo:
+                names = ", ".join(f.name() for f in todo.values())
+                log.info("symascent: compiling %d kernel(s) to C (%s) in %s ...", len(todo), names, d)
+                t1 = time.perf_counter()
+                _compile_all(todo, d, cc, flags, jobs or os.cpu_count() or 1)
+                log.info("symascent: compiled %d kernel(s) in %.1f s", len(todo), time.perf_counter() - t1)
     return [ca.external(f.name(), str(so)) if so.exists() else f for f, so in zip(fs, sos)]
 
 
@@ -105,9 +121,14 @@ class _Locks:
 
     def __enter__(self):
         import fcntl
+        self.waited = False
         for p in self.paths:
             fh = open(p, "a")
-            fcntl.flock(fh, fcntl.LOCK_EX)
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:          # another process holds it: wait (and say so)
+                self.waited = True
+                fcntl.flock(fh, fcntl.LOCK_EX)
             self.files.append(fh)
         return self
 
