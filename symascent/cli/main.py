@@ -56,6 +56,7 @@ def parser() -> argparse.ArgumentParser:
         q.add_argument("--workers", type=_positive_int, default=1, help="local worker processes")
         q.add_argument("--scheduler", default=None, help="Dask scheduler address ('local' starts a local cluster)")
         q.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+        q.add_argument("--keep-batches", action="store_true", help="keep --out/mc_batches/ after a complete run")
         q.add_argument("--rerun", type=int, default=None, metavar="I", help="re-run sample I alone and print it")
         add_until_ci_arguments(q)
     q = sub.add_parser("verify", help="verify probabilistic requirements from Monte Carlo samples (order statistics)")

@@ -43,7 +43,8 @@ def _mc(args, sc):
     else:
         data = montecarlo.run(sc, args.samples, args.seed, batch=args.batch, workers=args.workers,
                               scheduler=args.scheduler, out=args.out, resume=args.resume,
-                              progress=None if args.quiet or args.json else progress_bar)
+                              progress=None if args.quiet or args.json else progress_bar,
+                              keep_batches=getattr(args, "keep_batches", False))
         cl = ClosedLoop(sc)
         fl = simulate.nominal(cl)
         st = montecarlo.statistics(cl, fl, data, args.seed)
@@ -71,14 +72,28 @@ def _rerun(args, sc) -> dict:
             "meco_mass_kg": float(u["m"][0]), "insertion": orbit.insertion_dict(u["r_i"], u["v_i"], sc.planet.radius_m)}
 
 
+def _mc_figures(cl, fl, data, outdir: Path, case: str) -> list:
+    """The Monte Carlo's own dispersion figures (the LinCov figure set drawn from the MC σ histories)
+    and its altitude hair plot."""
+    from types import SimpleNamespace
+
+    from symascent.plotting.covariance import hair_plot, lincov_figures
+    ov = montecarlo.sigma_histories(fl, data, cl)
+    res = SimpleNamespace(t=ov["t"], sigma_disp=ov["sigma_disp"], sigma_nav=ov["sigma_nav"],
+                          sigma_out=ov["sigma_out"], sigma_filter=None, nominal=fl)
+    return lincov_figures(res, outdir, label="MC", case=case, prefix="mc") + [hair_plot(fl, data, outdir, case=case)]
+
+
 def cmd_montecarlo(args, sc) -> dict:
     if args.rerun is not None:
         out = _rerun(args, sc)
         if not args.json and not args.quiet:
             print(json.dumps(out, indent=1))
         return out
-    _, _, _, st = _mc(args, sc)
+    cl, fl, data, st = _mc(args, sc)
     pub = montecarlo.public(st)
+    if args.out and not args.no_plots:
+        _mc_figures(cl, fl, data, Path(args.out) / "figures", sc.meta.name)
     if not args.json and not args.quiet:
         print(f"case {sc.meta.name}: {st['n_samples']} samples ({st['n_failed']} failed) in {st['wall_s']:.1f} s "
               f"({st['samples_per_s']:.1f} samples/s); fractional error {100 * st['fractional_error']:.2f} %")
@@ -111,7 +126,7 @@ def cmd_compare(args, sc) -> dict:
         (Path(args.out) / f"bootstrap99_{sc.meta.name}.json").write_text(json.dumps(boot, indent=1))
         if not args.no_plots:
             from symascent.plotting.covariance import hair_plot, lincov_figures
-            ov = montecarlo.sigma_histories(fl, data)
+            ov = montecarlo.sigma_histories(fl, data, ClosedLoop(sc))
             lincov_figures(res, Path(args.out) / "figures", overlay=ov, case=sc.meta.name, prefix="mc_vs_lc")
             hair_plot(fl, data, Path(args.out) / "figures", res=res, case=sc.meta.name)
     if not args.json and not args.quiet:

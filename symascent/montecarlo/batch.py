@@ -14,7 +14,33 @@ from symascent.closedloop.outputs import KEY_POINTS
 from symascent.io.compile import compile_many, numpy_call
 from symascent.montecarlo.sampling import draw, max_steps
 
-HIST_EVERY_S = 1.0   # decimation of the stored time histories (plots); key points are exact
+HIST_EVERY_S = 1.0   # history spacing in the quiet middle of the flight (plots); key points are exact
+HIST_FULL_UNTIL_S = 20.0     # every step before this (the 0–1 s body-rate transient, pitch-over, PEG engagement)
+HIST_FULL_BEFORE_EVENT_S = 12.0  # ... and from this long before the nominal event to the end (the zoomed last 16 s)
+# the state blocks kept in the histories: what the σ-history and hair figures read (dispersions and
+# navigation errors); 24 of the state's 152 components
+HIST_BLOCKS = ("r_i", "v_i", "q_ib", "omega_b", "m", "rh_i", "vh_i", "qh_ib")
+HIST_COLS = np.concatenate([np.arange(STATE.slice(b).start, STATE.slice(b).stop) for b in HIST_BLOCKS])
+
+
+def history_times(t_end: float, t_event: float, dt: float) -> np.ndarray:
+    """The history grid of a flight ending at ``t_end`` with its clock-aligned event at ``t_event``: LinCov's
+    resolution (every step) for t < HIST_FULL_UNTIL_S and from HIST_FULL_BEFORE_EVENT_S before the event,
+    HIST_EVERY_S in between, and the end time.  Every point before the end is on the step grid."""
+    n = int(np.floor(t_end / dt + 1e-9))
+    ts = np.arange(n + 1) * dt
+    k_every = int(round(HIST_EVERY_S / dt))
+    fine = (ts < HIST_FULL_UNTIL_S - 1e-9) | (ts > t_event - HIST_FULL_BEFORE_EVENT_S - 1e-9)
+    keep = fine | (np.arange(n + 1) % k_every == 0)
+    ts = ts[keep & (ts < t_end - 1e-9)]
+    return np.append(ts, t_end)
+
+
+def history_states(z_hist_i: np.ndarray) -> np.ndarray:
+    """History rows (…, len(HIST_COLS)) back in the full state layout (other components NaN)."""
+    out = np.full(z_hist_i.shape[:-1] + (STATE.n,), np.nan)
+    out[..., HIST_COLS] = z_hist_i
+    return out
 
 
 class BatchKernels:
@@ -72,42 +98,43 @@ class BatchResult:
     t_fc: np.ndarray             # (B,) crossing time of the clock-aligned event
     t_meco: np.ndarray           # (B,) end time
     z_key: np.ndarray            # (B, 5, n) states at the key points (right after their transitions)
-    z_hist: np.ndarray           # (B, H, n) states at the decimated history times (aligned after the event)
+    z_hist: np.ndarray           # (B, H, len(HIST_COLS)) HIST_BLOCKS at history_times (aligned after the event)
 
 
 class HistoryObserver:
-    """Decimated state histories (every HIST_EVERY_S, plots and σ histories); after the clock-aligned
-    event at each sample's own time since its crossing (seed §7.1.1), by linear interpolation in a step."""
+    """State histories on :func:`history_times` (σ histories and hair plots; the blocks HIST_BLOCKS only);
+    after the clock-aligned event at each sample's own time since its crossing (seed §7.1.1), by linear
+    interpolation in a step."""
 
     def __init__(self, plan: FlightPlan, nominal: Flight, B: int):
         self.plan = plan
         self.aligned = plan.aligned_event.name
         self.end = plan.end.name
-        self.hist_k = int(round(HIST_EVERY_S / plan.dt_s))
         self.t_nom_ev = nominal.event_times[self.aligned]
-        ht = np.arange(0.0, nominal.t_end + 1e-9, HIST_EVERY_S)
-        self.hist_times = np.append(ht[ht < nominal.t_end - 1e-9], nominal.t_end)
+        self.hist_times = history_times(nominal.t_end, self.t_nom_ev, plan.dt_s)
         self.post = self.hist_times > self.t_nom_ev
-        self.z_hist = np.full((B, len(self.hist_times), STATE.n), np.nan)
+        self.post_idx = np.where(self.post)[0]
+        self.k_of = {int(round(th / plan.dt_s)): hi for hi, th in enumerate(self.hist_times) if not self.post[hi]}
+        self.z_hist = np.full((B, len(self.hist_times), len(HIST_COLS)), np.nan)
 
     def before(self, k, t, Z, act, ws):
-        if k % self.hist_k == 0:
-            hi = int(round(t / HIST_EVERY_S))
-            if hi < len(self.hist_times) and not self.post[hi]:
-                pre = np.isnan(ws.times[self.aligned]) & act
-                self.z_hist[pre, hi] = Z[pre]
+        hi = self.k_of.get(k)
+        if hi is not None:
+            pre = np.isnan(ws.times[self.aligned]) & act
+            self.z_hist[pre, hi] = Z[pre][:, HIST_COLS]
 
     def after(self, k, t, t_end, Z, Znew, act, ws):
         t_ev = ws.times[self.aligned]
+        last = len(self.hist_times) - 1
         for b in np.where(act & ~np.isnan(t_ev))[0]:
-            for hi in np.where(self.post)[0]:
+            for hi in self.post_idx:
                 ts = t_ev[b] + (self.hist_times[hi] - self.t_nom_ev)
                 if t < ts <= t_end + EPS_S and np.isnan(self.z_hist[b, hi, 0]):
-                    if hi == len(self.hist_times) - 1:
-                        self.z_hist[b, hi] = ws.marks[self.end][b]
+                    if hi == last:
+                        self.z_hist[b, hi] = ws.marks[self.end][b][HIST_COLS]
                     else:
                         a = (ts - t) / self.plan.dt_s
-                        self.z_hist[b, hi] = (1 - a) * Z[b] + a * Znew[b]
+                        self.z_hist[b, hi] = ((1 - a) * Z[b] + a * Znew[b])[HIST_COLS]
 
 
 def fly_batch(cl: ClosedLoop, kern: BatchKernels, nominal: Flight, root_seed: int, indices, force_fail=(),

@@ -3,6 +3,7 @@ with every finished batch written atomically so that an interrupted run resumes.
 from __future__ import annotations
 
 import json
+import shutil
 import time
 from pathlib import Path
 
@@ -39,9 +40,12 @@ def run_batch(sc, root_seed: int, indices, B: int, force_fail=()) -> dict:
 
 
 def run(sc, n: int, seed: int, batch: int = 50, workers: int = 1, scheduler: str | None = None,
-        out: str | Path | None = None, resume: bool = False, progress=None, force_fail=()) -> dict:
+        out: str | Path | None = None, resume: bool = False, progress=None, force_fail=(),
+        keep_batches: bool = True) -> dict:
     """Run n samples; returns the merged per-sample arrays.  With ``out``, every finished batch is
-    written at once to ``out/mc_batches/`` and ``resume`` skips batches already there.  ``progress(done,
+    written at once (compressed: the per-sample arrays the merge needs, histories of HIST_BLOCKS only) to
+    ``out/mc_batches/`` and ``resume`` skips batches already there; ``keep_batches=False`` removes the
+    folder once the run is complete (the CLI's default; ``--keep-batches`` keeps it).  ``progress(done,
     total, t0)`` is called as samples finish (the CLI's progress bar)."""
     B = min(batch, n)
     chunks = [list(range(i, min(i + B, n))) for i in range(0, n, B)]
@@ -72,7 +76,7 @@ def run(sc, n: int, seed: int, batch: int = 50, workers: int = 1, scheduler: str
         results[j] = r
         if bdir:
             tmp = bdir / f"batch_{j:05d}.tmp.npz"
-            np.savez(tmp, **r)
+            np.savez_compressed(tmp, **r)
             tmp.replace(bdir / f"batch_{j:05d}.npz")
         done += len(chunks[j])
         if progress:
@@ -104,4 +108,7 @@ def run(sc, n: int, seed: int, batch: int = 50, workers: int = 1, scheduler: str
         for j in todo:
             finish(j, run_batch(sc, seed, chunks[j], B, ff))
     keys = results[0].keys()
-    return {k: np.concatenate([results[j][k] for j in range(len(chunks))]) for k in keys}
+    merged = {k: np.concatenate([results[j][k] for j in range(len(chunks))]) for k in keys}
+    if bdir and not keep_batches:            # complete: nothing left to resume
+        shutil.rmtree(bdir, ignore_errors=True)
+    return merged

@@ -12,7 +12,7 @@ from symascent.closedloop.outputs import DISP_BLOCKS, KEY_POINTS, NAV_PAIRS
 from symascent.config.units import DEG
 from symascent.math import orbit
 from symascent.math.layout import quat_local_batch
-from symascent.montecarlo.batch import HIST_EVERY_S
+from symascent.montecarlo.batch import history_states, history_times
 
 
 def nominal_key_states(fl: Flight) -> np.ndarray:
@@ -110,33 +110,56 @@ def statistics(cl: ClosedLoop, fl: Flight, data: dict, seed: int) -> dict:
                                                                  - fl.z[-1][STATE.slice("m")][0]])}
 
 
+def mc_history_times(fl: Flight) -> np.ndarray:
+    """The times of the Monte Carlo histories of a nominal flight (the grid its batches recorded)."""
+    return history_times(fl.t_end, fl.event_times[fl.plan.aligned_event.name], fl.plan.dt_s)
+
+
 def public(stats: dict) -> dict:
     return {k: v for k, v in stats.items() if not k.startswith("_")}
 
 
-def sigma_histories(fl: Flight, data: dict) -> dict:
-    """MC 1σ time histories (about the nominal) on the decimated history grid, in the structure of
-    :class:`symascent.lincov.LinCovResult` (``t``, ``sigma_disp``, ``sigma_nav``), for overlays.
-    Post-event points are aligned to each sample's own event time (seed §7.1.1)."""
+def sigma_histories(fl: Flight, data: dict, cl: ClosedLoop | None = None) -> dict:
+    """MC 1σ time histories (about the nominal) on the history grid (:func:`history_times`: every step
+    where LinCov's transients are), in the structure of :class:`symascent.lincov.LinCovResult` (``t``,
+    ``sigma_disp``, ``sigma_nav``), for overlays.  Post-event points are aligned to each sample's own event
+    time (seed §7.1.1)."""
     ok = data["ok"].astype(bool)
     Zh = data["z_hist"][ok]
     H = Zh.shape[1]
     t_grid = fl.times[fl.step_index()]
-    hist_times = np.arange(0.0, fl.t_meco + 1e-9, HIST_EVERY_S)
-    hist_times = np.append(hist_times[hist_times < fl.t_meco - 1e-9], fl.t_meco)[:H]
+    hist_times = mc_history_times(fl)[:H]
     zs = fl.z[fl.step_index()]
     disp = {b: np.full((H, 1 if b == "m" else 3), np.nan) for b in ("r_i", "v_i", "q_ib", "omega_b", "m")}
     nav = {k: np.full((H, 3), np.nan) for k in ("r", "v", "theta")}
     names = dict(zip(DISP_BLOCKS.values(), DISP_BLOCKS.keys()))
+    yfun, out = None, None
+    if cl is not None:                       # output quantities (of r_i, v_i) too: ``sigma_out``
+        import casadi as ca
+
+        from symascent.closedloop.outputs import OUTPUTS, output_function
+        zs_ = ca.SX.sym("z", STATE.n)
+        yfun = ca.Function("y", [zs_], [output_function(cl)(zs_)[0]])
+        out = np.full((H, len(OUTPUTS)), np.nan)
+        iraan = OUTPUTS.index("raan_deg")
     for hi, th in enumerate(hist_times):
         rows = np.all(np.isfinite(Zh[:, hi]), axis=1)
         if rows.sum() < 2:
             continue
         zbar = zs[np.argmin(np.abs(t_grid - th))]
-        e = sample_errors(Zh[rows, hi], zbar)
+        Zf = history_states(Zh[rows, hi])
+        e = sample_errors(Zf, zbar)
+        if yfun is not None:
+            Zy = np.where(np.isnan(Zf), zbar[None, :], Zf)
+            dy = np.asarray(yfun.map(len(Zy))(Zy.T)).T - np.asarray(yfun(zbar)).ravel()[None, :]
+            dy[:, iraan] = (dy[:, iraan] + 180.0) % 360.0 - 180.0
+            out[hi] = three_sigma(dy) / 3
         for b in disp:
             key = "d_mass_kg" if b == "m" else "d_" + names[b]
             disp[b][hi] = three_sigma(e[key]) / 3
         for k, key in (("r", "e_position_m"), ("v", "e_velocity_mps"), ("theta", "e_attitude_deg")):
             nav[k][hi] = three_sigma(e[key]) / 3
-    return {"t": hist_times, "sigma_disp": disp, "sigma_nav": nav, "label": "MC"}
+    res = {"t": hist_times, "sigma_disp": disp, "sigma_nav": nav, "label": "MC"}
+    if out is not None:
+        res["sigma_out"] = out
+    return res

@@ -349,19 +349,20 @@ def hair_plot(fl, data: dict, outdir, res=None, case: str | None = None, n_max: 
     (post-event points aligned to each sample's event) with the MC and (optionally) LC ±3σ."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-    from symascent.montecarlo.batch import HIST_EVERY_S
+    from symascent.montecarlo.batch import HIST_COLS
+    from symascent.montecarlo.statistics import mc_history_times
 
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     ok = data["ok"].astype(bool)
     Zh = data["z_hist"][ok]
     H = Zh.shape[1]
-    th = np.arange(0.0, fl.t_meco + 1e-9, HIST_EVERY_S)
-    th = np.append(th[th < fl.t_meco - 1e-9], fl.t_meco)[:H]
+    th = mc_history_times(fl)[:H]
     tg = fl.times[fl.step_index()]
     zs = fl.z[fl.step_index()]
     from symascent.closedloop.assembly import STATE as _S
-    rs = Zh[:, :, _S.slice("r_i")]
+    ir = _S.slice("r_i")
+    rs = Zh[:, :, [int(np.where(HIST_COLS == i)[0][0]) for i in range(ir.start, ir.stop)]]
     alt = np.linalg.norm(rs, axis=2)
     nom = np.array([np.linalg.norm(zs[np.argmin(np.abs(tg - t))][_S.slice("r_i")]) for t in th])
     dalt = alt - nom[None, :]
