@@ -11,6 +11,7 @@ operation (:class:`Flight`); LinCov replays that list with Jacobians.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -183,6 +184,11 @@ class Walker:
         self.ws = ws
         self.stale = np.ones(B, bool)          # closed-form crossing times to evaluate again
         self.guided = np.array([ph.call is not None for ph in plan.phases])   # phases with PEG calls
+        if any(tr.state_index is None for tr in plan.failures):
+            self._healthy = lambda Znew, act: False         # a general failure trigger: always look
+        fl = [tr for tr in plan.failures if tr.state_index is not None]
+        self._mon_cols = np.r_[np.arange(_OMEGA.start, _OMEGA.stop), _TGO, [tr.state_index for tr in fl]].astype(int)
+        self._mon_levels = [float(tr.params[0]) for tr in fl]
         self.cross = {}
         end = plan.end.name
         k = 0
@@ -240,12 +246,35 @@ class Walker:
         ws.reason[b] = ws.reason[b] or f"{cause} at t = {te:.2f} s in phase {ph}{f' ({detail})' if detail else ''}"
         ws.done[b] = True
 
+    def _healthy(self, Znew, act) -> bool:
+        """A conservative quick test that no sample needs :meth:`_monitor`'s look (most steps): one sum
+        for finiteness and the few monitored components (scalar arithmetic for a batch of one)."""
+        plan = self.plan
+        if not math.isfinite(float(Znew.sum())) and not np.isfinite(Znew[act]).all():
+            return False
+        lim2 = np.radians(plan.max_body_rate_dps) ** 2
+        if len(Znew) == 1:
+            if not act[0]:
+                return True
+            w0, w1, w2, tgo, *lev = Znew[0, self._mon_cols].tolist()
+            if w0 * w0 + w1 * w1 + w2 * w2 > lim2 or (self.guided[self.ws.phase[0]] and not tgo > 0):
+                return False
+            return all(v > lv for v, lv in zip(lev, self._mon_levels))
+        V = Znew[:, self._mon_cols]
+        bad = np.einsum("ij,ij->i", V[:, :3], V[:, :3]) > lim2
+        bad |= self.guided[self.ws.phase] & ~(V[:, 3] > 0)
+        for j, lv in enumerate(self._mon_levels):
+            bad |= V[:, 4 + j] <= lv
+        return not (bad & act).any()
+
     def _monitor(self, t, t_end, Z, Znew, act):
         """Physical failures over the step [t, t_end] of the samples active at its start, named with their
         cause, time and phase: a non-finite state (by the part of it that went first: guidance memory,
         attitude, or the state blocks named), a true body rate beyond ``plan.max_body_rate_dps``, PEG
         t_go non-finite or non-positive in a guidance phase, and the plan's failure transitions
         (propellant depletion).  Numpy on the batch (no map call for ``state_index`` triggers)."""
+        if self._healthy(Znew, act):
+            return
         plan, ws = self.plan, self.ws
         live = act.copy()
         for ZZ, tt, where in ((Z, t, "after the guidance map at the step start"), (Znew, t_end, "")):
