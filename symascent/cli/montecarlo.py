@@ -112,7 +112,7 @@ def cmd_compare(args, sc) -> dict:
     res = lincov.run(cl)
     lc = lincov.summary(cl, res)
     t_lc = time.perf_counter() - t0
-    _, fl, data, st = _mc(args, sc)
+    cl_mc, fl, data, st = _mc(args, sc)
     mc = montecarlo.public(st)
     pd = compare.percent_diff(lc, mc)
     worst, where = compare.worst_entry(pd)
@@ -126,7 +126,7 @@ def cmd_compare(args, sc) -> dict:
         (Path(args.out) / f"bootstrap99_{sc.meta.name}.json").write_text(json.dumps(boot, indent=1))
         if not args.no_plots:
             from symascent.plotting.covariance import hair_plot, lincov_figures
-            ov = montecarlo.sigma_histories(fl, data, ClosedLoop(sc))
+            ov = montecarlo.sigma_histories(fl, data, cl_mc)
             lincov_figures(res, Path(args.out) / "figures", overlay=ov, case=sc.meta.name, prefix="mc_vs_lc")
             hair_plot(fl, data, Path(args.out) / "figures", res=res, case=sc.meta.name)
     if not args.json and not args.quiet:
