@@ -15,9 +15,13 @@ from symascent.closedloop.assembly import STATE, ClosedLoop
 from symascent.config.scenario import ConfigError
 from symascent.io import results
 
+_BAR_OPEN = False
+
 
 def progress_bar(done: int, total: int, t0: float) -> None:
     """One progress line on stderr, rewritten in place."""
+    global _BAR_OPEN
+    _BAR_OPEN = done < total
     el = time.perf_counter() - t0
     eta = el / max(done, 1) * (total - done)
     bar = "#" * int(30 * done / total)
@@ -41,10 +45,17 @@ def _mc(args, sc):
                                       args.workers, args.max_n, quiet=args.quiet or args.json)
         st["until_ci"] = prec
     else:
-        data = montecarlo.run(sc, args.samples, args.seed, batch=args.batch, workers=args.workers,
-                              scheduler=args.scheduler, out=args.out, resume=args.resume,
-                              progress=None if args.quiet or args.json else progress_bar,
-                              keep_batches=getattr(args, "keep_batches", False))
+        try:
+            data = montecarlo.run(sc, args.samples, args.seed, batch=args.batch, workers=args.workers,
+                                  scheduler=args.scheduler, out=args.out, resume=args.resume,
+                                  progress=None if args.quiet or args.json else progress_bar,
+                                  keep_batches=getattr(args, "keep_batches", False))
+        except BaseException:
+            global _BAR_OPEN
+            if _BAR_OPEN:                     # a failure's message on its own line, not on the bar's
+                sys.stderr.write("\n")
+                _BAR_OPEN = False
+            raise
         cl = ClosedLoop(sc)
         fl = simulate.nominal(cl)
         st = montecarlo.statistics(cl, fl, data, args.seed)

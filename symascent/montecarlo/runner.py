@@ -66,6 +66,10 @@ def run(sc, n: int, seed: int, batch: int = 50, workers: int = 1, scheduler: str
                 results[j] = {k: d[k] for k in d.files}
         else:
             todo.append(j)
+    if todo and not scheduler:
+        # the nominal and the compiled kernels first, here: a failing nominal or a compile is said before
+        # the progress bar starts (and local workers then load the kernels from the cache)
+        _context(sc, B)
     t0 = time.perf_counter()
     done = sum(len(chunks[j]) for j in results)
     if progress:

@@ -11,9 +11,12 @@ from symascent.closedloop import flight as simulate
 from symascent.closedloop.assembly import STATE, ClosedLoop
 from symascent.config import scenario as config
 
+DEPLETED = r"propellant depleted at t = 367\.\d\d s in phase peg \(m fell to 3100 before meco\)"
 CASES = [
-    (["nominal", "--set", "target.speed_mps=2050"], r"propellant depleted at t = 367\.\d\d s in phase peg"),
-    (["lincov", "--set", "target.speed_mps=2050"], r"propellant depleted at t = 367\.\d\d s in phase peg"),
+    (["nominal", "--set", "target.speed_mps=2050"], DEPLETED),
+    (["lincov", "--set", "target.speed_mps=2050"], DEPLETED),
+    (["montecarlo", "-n", "2", "--set", "target.speed_mps=2050"], DEPLETED),
+    (["compare", "-n", "2", "--set", "target.speed_mps=2050"], DEPLETED),
     (["nominal", "--set", "target.speed_mps=3000"], r"guidance did not converge at t = 342\.00 s in phase peg"),
     (["nominal", "--set", "target.inclination_deg=10"], r"guidance did not converge at t = 13\.00 s in phase peg"),
     (["nominal", "--set", "control.damping=50"],
@@ -34,8 +37,9 @@ CASES = [
 def test_physical_failure_exits_1_naming_cause_time_and_phase(argv, pattern, capsys):
     assert main(argv) == 1
     err = capsys.readouterr().err
-    assert err.startswith("symascent: failed: ") and err.count("\n") == 1, err
-    assert re.search(pattern, err), err
+    last = err.splitlines()[-1]
+    assert last.startswith("symascent: failed: ") and err.count("symascent: failed") == 1, err
+    assert re.search(pattern, last), err
     assert "Traceback" not in err
 
 
