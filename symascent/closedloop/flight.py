@@ -215,6 +215,7 @@ class Walker:
         Wk = self.noise(k)
         if self.observer is not None:
             self.observer.before(k, t, Z, act, ws)
+        self._start_maps = []                  # (map name, samples) applied at this step start
         self._grid_transitions(k, t, Z, act)
         self._calls(k, t, Z, act)
         t_cross = self._crossings(t, t_end, Z, act)
@@ -277,12 +278,14 @@ class Walker:
             return
         plan, ws = self.plan, self.ws
         live = act.copy()
-        for ZZ, tt, where in ((Z, t, "after the guidance map at the step start"), (Znew, t_end, "")):
+        for ZZ, tt, start in ((Z, t, True), (Znew, t_end, False)):
             fin = np.isfinite(ZZ)
             for b in np.where(live & ~fin.all(axis=1))[0]:
                 blocks = [bl.name for bl in STATE.blocks if not fin[b, STATE.slice(bl.name)].all()]
                 truth = [n for n in blocks if n in _TRUTH_NAMES]
-                sep = "; " if where else ""
+                maps = [nm for nm, sel in getattr(self, "_start_maps", []) if sel[b]] if start else []
+                where = f"after {', '.join(maps)}" if maps else ""
+                sep = " " if where else ""
                 if not truth and set(blocks) & _PEG_NAMES:
                     self._fail(b, "guidance did not converge", tt, f"PEG {', '.join(blocks)} non-finite{sep}{where}")
                 elif "omega_b" in blocks or "q_ib" in blocks:
@@ -351,6 +354,7 @@ class Walker:
                 self._rec(Op(tr.jump, t, k=k, role="jump", transition=tr.name), Z[0])
             Zj = self.kern.map(tr.jump, Z, t)
             Z[sel] = Zj[sel]
+            self._start_maps.append((f"{tr.jump} (transition {tr.name})", sel))
         self.stale |= sel
         ws.phase[sel] = self.plan.phase_index(tr.target)
         ws.k_entry[sel] = k
@@ -369,6 +373,7 @@ class Walker:
                     self._rec(Op(ph.call, t, k=k, role="call"), Z[0])
                 Zu = self.kern.map(ph.call, Z, t)
                 Z[need] = Zu[need]
+                self._start_maps.append((f"{ph.call} (guidance call)", need))
                 self.stale |= need
 
     def _crossings(self, t, t_end, Z, act) -> dict:

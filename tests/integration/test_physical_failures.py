@@ -17,8 +17,12 @@ CASES = [
     (["lincov", "--set", "target.speed_mps=2050"], DEPLETED),
     (["montecarlo", "-n", "2", "--set", "target.speed_mps=2050"], DEPLETED),
     (["compare", "-n", "2", "--set", "target.speed_mps=2050"], DEPLETED),
-    (["nominal", "--set", "target.speed_mps=3000"], r"guidance did not converge at t = 342\.00 s in phase peg"),
-    (["nominal", "--set", "target.inclination_deg=10"], r"guidance did not converge at t = 13\.00 s in phase peg"),
+    (["nominal", "--set", "target.speed_mps=3000"],
+     r"guidance did not converge at t = 342\.00 s in phase peg \(PEG .* non-finite "
+     r"after peg_update \(guidance call\)\)"),
+    (["nominal", "--set", "target.inclination_deg=10"],
+     r"guidance did not converge at t = 13\.00 s in phase peg \(PEG .* non-finite "
+     r"after peg_init \(transition peg_engage\)\)"),
     (["nominal", "--set", "control.damping=50"],
      r"attitude diverged at t = 1\.00 s in phase vertical_rise \(body "
      r"rate 172\.3 deg/s > sim\.max_body_rate_dps = 60\)"),
