@@ -85,7 +85,7 @@ def verify_montecarlo(sc_sized, limits: dict, n: int = 500, seed: int = 1, batch
     and met_95 = (lower bound ≤ limit): the MC does not show, at 95 % confidence, that the requirement is
     exceeded.  ``demonstrated_95`` = (upper bound ≤ limit) is the stronger statement that it is met."""
     t0 = time.perf_counter()
-    data = montecarlo.run(sc_sized, n, seed, batch=batch, workers=workers, quiet=quiet)
+    data = montecarlo.run(sc_sized, n, seed, batch=batch, workers=workers)   # (the runner prints nothing)
     cl = cl or ClosedLoop(sc_sized)
     st = montecarlo.statistics(cl, simulate.nominal(cl), data, seed)
     reqs = {}
