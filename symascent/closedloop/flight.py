@@ -195,10 +195,9 @@ class Walker:
         while not ws.done.all():
             t = k * plan.dt_s
             if t > plan.t_max_s or (self.max_steps is not None and k >= self.max_steps):
-                itg = STATE.slice("tgo_prev").start
                 for b in np.where(~ws.done)[0]:
                     ph = plan.phases[ws.phase[b]]
-                    tgo = f", PEG t_go {Z[b, itg]:.4g} s" if ph.call is not None else ""
+                    tgo = f", PEG t_go {Z[b, _TGO]:.4g} s" if ph.call is not None else ""
                     ws.reason[b] = ws.reason[b] or (f"{'MECO' if end == 'meco' else end} not reached by "
                                                     f"sim.t_max_s = {plan.t_max_s} s (still in phase {ph.name}{tgo})")
                     ws.done[b] = True
@@ -300,7 +299,7 @@ class Walker:
             live[b] = False
         guided = self.guided[ws.phase]
         tgo = Znew[:, _TGO]
-        for b in np.where(live & guided & ~ws.done & ~(tgo > 0))[0]:
+        for b in np.where(live & guided & ~(tgo > 0))[0]:
             self._fail(b, "guidance did not converge", t_end, f"PEG t_go = {tgo[b]:.4g} s")
             live[b] = False
         for tr in plan.failures:

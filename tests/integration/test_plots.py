@@ -37,7 +37,8 @@ PLOT_MODULES = sorted(f"symascent.plotting.{p.stem}" for p in
 
 
 def test_plot_modules_found():
-    assert PLOT_MODULES == ["symascent.plotting.covariance", "symascent.plotting.nominal"]
+    assert PLOT_MODULES == [f"symascent.plotting.{m}" for m in
+                            ("budget", "covariance", "delta3", "nominal", "sizing", "trajectory")]
 
 
 @pytest.mark.parametrize("module", PLOT_MODULES)
