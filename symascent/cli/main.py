@@ -115,6 +115,7 @@ def parser() -> argparse.ArgumentParser:
         q.add_argument("--workers", type=positive_int, default=1, help="local worker processes")
         q.add_argument("--scheduler", default=None, help="Dask scheduler address ('local' starts a local cluster)")
         q.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+        q.add_argument("--keep-batches", action="store_true", help="keep --out/mc_batches/ after a complete run")
         q.add_argument("--rerun", type=nonnegative_int, default=None, metavar="I",
                        help="re-run sample I alone and print it")
         add_until_ci_arguments(q)
@@ -233,12 +234,31 @@ def _load(args):
     return sc
 
 
+def _compile_messages(args) -> None:
+    """Kernel compiles announced on stderr (io/compile.py's logger) unless --quiet."""
+    import logging
+
+    from symascent.io.compile import log
+    for h in [h for h in log.handlers if getattr(h, "symascent_cli", False)]:
+        log.removeHandler(h)
+    if getattr(args, "quiet", False):
+        log.setLevel(logging.WARNING)
+        return
+    h = logging.StreamHandler(sys.stderr)
+    h.symascent_cli = True
+    h.setFormatter(logging.Formatter("%(message)s"))
+    log.addHandler(h)
+    log.setLevel(logging.INFO)
+    log.propagate = False
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["report"] and not {"-h", "--help"} & set(argv):      # no scenario to load
         from symascent.cli.verify import cmd_report
         return cmd_report(argv[1:])
     args = parser().parse_args(argv)
+    _compile_messages(args)
     if args.command == "optimize-nominal" and is_multiphase_case(args.case):
         from symascent.cli.delta3 import cmd_optimize_delta3
         try:

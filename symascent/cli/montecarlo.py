@@ -68,8 +68,13 @@ def _mc(args, sc):
         st.extra["until_ci"] = prec
     else:
         prog = Progress(show=not (args.quiet or args.json))
-        data = montecarlo.run(sc, args.samples, args.seed, batch=args.batch, workers=args.workers,
-                              scheduler=args.scheduler, out=args.out, resume=args.resume, progress=prog)
+        try:
+            data = montecarlo.run(sc, args.samples, args.seed, batch=args.batch, workers=args.workers,
+                                  scheduler=args.scheduler, out=args.out, resume=args.resume, progress=prog,
+                                  keep_batches=getattr(args, "keep_batches", False))
+        except BaseException:
+            close_progress_line()             # a failure's message on its own line, not on the bar's
+            raise
         resumed = prog.resumed or 0
         cl = ClosedLoop(sc)
         fl = simulate.nominal(cl)
@@ -99,14 +104,28 @@ def _rerun(args, sc) -> dict:
             "meco_mass_kg": float(u["m"][0]), "insertion": orbit.insertion_dict(u["r_i"], u["v_i"], sc.planet.radius_m)}
 
 
+def _mc_figures(cl, fl, data, outdir: Path, case: str) -> list:
+    """The Monte Carlo's own dispersion figures (the LinCov figure set drawn from the MC σ histories)
+    and its altitude hair plot."""
+    from types import SimpleNamespace
+
+    from symascent.plotting.covariance import hair_plot, lincov_figures
+    ov = montecarlo.sigma_histories(fl, data, cl)
+    res = SimpleNamespace(t=ov["t"], sigma_disp=ov["sigma_disp"], sigma_nav=ov["sigma_nav"],
+                          sigma_out=ov["sigma_out"], sigma_filter=None, nominal=fl)
+    return lincov_figures(res, outdir, label="MC", case=case, prefix="mc") + [hair_plot(fl, data, outdir, case=case)]
+
+
 def cmd_montecarlo(args, sc) -> dict:
     if args.rerun is not None:
         out = _rerun(args, sc)
         if not args.json and not args.quiet:
             print(json.dumps(out, indent=1))
         return out
-    _, _, _, st = _mc(args, sc)
+    cl, fl, data, st = _mc(args, sc)
     pub = st.to_json()
+    if args.out and not args.no_plots:
+        _mc_figures(cl, fl, data, Path(args.out) / "figures", sc.meta.name)
     if not args.json and not args.quiet:
         res = f", {st.extra['n_resumed']} resumed" if st.extra.get("n_resumed") else ""
         print(f"case {sc.meta.name}: {st.n_samples} samples ({st.n_failed} failed{res}) in {st.wall_s:.1f} s "
@@ -126,7 +145,7 @@ def cmd_compare(args, sc) -> dict:
     res = lincov.run(cl)
     lc = lincov.summary(cl, res)
     t_lc = time.perf_counter() - t0
-    _, fl, data, st = _mc(args, sc)
+    cl_mc, fl, data, st = _mc(args, sc)
     mc = st.to_json()
     pd = compare.percent_diff(lc, mc)
     worst, where = compare.worst_entry(pd)
@@ -140,7 +159,7 @@ def cmd_compare(args, sc) -> dict:
         (Path(args.out) / f"bootstrap99_{sc.meta.name}.json").write_text(json.dumps(boot, indent=1))
         if not args.no_plots:
             from symascent.plotting.covariance import hair_plot, lincov_figures
-            ov = montecarlo.sigma_histories(fl, data)
+            ov = montecarlo.sigma_histories(fl, data, cl_mc)
             lincov_figures(res, Path(args.out) / "figures", overlay=ov, case=sc.meta.name, prefix="mc_vs_lc")
             hair_plot(fl, data, Path(args.out) / "figures", res=res, case=sc.meta.name)
     if not args.json and not args.quiet:

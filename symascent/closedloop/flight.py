@@ -11,17 +11,26 @@ operation (:class:`Flight`); LinCov replays that list with Jacobians.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 
-from symascent.closedloop.assembly import NOISE, STATE, ClosedLoop
+from symascent.closedloop.assembly import MEM_BLOCKS, NOISE, STATE, ClosedLoop
 from symascent.closedloop.flightplan import EPS_S, FlightPlan, ascent_plan
 from symascent.math import orbit
 
 _EPS = EPS_S
+_TRUTH_NAMES = {"r_i", "v_i", "q_ib", "omega_b", "m"}
+_PEG_NAMES = {b.name for b in MEM_BLOCKS}
+_OMEGA = STATE.slice("omega_b")
+_TGO = STATE.slice("tgo_prev").start
+
+
+def _block_at(i: int) -> str:
+    return next(bl.name for bl in STATE.blocks if STATE.slice(bl.name).start <= i < STATE.slice(bl.name).stop)
 
 
 @dataclass
@@ -174,6 +183,12 @@ class Walker:
         ws.marks = {t.name: np.full((B, Z.shape[1]), np.nan) for t in plan.transitions}
         self.ws = ws
         self.stale = np.ones(B, bool)          # closed-form crossing times to evaluate again
+        self.guided = np.array([ph.call is not None for ph in plan.phases])   # phases with PEG calls
+        if any(tr.state_index is None for tr in plan.failures):
+            self._healthy = lambda Znew, act: False         # a general failure trigger: always look
+        fl = [tr for tr in plan.failures if tr.state_index is not None]
+        self._mon_cols = np.r_[np.arange(_OMEGA.start, _OMEGA.stop), _TGO, [tr.state_index for tr in fl]].astype(int)
+        self._mon_levels = [float(tr.params[0]) for tr in fl]
         self.cross = {}
         # per phase: its time-triggered exits, and whether a trigger without a closed form leaves it
         self.timed = {i: [tr for tr in plan.leaving(ph.name) if not tr.state_triggered]
@@ -186,8 +201,10 @@ class Walker:
             t = k * plan.dt_s
             if t > plan.t_max_s or (self.max_steps is not None and k >= self.max_steps):
                 for b in np.where(~ws.done)[0]:
+                    ph = plan.phases[ws.phase[b]]
+                    tgo = f", PEG t_go {Z[b, _TGO]:.4g} s" if ph.call is not None else ""
                     ws.reason[b] = ws.reason[b] or (f"{'MECO' if end == 'meco' else end} not reached by "
-                                                    f"sim.t_max_s = {plan.t_max_s} s")
+                                                    f"sim.t_max_s = {plan.t_max_s} s (still in phase {ph.name}{tgo})")
                     ws.done[b] = True
                 break
             Z = self.step(k, t, Z)
@@ -202,6 +219,7 @@ class Walker:
         Wk = self.noise(k)
         if self.observer is not None:
             self.observer.before(k, t, Z, act, ws)
+        self._start_maps = []                  # (map name, samples) applied at this step start
         self._grid_transitions(k, t, Z, act)
         self._calls(k, t, Z, act)
         t_cross = self._crossings(t, t_end, Z, act)
@@ -220,13 +238,92 @@ class Walker:
             self._rec(Op("step", t, plan.dt_s, plan.phases[ws.phase[0]].mode, k), Z[0])
         for b in np.where(special & act)[0]:
             Znew[b] = self._split_step(b, k, t, t_end, Z[b], Wk[b], t_cross)
-        bad = act & ~np.all(np.isfinite(Znew), axis=1)
-        for b in np.where(bad)[0]:
-            ws.reason[b] = ws.reason[b] or f"non-finite state at t = {t:.1f} s"
-            ws.done[b] = True
+        self._monitor(t, t_end, Z, Znew, act)
         if self.observer is not None:
             self.observer.after(k, t, t_end, Z, Znew, act, ws)
         return Znew
+
+    # -- physical failures ---------------------------------------------------------------------------
+    def _fail(self, b, cause, te, detail=""):
+        ws = self.ws
+        ph = self.plan.phases[ws.phase[b]].name
+        ws.reason[b] = ws.reason[b] or f"{cause} at t = {te:.2f} s in phase {ph}{f' ({detail})' if detail else ''}"
+        ws.done[b] = True
+
+    def _healthy(self, Znew, act) -> bool:
+        """A conservative quick test that no sample needs :meth:`_monitor`'s look (most steps): one sum
+        for finiteness and the few monitored components (scalar arithmetic for a batch of one)."""
+        plan = self.plan
+        if not math.isfinite(float(Znew.sum())) and not np.isfinite(Znew[act]).all():
+            return False
+        lim2 = np.radians(plan.max_body_rate_dps) ** 2
+        if len(Znew) == 1:
+            if not act[0]:
+                return True
+            w0, w1, w2, tgo, *lev = Znew[0, self._mon_cols].tolist()
+            if w0 * w0 + w1 * w1 + w2 * w2 > lim2 or (self.guided[self.ws.phase[0]] and not tgo > 0):
+                return False
+            return all(v > lv for v, lv in zip(lev, self._mon_levels))
+        V = Znew[:, self._mon_cols]
+        bad = np.einsum("ij,ij->i", V[:, :3], V[:, :3]) > lim2
+        bad |= self.guided[self.ws.phase] & ~(V[:, 3] > 0)
+        for j, lv in enumerate(self._mon_levels):
+            bad |= V[:, 4 + j] <= lv
+        return not (bad & act).any()
+
+    def _monitor(self, t, t_end, Z, Znew, act):
+        """Physical failures over the step [t, t_end] of the samples active at its start, named with their
+        cause, time and phase: a non-finite state (by the part of it that went first: guidance memory,
+        attitude, or the state blocks named), a true body rate beyond ``plan.max_body_rate_dps``, PEG
+        t_go non-finite or non-positive in a guidance phase, and the plan's failure transitions
+        (propellant depletion).  Numpy on the batch (no map call for ``state_index`` triggers)."""
+        if self._healthy(Znew, act):
+            return
+        plan, ws = self.plan, self.ws
+        live = act.copy()
+        for ZZ, tt, start in ((Z, t, True), (Znew, t_end, False)):
+            fin = np.isfinite(ZZ)
+            for b in np.where(live & ~fin.all(axis=1))[0]:
+                blocks = [bl.name for bl in STATE.blocks if not fin[b, STATE.slice(bl.name)].all()]
+                truth = [n for n in blocks if n in _TRUTH_NAMES]
+                maps = [nm for nm, sel in getattr(self, "_start_maps", []) if sel[b]] if start else []
+                where = f"after {', '.join(maps)}" if maps else ""
+                sep = " " if where else ""
+                if not truth and set(blocks) & _PEG_NAMES:
+                    self._fail(b, "guidance did not converge", tt, f"PEG {', '.join(blocks)} non-finite{sep}{where}")
+                elif "omega_b" in blocks or "q_ib" in blocks:
+                    self._fail(b, "attitude diverged", tt, "body rate non-finite")
+                else:
+                    self._fail(b, "non-finite state", tt, ", ".join(blocks))
+                live[b] = False
+        rate = np.degrees(np.sqrt(np.sum(Znew[:, _OMEGA] ** 2, axis=1)))
+        for b in np.where(live & (rate > plan.max_body_rate_dps))[0]:
+            self._fail(b, "attitude diverged", t_end,
+                       f"body rate {rate[b]:.4g} deg/s > sim.max_body_rate_dps = {plan.max_body_rate_dps:g}")
+            live[b] = False
+        guided = self.guided[ws.phase]
+        tgo = Znew[:, _TGO]
+        for b in np.where(live & guided & ~(tgo > 0))[0]:
+            self._fail(b, "guidance did not converge", t_end, f"PEG t_go = {tgo[b]:.4g} s")
+            live[b] = False
+        for tr in plan.failures:
+            p = np.array(tr.params, float)
+            sel = live if tr.source == "*" else live & (ws.phase == plan.phase_index(tr.source))
+            if tr.state_index is not None:          # vectorised, no map call
+                F0, F1 = Z[:, tr.state_index] - p[0], Znew[:, tr.state_index] - p[0]
+            else:
+                F0, F1 = np.full(len(Z), np.nan), np.full(len(Z), np.nan)
+                for b in np.where(sel)[0]:
+                    F0[b] = self.kern.trigger1(tr.trigger, Z[b], t, p)
+                    F1[b] = self.kern.trigger1(tr.trigger, Znew[b], t_end, p)
+            for b in np.where(sel & (F0 > 0) & (F1 <= 0))[0]:
+                t1 = min(t_end, ws.times[plan.end.name][b]) if ws.done[b] else t_end
+                te = t + (t1 - t) * F0[b] / (F0[b] - F1[b])
+                what = (f"{_block_at(tr.state_index)} fell to {p[0]:g} before {plan.end.name}"
+                        if tr.state_index is not None else f"trigger {tr.trigger} crossed zero")
+                self._fail(b, tr.failure, te, what)
+                ws.times[tr.name][b] = te
+                live[b] = False
 
     # -- pieces of a step ---------------------------------------------------------------------------
     def _grid_transitions(self, k, t, Z, act):
@@ -260,6 +357,7 @@ class Walker:
                 self._rec(Op(tr.jump, t, k=k, role="jump", transition=tr.name), Z[0])
             Zj = self.kern.map(tr.jump, Z, t)
             Z[sel] = Zj[sel]
+            self._start_maps.append((f"{tr.jump} (transition {tr.name})", sel))
         self.stale |= sel
         ws.phase[sel] = self.plan.phase_index(tr.target)
         ws.k_entry[sel] = k
@@ -278,6 +376,7 @@ class Walker:
                     self._rec(Op(ph.call, t, k=k, role="call"), Z[0])
                 Zu = self.kern.map(ph.call, Z, t)
                 Z[need] = Zu[need]
+                self._start_maps.append((f"{ph.call} (guidance call)", need))
                 self.stale |= need
 
     def _crossings(self, t, t_end, Z, act) -> dict:

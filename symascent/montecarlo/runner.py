@@ -3,6 +3,7 @@ with every finished batch written atomically so that an interrupted run resumes.
 from __future__ import annotations
 
 import json
+import shutil
 import time
 from pathlib import Path
 
@@ -21,7 +22,8 @@ def _context(sc, B: int):
     if key not in _CACHE:
         cl = ClosedLoop(sc)
         _CACHE.clear()
-        _CACHE[key] = (cl, BatchKernels(cl, B), simulate.nominal(cl))
+        nom = simulate.nominal(cl)                  # a failing nominal is named before any compile
+        _CACHE[key] = (cl, BatchKernels(cl, B), nom)
     return _CACHE[key]
 
 
@@ -32,15 +34,18 @@ def run_batch(sc, root_seed: int, indices, B: int, force_fail=()) -> dict:
     pad = idx + [idx[-1]] * (B - len(idx))
     r = fly_batch(cl, kern, nom, root_seed, pad, force_fail)
     n = len(idx)
-    return {"indices": np.asarray(idx), "ok": r.ok[:n], "reason": np.array(r.reason[:n], dtype="U80"),
+    return {"indices": np.asarray(idx), "ok": r.ok[:n], "reason": np.array(r.reason[:n], dtype="U200"),
             "sources": r.sources[:n], "t_fc": r.t_fc[:n], "t_meco": r.t_meco[:n],
             "z_key": r.z_key[:n], "z_hist": r.z_hist[:n]}
 
 
 def run(sc, n: int, seed: int, batch: int = 50, workers: int = 1, scheduler: str | None = None,
-        out: str | Path | None = None, resume: bool = False, progress=None, force_fail=()) -> dict:
+        out: str | Path | None = None, resume: bool = False, progress=None, force_fail=(),
+        keep_batches: bool = True) -> dict:
     """Run n samples; returns the merged per-sample arrays.  With ``out``, every finished batch is
-    written at once to ``out/mc_batches/`` and ``resume`` skips batches already there.  ``progress(done,
+    written at once (compressed: the per-sample arrays the merge needs, histories of HIST_BLOCKS only) to
+    ``out/mc_batches/`` and ``resume`` skips batches already there; ``keep_batches=False`` removes the
+    folder once the run is complete (the CLI's default; ``--keep-batches`` keeps it).  ``progress(done,
     total, t0)`` is called as samples finish (the CLI's progress bar)."""
     B = min(batch, n)
     chunks = [list(range(i, min(i + B, n))) for i in range(0, n, B)]
@@ -61,6 +66,10 @@ def run(sc, n: int, seed: int, batch: int = 50, workers: int = 1, scheduler: str
                 results[j] = {k: d[k] for k in d.files}
         else:
             todo.append(j)
+    if todo and not scheduler:
+        # the nominal and the compiled kernels first, here: a failing nominal or a compile is said before
+        # the progress bar starts (and local workers then load the kernels from the cache)
+        _context(sc, B)
     t0 = time.perf_counter()
     done = sum(len(chunks[j]) for j in results)
     if progress:
@@ -71,7 +80,7 @@ def run(sc, n: int, seed: int, batch: int = 50, workers: int = 1, scheduler: str
         results[j] = r
         if bdir:
             tmp = bdir / f"batch_{j:05d}.tmp.npz"
-            np.savez(tmp, **r)
+            np.savez_compressed(tmp, **r)
             tmp.replace(bdir / f"batch_{j:05d}.npz")
         done += len(chunks[j])
         if progress:
@@ -103,4 +112,7 @@ def run(sc, n: int, seed: int, batch: int = 50, workers: int = 1, scheduler: str
         for j in todo:
             finish(j, run_batch(sc, seed, chunks[j], B, ff))
     keys = results[0].keys()
-    return {k: np.concatenate([results[j][k] for j in range(len(chunks))]) for k in keys}
+    merged = {k: np.concatenate([results[j][k] for j in range(len(chunks))]) for k in keys}
+    if bdir and not keep_batches:            # complete: nothing left to resume
+        shutil.rmtree(bdir, ignore_errors=True)
+    return merged

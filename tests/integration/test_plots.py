@@ -37,9 +37,8 @@ PLOT_MODULES = sorted(f"symascent.plotting.{p.stem}" for p in
 
 
 def test_plot_modules_found():
-    assert {"symascent.plotting.covariance", "symascent.plotting.nominal", "symascent.plotting.budget",
-            "symascent.plotting.sizing", "symascent.plotting.trajectory",
-            "symascent.plotting.delta3"} <= set(PLOT_MODULES)
+    assert PLOT_MODULES == [f"symascent.plotting.{m}" for m in
+                            ("budget", "covariance", "delta3", "nominal", "sizing", "trajectory")]
 
 
 @pytest.mark.parametrize("module", PLOT_MODULES)
