@@ -17,5 +17,6 @@ from symascent.montecarlo.statistics import (
 )
 
 __all__ = ["HIST_EVERY_S", "HIST_FULL_UNTIL_S", "BatchKernels", "BatchResult", "fly_batch", "run", "run_batch",
-           "SampleDraw", "draw", "max_steps", "INSERTION_COLUMNS", "MonteCarloStats", "bootstrap_ci", "fractional_error",
+           "SampleDraw", "draw", "max_steps", "INSERTION_COLUMNS", "MonteCarloStats", "bootstrap_ci",
+           "fractional_error",
            "insertion_values", "nominal_key_states", "sample_errors", "sigma_histories", "statistics", "three_sigma"]
