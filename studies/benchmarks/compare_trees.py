@@ -27,6 +27,8 @@ SNIPPETS = {
                   "cl = ClosedLoop(load('baseline'))\nT()\nbudget.variance_contributions(cl)\nT()",
         "sizing": "from symascent.cli.main import main\nT()\nmain(['size', '--requirements', REQ, '--no-montecarlo', "
                   "'--quiet', '--no-plots'])\nT()",
+        "design_sens": "from symascent.lincov.design_sens import DesignSensitivity\n"
+                       "ds = DesignSensitivity(load('baseline'))\nds.evaluate()\nT()\nds.evaluate()\nT()",
     },
     "old": {
         "lincov": "from symascent.closedloop import ClosedLoop\nfrom symascent import lincov\n"
@@ -36,6 +38,8 @@ SNIPPETS = {
                   "cl = ClosedLoop(load('baseline'))\nT()\nbudget.variance_contributions(cl)\nT()",
         "sizing": "from symascent.cli import main\nT()\nmain(['size', '--requirements', REQ, '--no-montecarlo', "
                   "'--quiet', '--no-plots'])\nT()",
+        "design_sens": "from symascent.design_sens import DesignSensitivity\n"
+                       "ds = DesignSensitivity(load('baseline'))\nds.evaluate()\nT()\nds.evaluate()\nT()",
     },
 }
 

@@ -289,6 +289,8 @@ def _coerce(cls, data: dict, prefix: str):
 
 
 def _check(sc: Scenario) -> None:
+    """Every cross-key and range check, one line each naming its key (one flat list is the reviewable form:
+    splitting it by section would scatter checks that relate sections, e.g. the pad latitude and the plane)."""
     def pos(key, v, strict=True):
         vals = v if isinstance(v, tuple) else (v,)
         for x in vals:

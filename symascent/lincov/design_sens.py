@@ -239,24 +239,7 @@ class DesignSensitivity:
         K = self._kernels
         timing["kernels_s"] = time.perf_counter() - t_wall
         sc = self.sc
-        d = self.cl.design0().copy()
-        t_fc = sc.profile.fine_count_s
-        for n, v in zip(self.design, vals):
-            idx = DESIGN_VARIABLES[n][1]
-            if idx is None:
-                t_fc = float(v)
-            else:
-                d[idx] = v
-        nd = len(self.design) if derivatives else 0
-        P = 3                                    # JVP kernels carry 3 directions (unused ones zero)
-        dD = np.zeros((len(DESIGN), P))
-        dTfc = np.zeros(P)
-        for p, n in enumerate(self.design[:nd]):
-            idx = DESIGN_VARIABLES[n][1]
-            if idx is None:
-                dTfc[p] = 1.0
-            else:
-                dD[idx, p] = 1.0
+        d, t_fc, dD, dTfc, nd, P = self._directions(vals, derivatives)
 
         # -- nominal flight at d ------------------------------------------------------------------
         t1 = time.perf_counter()
@@ -279,6 +262,85 @@ class DesignSensitivity:
         timing["forward_s"] = time.perf_counter() - t1
 
         # -- output rows and their tangents ---------------------------------------------------------
+        rows_meco, rows_ev = self._output_columns(Z, Zd, nd)
+
+        # -- backward sweep with its tangent: the engine's adjoint sweep over the same linear maps --------
+        t1 = time.perf_counter()
+        eng = Propagator(self.cl, fl, self.lin, d)
+        Q = noise_variances(sc)
+        dd_cols = [dD[:, p] for p in range(nd)]
+        inject = {len(ops): [(c, r * np.sqrt(f), [dr[p] * np.sqrt(f) for p in range(nd)])
+                             for c, (o, r, dr, f) in enumerate(rows_meco)]}
+        ev_op = next(j for j, op in enumerate(ops) if op.role == "event" and op.transition == "fine_count")
+        ev_p = self._event_tangents(plan, fl, ev_op, d, Zd, te_dot, pdot, dd_cols, nd)
+        inject.setdefault(ev_op, []).extend(
+            (c, ev_p["rho"], ev_p["drho"]) for c in range(len(rows_meco), len(rows_meco) + len(rows_ev)))
+
+        def tangent(j, lop):
+            op = ops[j]
+            if op.role == "step":
+                tdot, hdot = seeds[j]
+                out = []
+                for p in range(nd):
+                    if not (np.any(Zd[j][:, p]) or tdot[p] or hdot[p] or np.any(dd_cols[p])):
+                        out.append(None)                 # Ȧ = Ḃ = 0 along this direction here
+                        continue
+                    dA, dB = K["tan"][op.mode](Z[j], op.t, op.h, d, Zd[j][:, p], tdot[p], hdot[p], dd_cols[p])
+                    out.append((dA, dB))
+                return out
+            if op.role in ("call", "jump"):
+                return [(K["ev_tan"][op.kind](Z[j], op.t, Zd[j][:, p])[0], None) if np.any(Zd[j][:, p]) else None
+                        for p in range(nd)]
+            return [(ev_p["dS"][p], None) for p in range(nd)]
+
+        Lam, nwc, dLam, dnwc = eng.adjoint(inject, len(rows_meco) + len(rows_ev), Q, tangent=tangent, nd=nd)
+        timing["backward_s"] = time.perf_counter() - t1
+
+        V, dV, groups = self._grouped(Lam, nwc, dLam, dnwc, [r[0] for r in rows_meco] + rows_ev, nd)
+        return Sensitivity(list(self.outputs), groups, list(self.design[:nd]), vals, V, dV,
+                           time.perf_counter() - t_wall, timing)
+
+    def _grouped(self, Lam, nwc, dLam, dnwc, col_owner, nd):
+        """V[output, group] and ∂V/∂d from the adjoint columns: initial sources through G0, noise channels."""
+        G0 = np.asarray(self.lin.initial()["G0"])[self.act]
+        S0 = source_variances(self.sc)
+        s_ = Lam @ G0
+        groups, Vrow = budget.group_sum(self.sc, S0 * s_ * s_, nwc)
+        dVrow = [budget.group_sum(self.sc, 2 * S0 * s_ * (dLam[p] @ G0), dnwc[p])[1] for p in range(nd)]
+        V = np.zeros((len(self.outputs), len(groups)))
+        dV = np.zeros((len(self.outputs), len(groups), nd))
+        for c, o in enumerate(col_owner):
+            V[o] += Vrow[c]
+            for p in range(nd):
+                dV[o, :, p] += dVrow[p][c]
+        return V, dV, groups
+
+    def _directions(self, vals, derivatives: bool):
+        """The map's design vector d and t_fc at ``vals``, and the seed directions: ḋ per direction (dD),
+        ṫ_fc (dTfc), their number nd and the JVP kernels' width P (3, unused directions zero)."""
+        d = self.cl.design0().copy()
+        t_fc = self.sc.profile.fine_count_s
+        for n, v in zip(self.design, vals):
+            idx = DESIGN_VARIABLES[n][1]
+            if idx is None:
+                t_fc = float(v)
+            else:
+                d[idx] = v
+        nd = len(self.design) if derivatives else 0
+        P = 3
+        dD = np.zeros((len(DESIGN), P))
+        dTfc = np.zeros(P)
+        for p, n in enumerate(self.design[:nd]):
+            idx = DESIGN_VARIABLES[n][1]
+            if idx is None:
+                dTfc[p] = 1.0
+            else:
+                dD[idx, p] = 1.0
+        return d, t_fc, dD, dTfc, nd, P
+
+    def _output_columns(self, Z, Zd, nd):
+        """Adjoint columns of the requested outputs: (output, row, d row per direction, unit factor) at MECO,
+        and the burn-time outputs (their row is the fine-count event's time row, injected at the event)."""
         act = self.act
         na = len(act)
         pos = {int(i): n for n, i in enumerate(act)}
@@ -323,56 +385,7 @@ class DesignSensitivity:
                 f = r2d2 if n == 2 else 1.0
                 for k in range(3):
                     rows_meco.append((o, E[3 * n + k], zero, f))
-        # -- backward sweep with its tangent: the engine's adjoint sweep over the same linear maps --------
-        t1 = time.perf_counter()
-        eng = Propagator(self.cl, fl, self.lin, d)
-        Q = noise_variances(sc)
-        dd_cols = [dD[:, p] for p in range(nd)]
-        inject = {len(ops): [(c, r * np.sqrt(f), [dr[p] * np.sqrt(f) for p in range(nd)])
-                             for c, (o, r, dr, f) in enumerate(rows_meco)]}
-        ev_op = next(j for j, op in enumerate(ops) if op.role == "event" and op.transition == "fine_count")
-        ev_p = self._event_tangents(plan, fl, ev_op, d, Zd, te_dot, pdot, dd_cols, nd)
-        inject.setdefault(ev_op, []).extend(
-            (c, ev_p["rho"], ev_p["drho"]) for c in range(len(rows_meco), len(rows_meco) + len(rows_ev)))
-
-        def tangent(j, lop):
-            op = ops[j]
-            if op.role == "step":
-                tdot, hdot = seeds[j]
-                out = []
-                for p in range(nd):
-                    if not (np.any(Zd[j][:, p]) or tdot[p] or hdot[p] or np.any(dd_cols[p])):
-                        out.append(None)                 # Ȧ = Ḃ = 0 along this direction here
-                        continue
-                    dA, dB = K["tan"][op.mode](Z[j], op.t, op.h, d, Zd[j][:, p], tdot[p], hdot[p], dd_cols[p])
-                    out.append((dA, dB))
-                return out
-            if op.role in ("call", "jump"):
-                return [(K["ev_tan"][op.kind](Z[j], op.t, Zd[j][:, p])[0], None) if np.any(Zd[j][:, p]) else None
-                        for p in range(nd)]
-            return [(ev_p["dS"][p], None) for p in range(nd)]
-
-        ncol = len(rows_meco) + len(rows_ev)
-        col_owner = [r[0] for r in rows_meco] + rows_ev
-        Lam, nwc, dLam, dnwc = eng.adjoint(inject, ncol, Q, tangent=tangent, nd=nd)
-        timing["backward_s"] = time.perf_counter() - t1
-
-        # -- initial sources, grouping ------------------------------------------------------------
-        G0 = np.asarray(self.lin.initial()["G0"])[act]
-        S0 = source_variances(sc)
-        s_ = Lam @ G0
-        src = S0 * s_ * s_
-        groups, Vrow = budget.group_sum(sc, src, nwc)
-        dVrow = [budget.group_sum(sc, 2 * S0 * s_ * (dLam[p] @ G0), dnwc[p])[1] for p in range(nd)]
-        V = np.zeros((len(self.outputs), len(groups)))
-        dV = np.zeros((len(self.outputs), len(groups), nd))
-        for c in range(ncol):
-            o = col_owner[c]
-            V[o] += Vrow[c]
-            for p in range(nd):
-                dV[o, :, p] += dVrow[p][c]
-        return Sensitivity(list(self.outputs), groups, list(self.design[:nd]), vals, V, dV,
-                           time.perf_counter() - t_wall, timing)
+        return rows_meco, rows_ev
 
     def _forward_tangent(self, plan, fl, d, dD, pdot, delay_dot, P):
         """Ż_j = dz̄_j/dd along P directions through every op: steps by the JVP kernels with their start and

@@ -206,6 +206,9 @@ def lincov_figures(res, outdir, label: str = "LC", overlay: dict | None = None, 
                    case: str | None = None, prefix: str = "lc") -> list[Path]:
     """Write the ±3σ time histories of ``res`` (seed Figures 7.5–7.14, plus the outputs) as PNGs.
 
+    (Over 80 lines: it is the table of the seed's figure layout — one row per figure, its blocks, units and
+    scales — followed by one loop; the rows read best together.)
+
     ``overlay``: optional {"t", "sigma_disp", "sigma_nav", ["sigma_out"], "label"} with the layout of
     ``res`` (1σ, SI), e.g. a Monte Carlo, drawn on top in another colour; NaN samples leave gaps.
     Returns the written paths."""
