@@ -17,7 +17,7 @@ from pathlib import Path
 from symascent.cli.argtypes import nonnegative_int, positive_int
 from symascent.cli.verify import add_until_ci_arguments, add_verify_arguments
 from symascent.closedloop.flight import FlightFailed
-from symascent.config.scenario import ConfigError, load, parse_value
+from symascent.config.scenario import ConfigError, InfeasibleGeometry, load, parse_value
 from symascent.design.ipopt import OptimizationFailed
 
 COMMANDS = ("nominal", "lincov", "montecarlo", "compare")
@@ -219,6 +219,10 @@ def cmd_geometry(args, sc) -> dict:
 
 def _error(exc) -> int:
     close_progress_line()
+    if isinstance(exc, InfeasibleGeometry):       # a flight that cannot succeed: a named failure, status 1
+        print(f"symascent: failed: target plane cannot contain the pad at t = 0.00 s in phase vertical_rise "
+              f"({exc})", file=sys.stderr)
+        return 1
     print(f"symascent: error: {exc}", file=sys.stderr)
     return 2
 

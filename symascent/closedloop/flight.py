@@ -15,11 +15,12 @@ import math
 import time
 from dataclasses import dataclass, field
 
-import casadi as ca
 import numpy as np
 
 from symascent.closedloop.assembly import MEM_BLOCKS, NOISE, STATE, ClosedLoop
 from symascent.closedloop.flightplan import EPS_S, FlightPlan, ascent_plan
+from symascent.closedloop.kernels import SingleKernels, wrap
+from symascent.closedloop.oplist import Flight, FlightFailed, Op
 from symascent.math import orbit
 
 _EPS = EPS_S
@@ -31,106 +32,6 @@ _TGO = STATE.slice("tgo_prev").start
 
 def _block_at(i: int) -> str:
     return next(bl.name for bl in STATE.blocks if STATE.slice(bl.name).start <= i < STATE.slice(bl.name).stop)
-
-
-@dataclass
-class Op:
-    """One operation of a flight: a (partial) step of a mode, or a discrete map."""
-    kind: str           # "step", or the name of the map applied ("peg_init", "peg_update", "fc_event", …)
-    t: float            # start time
-    h: float = 0.0      # step length (steps only)
-    mode: str = ""      # guidance mode of a step
-    k: int = 0          # index of the noise sample (the full step this op belongs to)
-    role: str = "step"  # step | call (periodic guidance call) | jump (time-triggered) | event (state-triggered)
-    transition: str = ""   # the transition of a jump/event op
-    t_ref: str = ""     # a step starting at a transition time: that transition's name ("" = the step grid)
-    end_ref: str = ""   # a step ending at a transition time: that transition's name
-
-
-@dataclass
-class Flight:
-    """One recorded flight: the operations, the state before each (and after the last), event times."""
-    ops: list
-    z: np.ndarray                    # (len(ops)+1, n) states: z[j] before op j
-    event_times: dict                # transition name -> time
-    marks: dict                      # transition name -> index into z of the state right after it
-    n_steps: int
-    plan: FlightPlan | None = None
-    wall_s: float = 0.0
-
-    @property
-    def t_end(self) -> float:
-        return self.event_times[self.plan.end.name] if self.plan else self.event_times["meco"]
-
-    @property
-    def t_fc(self) -> float:
-        return self.event_times["fine_count"]
-
-    @property
-    def t_meco(self) -> float:
-        return self.event_times["meco"]
-
-    @property
-    def times(self) -> np.ndarray:
-        return np.array([op.t for op in self.ops] + [self.t_end])
-
-    def step_index(self) -> np.ndarray:
-        """Indices into z of the states at step starts (one per op of kind 'step') plus the final one."""
-        idx = [j for j, op in enumerate(self.ops) if op.kind == "step"]
-        return np.array(idx + [len(self.ops)])
-
-    def key_index(self) -> dict:
-        """Key point name -> index into z (seed §7.1.3: the states right after their transitions)."""
-        out = {}
-        for name, ref in self.plan.key_points:
-            out[name] = 0 if ref == "start" else (len(self.ops) if ref == "end" else self.marks[ref])
-        return out
-
-    def key_time(self, name: str) -> float:
-        ref = dict(self.plan.key_points)[name]
-        return 0.0 if ref == "start" else (self.t_end if ref == "end" else self.event_times[ref])
-
-    @property
-    def z_meco(self) -> np.ndarray:
-        return self.z[-1]
-
-
-class FlightFailed(RuntimeError):
-    """A physical failure of a flight (named, with its time)."""
-
-
-# ------------------------------------------------------------------------------------------------
-# kernels: how a map is evaluated on a batch (numeric Functions for the nominal; compiled and mapped
-# kernels for the Monte Carlo, :class:`symascent.montecarlo.batch.BatchKernels`)
-
-class SingleKernels:
-    """A batch of one: numeric callables (numpy in, numpy out) by map name."""
-    B = 1
-
-    def __init__(self, funcs: dict, d: np.ndarray):
-        self.f = funcs
-        self.d = d
-
-    def step(self, mode, Z, W, t, H):
-        return self.step1(mode, Z[0], W[0], t, H[0])[None, :]
-
-    def map(self, name, Z, t):
-        return self.map1(name, Z[0], t)[None, :]
-
-    def step1(self, mode, z, w, t, h):
-        return self.f["step_" + mode](z, w, t, h, self.d)
-
-    def map1(self, name, z, t):
-        return self.f[name](z, t)
-
-    def crossing(self, name, Z, p):
-        return np.array([float(self.f[name](Z[0], p)[0])])
-
-    def trigger1(self, name, z, t, p) -> float:
-        return float(self.f[name](z, t, p)[0])
-
-    def crossing1(self, name, z, p) -> float:
-        return float(self.f[name](z, p)[0])
 
 
 # ------------------------------------------------------------------------------------------------
@@ -570,18 +471,6 @@ def numeric_functions(plan_or_cl, compiled: bool = False) -> dict:
         fs = {k: (maybe_compile(f) if k.startswith("step_") or k in ("peg_init", "peg_update", "fc_event") else f)
               for k, f in fs.items()}
     return {k: wrap(f) for k, f in fs.items()}
-
-
-def wrap(f):
-    """numpy in, flat numpy out, through CasADi's zero-copy buffer (the same evaluation as ``f(*args)``)."""
-    from symascent.io.compile import numpy_call
-    ins = [f.sx_in(i) if f.is_a("SXFunction") else f.mx_in(i) for i in range(f.n_in())]
-    dense = ca.Function(f.name(), ins, [ca.densify(o) for o in f.call(ins)])
-    call1 = numpy_call(dense)
-
-    def call(*args):
-        return call1(*args)[0].ravel(order="F")
-    return call
 
 
 def nominal(cl: ClosedLoop, compiled: bool = False, plan: FlightPlan | None = None) -> Flight:

@@ -69,6 +69,7 @@ DOC = {
     "control.damping": ("attitude-control damping ratio ζ", "> 0"),
     "sim.dt_s": ("step of the discrete map (control and navigation rate)", "> 0"),
     "sim.t_max_s": ("the flight fails if MECO has not happened by then", "> 0"),
+    "sim.max_body_rate_dps": ("the flight fails (attitude diverged) when the true body rate exceeds this", "> 0"),
     "errors.scale": ("multiplies every 3σ below (high_cost 0.1, low_cost 10)", "≥ 0"),
     "errors.initial.position_north_m": ("3σ initial true-position dispersion, north (Rose 2012 Table 7.1)", "≥ 0"),
     "errors.initial.position_east_m": ("3σ initial true-position dispersion, east", "≥ 0"),

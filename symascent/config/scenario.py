@@ -28,6 +28,11 @@ class ConfigError(ValueError):
     """Bad scenario input; the message names the key at fault."""
 
 
+class InfeasibleGeometry(ConfigError):
+    """A target plane that cannot contain the pad: not a typo but a flight that cannot succeed (the CLI
+    reports it as a physical failure at lift-off, status 1)."""
+
+
 Vec3 = tuple[float, float, float]
 
 
@@ -327,7 +332,7 @@ def _check(sc: Scenario) -> None:
     inc, lat = sc.target.inclination_deg, sc.site.latitude_deg
     reach = inc if inc <= 90 else 180.0 - inc           # highest latitude the plane reaches
     if abs(lat) > reach + 1e-9:
-        raise ConfigError(f"target.inclination_deg: a plane of inclination {inc:g} deg reaches latitudes up to "
+        raise InfeasibleGeometry(f"target.inclination_deg: a plane of inclination {inc:g} deg reaches latitudes up to "
                           f"{reach:g} deg only and cannot contain the pad (site.latitude_deg = {lat:g})")
     if sc.site.opportunity not in OPPORTUNITIES:
         raise ConfigError(f"site.opportunity: expected one of {', '.join(OPPORTUNITIES)}, got {sc.site.opportunity!r}")

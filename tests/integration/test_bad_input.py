@@ -86,11 +86,24 @@ def test_non_finite_value_is_bad_input(argv, named, capsys):
     assert "finite" in err
 
 
+#: a target plane that cannot contain the pad: a flight that cannot succeed, a named failure (status 1)
+INFEASIBLE = [
+    ["nominal", "--set", "target.inclination_deg=10"],        # 10° from 26° N
+    ["lincov", "--set", "site.latitude_deg=40"],              # plane reaches 34.2°
+    ["geometry", "--set", "site.latitude_deg=-35"],
+    ["nominal", "--set", "target.inclination_deg=20", "--set", "site.latitude_deg=-21"],
+]
+
+
+@pytest.mark.parametrize("argv", INFEASIBLE, ids=[" ".join(a[1:]) for a in INFEASIBLE])
+def test_target_plane_that_cannot_contain_the_pad_is_a_named_failure(argv, capsys):
+    rc, err = run(argv, capsys)
+    lines = [ln for ln in err.strip().splitlines() if ln]
+    assert rc == 1 and len(lines) == 1 and "Traceback" not in err
+    assert "cannot contain the pad" in err and "t = 0.00 s" in err and "target.inclination_deg" in err
+
+
 GEOMETRY = [
-    (["nominal", "--set", "target.inclination_deg=10"], "target.inclination_deg"),        # 10° from 26° N
-    (["lincov", "--set", "site.latitude_deg=40"], "target.inclination_deg"),              # plane reaches 34.2°
-    (["geometry", "--set", "site.latitude_deg=-35"], "target.inclination_deg"),
-    (["nominal", "--set", "target.inclination_deg=20", "--set", "site.latitude_deg=-21"], "target.inclination_deg"),
     (["nominal", "--set", "site.rotation_angle_deg=soon"], "site.rotation_angle_deg"),
     (["nominal", "--set", "profile.azimuth_deg=north"], "profile.azimuth_deg"),
     (["nominal", "--set", "profile.azimuth_deg=first_opportunity"], "profile.azimuth_deg"),
@@ -113,7 +126,7 @@ def test_impossible_geometry_or_gains_are_bad_input(argv, named, capsys):
 
 def test_impossible_inclination_names_the_site_latitude(capsys):
     rc, err = run(["nominal", "--set", "target.inclination_deg=10"], capsys)
-    assert rc == 2 and "site.latitude_deg = 26" in err
+    assert rc == 1 and "site.latitude_deg = 26" in err
 
 
 def options_cases(tmp: Path):

@@ -21,8 +21,8 @@ CASES = [
      r"guidance did not converge at t = 342\.00 s in phase peg \(PEG .* non-finite "
      r"after peg_update \(guidance call\)\)"),
     (["nominal", "--set", "target.inclination_deg=10"],
-     r"guidance did not converge at t = 13\.00 s in phase peg \(PEG .* non-finite "
-     r"after peg_init \(transition peg_engage\)\)"),
+     r"target plane cannot contain the pad at t = 0\.00 s in phase vertical_rise \(target\.inclination_deg: .*"
+     r"site\.latitude_deg = 26\)"),
     (["nominal", "--set", "control.damping=50"],
      r"attitude diverged at t = 1\.00 s in phase vertical_rise \(body "
      r"rate 172\.3 deg/s > sim\.max_body_rate_dps = 60\)"),

@@ -1,0 +1,48 @@
+"""How the Walker evaluates maps for a batch of one (numeric CasADi Functions through zero-copy buffers);
+the Monte Carlo's compiled batch kernels are :class:`symascent.montecarlo.batch.BatchKernels`."""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+
+class SingleKernels:
+    """A batch of one: numeric callables (numpy in, numpy out) by map name."""
+    B = 1
+
+    def __init__(self, funcs: dict, d: np.ndarray):
+        self.f = funcs
+        self.d = d
+
+    def step(self, mode, Z, W, t, H):
+        return self.step1(mode, Z[0], W[0], t, H[0])[None, :]
+
+    def map(self, name, Z, t):
+        return self.map1(name, Z[0], t)[None, :]
+
+    def step1(self, mode, z, w, t, h):
+        return self.f["step_" + mode](z, w, t, h, self.d)
+
+    def map1(self, name, z, t):
+        return self.f[name](z, t)
+
+    def crossing(self, name, Z, p):
+        return np.array([float(self.f[name](Z[0], p)[0])])
+
+    def trigger1(self, name, z, t, p) -> float:
+        return float(self.f[name](z, t, p)[0])
+
+    def crossing1(self, name, z, p) -> float:
+        return float(self.f[name](z, p)[0])
+
+
+def wrap(f):
+    """numpy in, flat numpy out, through CasADi's zero-copy buffer (the same evaluation as ``f(*args)``)."""
+    from symascent.io.compile import numpy_call
+    ins = [f.sx_in(i) if f.is_a("SXFunction") else f.mx_in(i) for i in range(f.n_in())]
+    dense = ca.Function(f.name(), ins, [ca.densify(o) for o in f.call(ins)])
+    call1 = numpy_call(dense)
+
+    def call(*args):
+        return call1(*args)[0].ravel(order="F")
+    return call
