@@ -139,7 +139,10 @@ class Walker:
             self._rec(Op("step", t, plan.dt_s, plan.phases[ws.phase[0]].mode, k), Z[0])
         for b in np.where(special & act)[0]:
             Znew[b] = self._split_step(b, k, t, t_end, Z[b], Wk[b], t_cross)
-        self._monitor(t, t_end, Z, Znew, act)
+        if plan.closed_loop:
+            self._monitor(t, t_end, Z, Znew, act)
+        else:
+            self._nonfinite(t, Znew, act)
         if self.observer is not None:
             self.observer.after(k, t, t_end, Z, Znew, act, ws)
         return Znew
@@ -150,6 +153,11 @@ class Walker:
         ph = self.plan.phases[ws.phase[b]].name
         ws.reason[b] = ws.reason[b] or f"{cause} at t = {te:.2f} s in phase {ph}{f' ({detail})' if detail else ''}"
         ws.done[b] = True
+
+    def _nonfinite(self, t, Znew, act):
+        """The only failure a plan over another state layout (e.g. a truth-only flight) is checked for."""
+        for b in np.where(act & ~np.isfinite(Znew).all(axis=1))[0]:
+            self._fail(b, "non-finite state", t)
 
     def _healthy(self, Znew, act) -> bool:
         """A conservative quick test that no sample needs :meth:`_monitor`'s look (most steps): one sum

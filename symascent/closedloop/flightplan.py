@@ -83,6 +83,7 @@ class FlightPlan:
     dt_s: float = 0.1
     t_max_s: float = 600.0
     max_body_rate_dps: float = 60.0            # attitude diverged beyond this true body rate (|ω_b|)
+    closed_loop: bool = False                  # the closed-loop state layout: the Walker's failure monitor applies
 
     def __post_init__(self):
         names = {p.name for p in self.phases}
@@ -205,7 +206,8 @@ def ascent_plan(cl) -> FlightPlan:
     maps["psi_depleted"] = trigger_function("psi_depleted", ca.SX.sym("z", STATE.n), ca.SX.sym("t"),
                                             lambda z, t, p_: z[im] - p_[0])
     kp = (("t0", "start"), ("t_po", "pitch_over"), ("t_peg", "peg_engage"), ("t_fc", "fine_count"), ("t_meco", "meco"))
-    return FlightPlan(phases, trans, maps, kp, sc.sim.dt_s, sc.sim.t_max_s, sc.sim.max_body_rate_dps)
+    return FlightPlan(phases, trans, maps, kp, sc.sim.dt_s, sc.sim.t_max_s, sc.sim.max_body_rate_dps,
+                      closed_loop=True)
 
 
 def trigger_function(name: str, z: ca.SX, t: ca.SX, expr, n_params: int = 1) -> ca.Function:
