@@ -126,12 +126,10 @@ class DesignSensitivity:
         steps = [self.cl.step_function(m) for m in modes]
         compiled = compile_many(jac + tan + jvp + steps)
         k = len(modes)
-        out = {"jac": {m: numpy_call(f) for m, f in zip(modes, compiled[:k])},
-               "tan": {m: numpy_call(f) for m, f in zip(modes, compiled[k:2 * k])},
+        # compiled[:k], the step Jacobians, are compiled here with the rest (the engine's Propagator loads them)
+        out = {"tan": {m: numpy_call(f) for m, f in zip(modes, compiled[k:2 * k])},
                "jvp": {m: numpy_call(f) for m, f in zip(modes, compiled[2 * k:3 * k])},
                "step": {m: f for m, f in zip(modes, compiled[3 * k:])}}
-        ev = self.lin.events
-        out["ev"] = {n: numpy_call(ev[n]) for n in ("peg_init", "peg_update", "fc_event")}
         out["ev_tan"] = {n: numpy_call(self._tangent_event(n)) for n in ("peg_init", "peg_update")}
         out["ev_jvp"] = {n: numpy_call(self._jvp_event(n)) for n in ("peg_init", "peg_update")}
         return out
