@@ -36,8 +36,21 @@ class SingleKernels:
         return float(self.f[name](z, p)[0])
 
 
+_WRAPPED: dict = {}
+
+
 def wrap(f):
-    """numpy in, flat numpy out, through CasADi's zero-copy buffer (the same evaluation as ``f(*args)``)."""
+    """numpy in, flat numpy out, through CasADi's zero-copy buffer (the same evaluation as ``f(*args)``).
+    Built once per Function (memoised: the dense copy is a graph, not to be rebuilt on every flight)."""
+    hit = _WRAPPED.get(id(f))
+    if hit is not None and hit[0] is f:
+        return hit[1]
+    call = _wrap(f)
+    _WRAPPED[id(f)] = (f, call)
+    return call
+
+
+def _wrap(f):
     from symascent.io.compile import numpy_call
     ins = [f.sx_in(i) if f.is_a("SXFunction") else f.mx_in(i) for i in range(f.n_in())]
     dense = ca.Function(f.name(), ins, [ca.densify(o) for o in f.call(ins)])
