@@ -41,7 +41,7 @@ class DesignLinCov:
         fl = simulate.nominal(cl)
         d = ca.MX.sym("d", len(DESIGN))
         act = [int(i) for i in lincov.active_coordinates()]
-        G0 = np.asarray(lin.initial()["G0"])
+        G0 = np.asarray(lin.initial(cl.k)[1])
         C = ca.DM((G0 @ np.diag(lincov.source_variances(sc)) @ G0.T)[np.ix_(act, act)])
         Q = ca.DM(lincov.noise_variances(sc))
         w0 = ca.DM.zeros(NOISE.n)
@@ -62,12 +62,12 @@ class DesignLinCov:
                     t, h = te, (op.t + op.h) - te              # rest of the step after the event
                 elif op.mode == "fc" and j == len(fl.ops) - 1:
                     h = te + t_fc - op.t                       # final partial step to MECO
-                zn, A, B = jac[op.mode](z, w0, t, h, d)
+                zn, A, B = jac[op.mode](z, w0, t, h, d, cl.k)
                 A, B = sel(A), B[act, :]
                 C = ca.mtimes([A, C, A.T]) + ca.mtimes(B * ca.repmat(Q.T, B.shape[0], 1), B.T)
                 z = zn
             elif op.kind in ("peg_init", "peg_update"):
-                zn, A, _ = ev[op.kind](z, op.t)
+                zn, A, _ = ev[op.kind](z, op.t, cl.k)
                 A = sel(A)
                 C = ca.mtimes([A, C, A.T])
                 z = zn
@@ -78,9 +78,9 @@ class DesignLinCov:
                     te = te_k
             elif op.kind == "fc_event":
                 zm = z
-                zp, G, Gt = ev["fc_event"](zm, te)
-                f_minus = lin.rate(zm, te, d)[2][act]
-                _, dpsi, dpsi_dt = lin.psi_gradient(zm, te)
+                zp, G, Gt = ev["fc_event"](zm, te, cl.k)
+                f_minus = lin.rate(zm, te, d, cl.k)[2][act]
+                _, dpsi, dpsi_dt, _ = lin.psi_gradient(zm, te, t_fc, cl.k)
                 dpsi = dpsi[act].T if dpsi.shape[0] == 1 else dpsi[act]
                 dpsi = ca.reshape(dpsi, len(act), 1)
                 G, Gt = sel(G), Gt[act]

@@ -28,6 +28,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from symascent.closedloop.parameters import Bundles, param_layout, param_values, symbolic_bundle
 from symascent.config.geometry import geometry
 from symascent.config.scenario import Scenario
 from symascent.fsw import control, guidance, navigation, peg
@@ -98,6 +99,27 @@ class ClosedLoop:
     def dt(self) -> float:
         return self.scenario.sim.dt_s
 
+    @cached_property
+    def bundles(self) -> Bundles:
+        """The numeric parameter bundles of the scenario (plant, flight software, geometry, τ, dt)."""
+        return Bundles(self.pp, self.fp, geometry(self.scenario), self.taus, self.dt)
+
+    @cached_property
+    def params(self) -> Layout:
+        """Layout of the parameter input ``k`` of every map (:mod:`symascent.closedloop.parameters`)."""
+        return param_layout(self.bundles)
+
+    @cached_property
+    def k(self) -> np.ndarray:
+        """The scenario's values: the numeric parameter input of every map."""
+        return param_values(self.bundles)
+
+    @cached_property
+    def sym(self) -> Bundles:
+        """The bundles the expressions read: symbolic, components of the input ``k`` (so that the graphs,
+        hence the compiled kernels, depend on the model structure only)."""
+        return symbolic_bundle(self.bundles, self._sym["k"])
+
     def design0(self) -> np.ndarray:
         c = self.scenario.control
         return np.array([c.natural_freq_radps, c.damping])
@@ -118,13 +140,13 @@ class ClosedLoop:
 
     def _thrust_and_slosh(self, z, wn, t):
         """Applied thrust force (3.19) and translational slosh acceleration (3.10), body axes."""
-        f_b = plant.thrust_force(z["thr_sf"], z["thr_ma"], z["thr_bias"], wn["w_thr"], self.pp)
-        return f_b, plant.slosh(t, z["slosh_c1"], z["slosh_c2"], self.pp.slosh_freq_radps)
+        f_b = plant.thrust_force(z["thr_sf"], z["thr_ma"], z["thr_bias"], wn["w_thr"], self.sym.pp)
+        return f_b, plant.slosh(t, z["slosh_c1"], z["slosh_c2"], self.sym.pp.slosh_freq_radps)
 
     def _rates(self, X, t, z, wn, m_cmd):
         """Joint truth + navigation derivatives over one step (commands and parameters held)."""
         x = _ODE.unpack(X)
-        pp = self.pp
+        pp = self.sym.pp
         f_b, a_d = self._thrust_and_slosh(z, wn, t)
         al_d = plant.slosh(t, z["slosh_d1"], z["slosh_d2"], pp.slosh_freq_radps)
         m_b = plant.acs_moment(m_cmd, z["acs_sf"], z["acs_ma"], z["acs_bias"], wn["w_acs"])
@@ -132,12 +154,12 @@ class ClosedLoop:
             x["r_i"], x["v_i"], x["q_ib"], x["omega_b"], x["m"], f_b, m_b, a_d, al_d, pp)
         acc, gyr = self._measure(x, z, wn["eta_acc"], wn["eta_gyro"], a_ng_b)
         a_hat, w_hat = self._compensate(z, acc, gyr)
-        rhd, vhd, qhd, dvd = navigation.nav_rates(x["rh_i"], x["vh_i"], x["qh_ib"], a_hat, w_hat, self.fp.mu_m3ps2)
+        rhd, vhd, qhd, dvd = navigation.nav_rates(x["rh_i"], x["vh_i"], x["qh_ib"], a_hat, w_hat, self.sym.fp.mu_m3ps2)
         return sm.vec(rd, vd, qd, wd, md, rhd, vhd, qhd, dvd)
 
     def command(self, z: dict, t, mode: str):
         """Guidance attitude and rate commands of a mode (flight software only)."""
-        fp = self.fp
+        fp = self.sym.fp
         if mode == "vr":
             return guidance.vertical_rise_command(t, fp)
         if mode == "po":
@@ -154,7 +176,7 @@ class ClosedLoop:
         _, gyr = self._measure(z, z, 0 * z["r_i"], wn["eta_gyro"], 0 * z["r_i"])
         w_hat = navigation.compensate(gyr, z["h_gyro_sf"], z["h_gyro_nonortho"], z["h_gyro_ortho"], z["h_gyro_bias"])
         return control.acs_command(q_c, w_c, z["qh_ib"], w_hat, t, z["h_acs_sf"], z["h_acs_ma"],
-                                   z["h_acs_bias"], d[0], d[1], self.fp)
+                                   z["h_acs_bias"], d[0], d[1], self.sym.fp)
 
     def step_expr(self, zv, wv, t, h, d, mode: str):
         """Expression of the step map of one mode."""
@@ -168,9 +190,9 @@ class ClosedLoop:
         out = dict(z)
         out.update(Xn)
         for n in ERROR_SIZES:
-            out[n] = plant.gauss_markov_step(z[n], wn["xi_" + n], h, self.dt, self.taus[n])
+            out[n] = plant.gauss_markov_step(z[n], wn["xi_" + n], h, self.sym.dt, self.sym.taus[n])
         for n in NAV_MODELED:
-            out["h_" + n] = sm.exp(-h / self.taus[n]) * z["h_" + n]
+            out["h_" + n] = sm.exp(-h / self.sym.taus[n]) * z["h_" + n]
         return STATE.pack(out)
 
     def _peg_outputs(self, z: dict, mem: peg.PegMemory, out, t):
@@ -183,15 +205,15 @@ class ClosedLoop:
 
     def peg_init_expr(self, zv, t):
         z = STATE.unpack(zv)
-        m = peg.onboard_mass(t, self.fp)
-        mem, out = peg.cold_start(z["rh_i"], z["vh_i"], m, self.fp)
+        m = peg.onboard_mass(t, self.sym.fp)
+        mem, out = peg.cold_start(z["rh_i"], z["vh_i"], m, self.sym.fp)
         return self._peg_outputs(z, mem, out, t)
 
     def peg_update_expr(self, zv, t):
         z = STATE.unpack(zv)
-        m = peg.onboard_mass(t, self.fp)
+        m = peg.onboard_mass(t, self.sym.fp)
         mem = peg.PegMemory(z["vgo_i"] - z["dv_i"], z["rd_i"], z["rbias_i"], z["rgrav_i"], z["tgo_prev"])
-        mem, out = peg.peg_pass(z["rh_i"], z["vh_i"], m, mem, self.fp)
+        mem, out = peg.peg_pass(z["rh_i"], z["vh_i"], m, mem, self.sym.fp)
         return self._peg_outputs(z, mem, out, t)
 
     def fc_event_expr(self, zv, t):
@@ -216,7 +238,7 @@ class ClosedLoop:
 
         Truth: r = r̄ + T_g2i δr_NED, v = ω_p × r, q = qexp(δθ) ⊗ q̄, ω_b = T(q) ω_p, m = m̄ + δm,
         p = p0.  Navigation: r̂ = r + T_g2i e_NED, v̂ = ω_p × r̂, q̂ = qexp(e_θ) ⊗ q, p̂ = 0."""
-        g = geometry(self.scenario)
+        g = self.sym.geom
         S = SOURCES.unpack(s)
         om = g.omega_p_i
         r = g.r0_i + sm.mtimes(g.T_g2i, S["dr_ned"])
@@ -224,7 +246,7 @@ class ClosedLoop:
         rh = r + sm.mtimes(g.T_g2i, S["er_ned"])
         qh = qt.qmul(qt.qexp(S["eth_b"]), q)
         z = {"r_i": r, "v_i": sm.cross(om, r), "q_ib": q, "omega_b": sm.mtimes(qt.qdcm(q), om),
-             "m": self.pp.wet_mass_kg + S["dm"],
+             "m": self.sym.pp.wet_mass_kg + S["dm"],
              "rh_i": rh, "vh_i": sm.cross(om, rh), "qh_ib": qh}
         for n in ERROR_SIZES:
             z[n] = S["p_" + n]
@@ -242,7 +264,13 @@ class ClosedLoop:
     @cached_property
     def _sym(self):
         return dict(z=ca.SX.sym("z", STATE.n), w=ca.SX.sym("w", NOISE.n), t=ca.SX.sym("t"),
-                    h=ca.SX.sym("h"), d=ca.SX.sym("d", len(DESIGN)), s=ca.SX.sym("s", SOURCES.n))
+                    h=ca.SX.sym("h"), d=ca.SX.sym("d", len(DESIGN)), s=ca.SX.sym("s", SOURCES.n),
+                    k=ca.SX.sym("k", self.params.n))
+
+    @property
+    def k_sym(self) -> ca.SX:
+        """The symbol of the parameter input ``k`` (last input of every map)."""
+        return self._sym["k"]
 
     def step_function(self, mode: str) -> ca.Function:
         return self._steps[mode]
@@ -250,33 +278,46 @@ class ClosedLoop:
     @cached_property
     def _steps(self) -> dict:
         S = self._sym
-        return {m: ca.Function(f"step_{m}", [S["z"], S["w"], S["t"], S["h"], S["d"]],
+        return {m: ca.Function(f"step_{m}", [S["z"], S["w"], S["t"], S["h"], S["d"], S["k"]],
                                [self.step_expr(S["z"], S["w"], S["t"], S["h"], S["d"], m)],
-                               ["z", "w", "t", "h", "d"], ["z_next"]) for m in MODES}
+                               ["z", "w", "t", "h", "d", "k"], ["z_next"]) for m in MODES}
 
     @cached_property
     def events(self) -> dict:
-        """Discrete maps at guidance events: peg_init, peg_update, fc_event; the fine-count trigger psi(z, t, p)
-        (p = t_fc) and its closed-form crossing time crossing_fc(z, p)."""
+        """Discrete maps at guidance events: peg_init, peg_update, fc_event (z, t, k); the fine-count
+        trigger psi(z, t, p, k) (p = t_fc) and its closed-form crossing time crossing_fc(z, p, k)."""
         S = self._sym
-        z, t = S["z"], S["t"]
+        z, t, k = S["z"], S["t"], S["k"]
         p = ca.SX.sym("p", 1)
+        ev = lambda name, e: ca.Function(name, [z, t, k], [e], ["z", "t", "k"], ["z_next"])
         return {
-            "peg_init": ca.Function("peg_init", [z, t], [self.peg_init_expr(z, t)], ["z", "t"], ["z_next"]),
-            "peg_update": ca.Function("peg_update", [z, t], [self.peg_update_expr(z, t)], ["z", "t"], ["z_next"]),
-            "fc_event": ca.Function("fc_event", [z, t], [self.fc_event_expr(z, t)], ["z", "t"], ["z_next"]),
-            "psi": ca.Function("psi", [z, t, p], [self.psi_expr(z, t, p)], ["z", "t", "p"], ["psi"]),
-            "crossing_fc": ca.Function("crossing_fc", [z, p], [self.crossing_fc_expr(z, p)], ["z", "p"], ["t_cross"]),
+            "peg_init": ev("peg_init", self.peg_init_expr(z, t)),
+            "peg_update": ev("peg_update", self.peg_update_expr(z, t)),
+            "fc_event": ev("fc_event", self.fc_event_expr(z, t)),
+            "psi": ca.Function("psi", [z, t, p, k], [self.psi_expr(z, t, p)], ["z", "t", "p", "k"], ["psi"]),
+            "crossing_fc": ca.Function("crossing_fc", [z, p, k], [self.crossing_fc_expr(z, p)], ["z", "p", "k"],
+                                       ["t_cross"]),
         }
 
     @cached_property
     def initial(self) -> ca.Function:
-        s = self._sym["s"]
-        return ca.Function("initial", [s], [self.initial_expr(s)], ["s"], ["z0"])
+        """initial(s, k) → z0."""
+        s, k = self._sym["s"], self._sym["k"]
+        return ca.Function("initial", [s, k], [self.initial_expr(s)], ["s", "k"], ["z0"])
+
+    def initial_state(self, sources=None) -> np.ndarray:
+        """The numeric initial state of the scenario for independent sources ``s`` (default: none)."""
+        s = np.zeros(SOURCES.n) if sources is None else sources
+        return np.asarray(self.initial(s, self.k)).ravel()
 
 
 def imu_measurements(cl: ClosedLoop, zv, wv, t, mode: str, d):
-    """Accelerometer and gyro measurements at the start of a step (what the flight computer sees)."""
+    """Accelerometer and gyro measurements at the start of a step (what the flight computer sees): symbolic
+    in the parameter symbol ``cl.k_sym`` for symbolic inputs, numeric (the scenario's values) for numbers."""
+    if not sm.is_casadi(zv, wv, t):
+        zs, ws, ts = ca.SX.sym("z", STATE.n), ca.SX.sym("w", NOISE.n), ca.SX.sym("t")
+        f = ca.Function("imu", [zs, ws, ts, cl.k_sym], list(imu_measurements(cl, zs, ws, ts, mode, d)))
+        return tuple(np.asarray(x).ravel() for x in f(zv, wv, t, cl.k))
     z = STATE.unpack(zv)
     wn = NOISE.unpack(wv)
     f_b, a_d = cl._thrust_and_slosh(z, wn, t)

@@ -20,12 +20,12 @@ MASS = 13            # index of the mass in the 6-DOF state (sixdof.NX = 14)
 
 
 def _maps(env, vehicles: dict, m_bo1: float, m_bo2: float, m_ign2: float) -> dict:
-    x, t, p = ca.SX.sym("x", sixdof.NX), ca.SX.sym("t"), ca.SX.sym("p", 0)
+    x, t, p, k = ca.SX.sym("x", sixdof.NX), ca.SX.sym("t"), ca.SX.sym("p", 0), ca.SX.sym("k", 0)
     maps = {"step_" + mode: sixdof.step_function_h(env, v, name=f"case17_{mode}") for mode, v in vehicles.items()}
-    maps["psi_bo1"] = ca.Function("psi_bo1", [x, t, p], [x[MASS] - m_bo1])
-    maps["psi_bo2"] = ca.Function("psi_bo2", [x, t, p], [x[MASS] - m_bo2])
+    maps["psi_bo1"] = ca.Function("psi_bo1", [x, t, p, k], [x[MASS] - m_bo1])
+    maps["psi_bo2"] = ca.Function("psi_bo2", [x, t, p, k], [x[MASS] - m_bo2])
     drop = ca.vertcat(x[:MASS], m_ign2 + 0 * x[MASS])
-    maps["stage_drop"] = ca.Function("stage_drop", [x, t], [drop])
+    maps["stage_drop"] = ca.Function("stage_drop", [x, t, k], [drop])
     return maps
 
 
@@ -52,8 +52,9 @@ def fly_case17(env, h_s=0.01, models_dir=twostage.NESC_DIR / "models", lift_scal
     funcs = {k: wrap(f) for k, f in plan.maps.items()}
     for m in ("s1", "coast", "s2", "orbit"):
         step = funcs["step_" + m]
-        funcs["step_" + m] = (lambda s: lambda z, w, t, h, d: s(z, t, h))(step)
-    wk = Walker(plan, SingleKernels(funcs, np.zeros(0)), lambda k: np.zeros((1, 0)), record=True)
+        funcs["step_" + m] = (lambda s: lambda z, w, t, h, d, k: s(z, t, h))(step)
+    # the NESC vehicle's values are constants of its maps: its parameter vector k is empty
+    wk = Walker(plan, SingleKernels(funcs, np.zeros(0), np.zeros(0)), lambda k: np.zeros((1, 0)), record=True)
     Z = wk.run(twostage.initial_state(env, v1, pitch_deg)[None, :])
     if wk.ws.reason[0]:
         raise RuntimeError(f"case 17: {wk.ws.reason[0]}")

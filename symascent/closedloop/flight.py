@@ -442,7 +442,7 @@ def fly(cl: ClosedLoop, z0: np.ndarray, noise=None, funcs=None, design=None, rec
     d = cl.design0() if design is None else np.asarray(design, float)
     w0 = np.zeros((1, NOISE.n))
     nz = (lambda k: w0) if noise is None else (lambda k: np.asarray(noise(k), float).reshape(1, -1))
-    wk = Walker(plan, SingleKernels(funcs, d), nz, record=record)
+    wk = Walker(plan, SingleKernels(funcs, d, cl.k), nz, record=record)
     Z = wk.run(np.asarray(z0, float).reshape(1, -1))
     ws = wk.ws
     if ws.reason[0]:
@@ -483,7 +483,7 @@ def numeric_functions(plan_or_cl, compiled: bool = False) -> dict:
 
 def nominal(cl: ClosedLoop, compiled: bool = False, plan: FlightPlan | None = None) -> Flight:
     """The error-free, noise-free reference flight."""
-    z0 = np.asarray(cl.initial(np.zeros(cl.initial.size1_in(0)))).ravel()
+    z0 = cl.initial_state()
     plan = plan or ascent_plan(cl)
     return fly(cl, z0, funcs=numeric_functions(plan, compiled), plan=plan)
 

@@ -10,7 +10,9 @@ a guidance-call map at a fixed period.  A **transition** ends a phase:
   in time with the state frozen (the fine count: t_go counts down between guidance calls), else by a
   bracketed secant search on the partial step.
 
-Each transition has an optional **jump map** (z, t) → z applied at its instant.  In LinCov a
+Each transition has an optional **jump map** (z, t, k) → z applied at its instant.  Every map of a plan takes
+the scenario's parameter vector ``k`` as its last input (:mod:`symascent.closedloop.parameters`: values
+are inputs, so that kernels compile once per model structure); a map that needs no value ignores it.  In LinCov a
 state-triggered transition is an *event*: the covariance is shaped at the nominal crossing with the AD
 gradient of Ψ (seed §5.4, generalised to the whole state), clock-aligned (``align_clock``: post-event
 dispersions at equal time since the event, seed §7.1.1) or at equal absolute time.
@@ -57,12 +59,12 @@ class Transition:
     name: str
     source: str
     target: str | None                 # None: the end of the flight (a final partial step ends there)
-    jump: str | None = None            # map (z, t) -> z at the transition instant
+    jump: str | None = None            # map (z, t, k) -> z at the transition instant
     at_s: float | None = None          # time-triggered at an absolute time ...
     after: str | None = None           # ... or ``delay_s`` after the transition named here
     delay_s: float = 0.0
-    trigger: str | None = None         # state-triggered: Ψ(z, t, p) Function name (fires when Ψ crosses 0 from above)
-    crossing: str | None = None        # optional closed-form crossing time (z, p) -> t (Ψ affine in t, state frozen)
+    trigger: str | None = None         # state-triggered: Ψ(z, t, p, k) map name (fires when Ψ crosses 0 from above)
+    crossing: str | None = None        # optional closed-form crossing time (z, p, k) -> t (Ψ affine in t, state frozen)
     params: tuple = ()                 # p of the trigger (e.g. the fine-count duration)
     align_clock: bool = False          # clock-aligned shaping (statistics at equal time since the event)
     failure: str | None = None         # a terminal failure with this cause (source "*": any phase)
@@ -116,11 +118,27 @@ class FlightPlan:
             for m in (tr.jump, tr.trigger, tr.crossing):
                 if m is not None and m not in self.maps:
                     raise ConfigError(f"flight plan: transition '{tr.name}' uses unknown map '{m}'")
+        self._check_arity()
         for ph in self.phases:
             if "step_" + ph.mode not in self.maps:
                 raise ConfigError(f"flight plan: phase '{ph.name}' has no step map 'step_{ph.mode}'")
             if ph.call is not None and ph.call not in self.maps:
                 raise ConfigError(f"flight plan: phase '{ph.name}' calls unknown map '{ph.call}'")
+
+    def _check_arity(self):
+        """Every map takes the parameter vector k last: jumps and calls (z, t, k), triggers (z, t, p, k),
+        crossings (z, p, k), and on the closed-loop layout the steps (z, w, t, h, d, k)."""
+        want = {}
+        for tr in self.transitions:
+            want.update({tr.jump: 3, tr.trigger: 4, tr.crossing: 3})
+        want.update({ph.call: 3 for ph in self.phases})
+        if self.closed_loop:
+            want.update({"step_" + ph.mode: 6 for ph in self.phases})
+        for name, n in want.items():
+            f = self.maps.get(name) if name is not None else None
+            if f is not None and f.n_in() != n:
+                raise ConfigError(f"flight plan: map '{name}' takes {f.n_in()} inputs, expected {n} "
+                                  "(the parameter vector k is the last input of every map)")
 
     # -- queries ------------------------------------------------------------------------------------
     def phase(self, name: str) -> Phase:
@@ -204,13 +222,19 @@ def ascent_plan(cl) -> FlightPlan:
                         state_index=STATE.slice("m").start, failure="propellant depleted"))
     im = STATE.slice("m").start
     maps["psi_depleted"] = trigger_function("psi_depleted", ca.SX.sym("z", STATE.n), ca.SX.sym("t"),
-                                            lambda z, t, p_: z[im] - p_[0])
+                                            lambda z, t, p_: z[im] - p_[0], cl.k_sym)
     kp = (("t0", "start"), ("t_po", "pitch_over"), ("t_peg", "peg_engage"), ("t_fc", "fine_count"), ("t_meco", "meco"))
     return FlightPlan(phases, trans, maps, kp, sc.sim.dt_s, sc.sim.t_max_s, sc.sim.max_body_rate_dps,
                       closed_loop=True)
 
 
-def trigger_function(name: str, z: ca.SX, t: ca.SX, expr, n_params: int = 1) -> ca.Function:
-    """A trigger Ψ(z, t, p) Function from an expression builder ``expr(z, t, p)``."""
+def trigger_function(name: str, z: ca.SX, t: ca.SX, expr, k: ca.SX, n_params: int = 1) -> ca.Function:
+    """A trigger Ψ(z, t, p, k) Function from an expression builder ``expr(z, t, p)`` (``k``: the closed loop's
+    parameter symbol, :attr:`ClosedLoop.k_sym`, which the expression may use)."""
     p = ca.SX.sym("p", n_params)
-    return ca.Function(name, [z, t, p], [expr(z, t, p)], ["z", "t", "p"], ["psi"])
+    return ca.Function(name, [z, t, p, k], [expr(z, t, p)], ["z", "t", "p", "k"], ["psi"])
+
+
+def jump_function(name: str, z: ca.SX, t: ca.SX, expr, k: ca.SX) -> ca.Function:
+    """A jump map (z, t, k) → z⁺ Function from an expression builder ``expr(z, t)``."""
+    return ca.Function(name, [z, t, k], [expr(z, t)], ["z", "t", "k"], ["z_next"])

@@ -7,12 +7,14 @@ import numpy as np
 
 
 class SingleKernels:
-    """A batch of one: numeric callables (numpy in, numpy out) by map name."""
+    """A batch of one: numeric callables (numpy in, numpy out) by map name; every map takes the scenario's
+    parameter vector ``k`` as its last input (:mod:`symascent.closedloop.parameters`)."""
     B = 1
 
-    def __init__(self, funcs: dict, d: np.ndarray):
+    def __init__(self, funcs: dict, d: np.ndarray, k: np.ndarray):
         self.f = funcs
         self.d = d
+        self.k = np.asarray(k, float)
 
     def step(self, mode, Z, W, t, H):
         return self.step1(mode, Z[0], W[0], t, H[0])[None, :]
@@ -21,19 +23,19 @@ class SingleKernels:
         return self.map1(name, Z[0], t)[None, :]
 
     def step1(self, mode, z, w, t, h):
-        return self.f["step_" + mode](z, w, t, h, self.d)
+        return self.f["step_" + mode](z, w, t, h, self.d, self.k)
 
     def map1(self, name, z, t):
-        return self.f[name](z, t)
+        return self.f[name](z, t, self.k)
 
     def crossing(self, name, Z, p):
-        return np.array([float(self.f[name](Z[0], p)[0])])
+        return np.array([float(self.f[name](Z[0], p, self.k)[0])])
 
     def trigger1(self, name, z, t, p) -> float:
-        return float(self.f[name](z, t, p)[0])
+        return float(self.f[name](z, t, p, self.k)[0])
 
     def crossing1(self, name, z, p) -> float:
-        return float(self.f[name](z, p)[0])
+        return float(self.f[name](z, p, self.k)[0])
 
 
 _WRAPPED: dict = {}

@@ -27,7 +27,13 @@ class Linearization:
     @cached_property
     def _sym(self):
         return dict(z=ca.SX.sym("z", STATE.n), dz=ca.SX.sym("dz", STATE.nt), w=ca.SX.sym("w", NOISE.n),
-                    t=ca.SX.sym("t"), h=ca.SX.sym("h"), d=ca.SX.sym("d", 2), s=ca.SX.sym("s", SOURCES.n))
+                    t=ca.SX.sym("t"), h=ca.SX.sym("h"), d=ca.SX.sym("d", 2), s=ca.SX.sym("s", SOURCES.n),
+                    k=ca.SX.sym("k", self.cl.params.n))
+
+    def _k_of(self, f: ca.Function) -> ca.SX:
+        """The parameter symbol for a map's last input ``k`` (the closed loop's, or one of the map's own size)."""
+        n = f.size1_in(f.n_in() - 1)
+        return self._sym["k"] if n == self.cl.params.n else ca.SX.sym("k", n)
 
     def _zero(self, expr, var):
         return ca.substitute(expr, var, ca.DM.zeros(var.shape))
@@ -38,19 +44,19 @@ class Linearization:
     @cached_property
     def _step_jac(self) -> dict:
         S = self._sym
-        z, dz, w, t, h, d = S["z"], S["dz"], S["w"], S["t"], S["h"], S["d"]
+        z, dz, w, t, h, d, k = S["z"], S["dz"], S["w"], S["t"], S["h"], S["d"], S["k"]
         out = {}
         dw = ca.SX.sym("dw", NOISE.n)
         zref = ca.SX.sym("zref", STATE.n)
         for m in MODES:
             F = self.cl.step_function(m)
-            zn = F(z, w, t, h, d)
-            g = STATE.local(F(STATE.retract(z, dz), w + dw, t, h, d), zref)
+            zn = F(z, w, t, h, d, k)
+            g = STATE.local(F(STATE.retract(z, dz), w + dw, t, h, d, k), zref)
             at0 = lambda e: ca.substitute(self._zero(self._zero(e, dz), dw), zref, zn)
             A = ca.densify(at0(ca.jacobian(g, dz)))
             B = ca.densify(at0(ca.jacobian(g, dw)))
-            out[m] = ca.Function(f"jac_step_{m}", [z, w, t, h, d], [zn, A, B],
-                                 ["z", "w", "t", "h", "d"], ["z_next", "A", "B"])
+            out[m] = ca.Function(f"jac_step_{m}", [z, w, t, h, d, k], [zn, A, B],
+                                 ["z", "w", "t", "h", "d", "k"], ["z_next", "A", "B"])
         return out
 
     @cached_property
@@ -59,43 +65,45 @@ class Linearization:
         return {name: self.map_jacobian(name, self.cl.events[name]) for name in ("peg_init", "peg_update", "fc_event")}
 
     def map_jacobian(self, name: str, E: ca.Function) -> ca.Function:
-        """(z_next, A, G_t) of a discrete map E(z, t), G_t = ∂(·)/∂t, in tangent coordinates (memoised by name)."""
+        """(z_next, A, G_t) of a discrete map E(z, t, k), G_t = ∂(·)/∂t, in tangent coordinates (memoised by
+        name); inputs (z, t, k)."""
         memo = self.__dict__.setdefault("_map_jac", {})
         if name not in memo:
             S = self._sym
-            z, dz, t = S["z"], S["dz"], S["t"]
+            z, dz, t, k = S["z"], S["dz"], S["t"], self._k_of(E)
             dt = ca.SX.sym("dt_ev")
-            zn = E(z, t)
-            g = STATE.local(E(STATE.retract(z, dz), t + dt), zn)
+            zn = E(z, t, k)
+            g = STATE.local(E(STATE.retract(z, dz), t + dt, k), zn)
             A = ca.densify(self._zero(self._zero(ca.jacobian(g, dz), dz), dt))
             Gt = ca.densify(self._zero(self._zero(ca.jacobian(g, dt), dz), dt))
-            memo[name] = ca.Function(f"jac_{name}", [z, t], [zn, A, Gt], ["z", "t"], ["z_next", "A", "G_t"])
+            memo[name] = ca.Function(f"jac_{name}", [z, t, k], [zn, A, Gt], ["z", "t", "k"], ["z_next", "A", "G_t"])
         return memo[name]
 
     def trigger_gradient(self, name: str, psi: ca.Function) -> ca.Function:
-        """Ψ, ∂Ψ/∂δz, ∂Ψ/∂t and ∂Ψ/∂p of a trigger Ψ(z, t, p) (memoised by name)."""
+        """Ψ, ∂Ψ/∂δz, ∂Ψ/∂t and ∂Ψ/∂p of a trigger Ψ(z, t, p, k) (memoised by name); inputs (z, t, p, k)."""
         memo = self.__dict__.setdefault("_trig_grad", {})
         if name not in memo:
             S = self._sym
-            z, dz, t = S["z"], S["dz"], S["t"]
+            z, dz, t, k = S["z"], S["dz"], S["t"], self._k_of(psi)
             p = ca.SX.sym("p", psi.size1_in(2))
-            g = psi(STATE.retract(z, dz), t, p)
-            memo[name] = ca.Function(f"grad_{name}", [z, t, p],
-                                     [psi(z, t, p), self._zero(ca.jacobian(g, dz), dz),
+            g = psi(STATE.retract(z, dz), t, p, k)
+            memo[name] = ca.Function(f"grad_{name}", [z, t, p, k],
+                                     [psi(z, t, p, k), self._zero(ca.jacobian(g, dz), dz),
                                       self._zero(ca.jacobian(g, t), dz), self._zero(ca.jacobian(g, p), dz)],
-                                     ["z", "t", "p"], ["psi", "dpsi_dz", "dpsi_dt", "dpsi_dp"])
+                                     ["z", "t", "p", "k"], ["psi", "dpsi_dz", "dpsi_dt", "dpsi_dp"])
         return memo[name]
 
     @cached_property
     def rate(self) -> ca.Function:
-        """Continuous-time rate of a mode's step in tangent coordinates: ∂[F(z, 0, t, h) ⊖ z]/∂h at h=0."""
+        """Continuous-time rate of a mode's step in tangent coordinates: ∂[F(z, 0, t, h) ⊖ z]/∂h at h=0;
+        inputs (z, t, d, k)."""
         S = self._sym
-        z, t, h, d = S["z"], S["t"], S["h"], S["d"]
+        z, t, h, d, k = S["z"], S["t"], S["h"], S["d"], S["k"]
         outs = []
         for m in MODES:
-            g = STATE.local(self.cl.step_function(m)(z, ca.DM.zeros(NOISE.n), t, h, d), z)
+            g = STATE.local(self.cl.step_function(m)(z, ca.DM.zeros(NOISE.n), t, h, d, k), z)
             outs.append(self._zero(ca.jacobian(g, h), h))
-        return ca.Function("rate", [z, t, d], outs, ["z", "t", "d"], [f"f_{m}" for m in MODES])
+        return ca.Function("rate", [z, t, d, k], outs, ["z", "t", "d", "k"], [f"f_{m}" for m in MODES])
 
     @cached_property
     def psi_gradient(self) -> ca.Function:
@@ -104,9 +112,9 @@ class Linearization:
 
     @cached_property
     def initial(self) -> ca.Function:
-        """z0 and G0 = ∂(initial(s) ⊖ initial(0))/∂s at s = 0 (design note §3)."""
-        s = self._sym["s"]
+        """z0 and G0 = ∂(initial(s, k) ⊖ initial(0, k))/∂s at s = 0 (design note §3); input k."""
+        s, k = self._sym["s"], self._sym["k"]
         f = self.cl.initial
-        z0 = f(ca.DM.zeros(SOURCES.n))
-        G0 = self._zero(ca.jacobian(STATE.local(f(s), z0), s), s)
-        return ca.Function("initial_jac", [], [z0, G0], [], ["z0", "G0"])
+        z0 = f(ca.DM.zeros(SOURCES.n), k)
+        G0 = self._zero(ca.jacobian(STATE.local(f(s, k), z0), s), s)
+        return ca.Function("initial_jac", [k], [z0, G0], ["k"], ["z0", "G0"])

@@ -11,8 +11,7 @@ import casadi as ca
 import numpy as np
 
 from symascent.closedloop import flight as simulate
-from symascent.closedloop.assembly import NOISE, STATE, ClosedLoop
-from symascent.config.geometry import T_i2p, geometry
+from symascent.closedloop.assembly import NOISE, SOURCES, STATE, ClosedLoop
 from symascent.config.scenario import Scenario
 from symascent.config.units import DEG
 from symascent.fsw import guidance
@@ -30,7 +29,7 @@ def pad_T_g2b(az):
 
 def vertical_rise_command(t, az, fp):
     """:func:`symascent.fsw.guidance.vertical_rise_command` with the azimuth as an input."""
-    w = float(np.linalg.norm(fp.omega_p_i))
+    w = sm.norm(fp.omega_p_i)
     T = sm.mtimes(sm.mtimes(pad_T_g2b(az), fp.pad_T_p2g), guidance.T_i2p(fp.xi0 + w * t))
     return qt.dcm_to_q(T), fp.omega_p_i + 0 * t
 
@@ -53,9 +52,9 @@ class _ProfileModel(ClosedLoop):
 
     def command(self, z, t, mode):
         if mode == "vr":
-            return vertical_rise_command(t, self.p[1], self.fp)
+            return vertical_rise_command(t, self.p[1], self.sym.fp)
         if mode == "po":
-            return pitchover_command(t, self.p, self.fp)
+            return pitchover_command(t, self.p, self.sym.fp)
         return super().command(z, t, mode)
 
 
@@ -112,12 +111,13 @@ class ProfileLoop:
 
     # -- symbolic pieces ------------------------------------------------------------------------
     def initial_expr(self, p3):
-        """Initial state (zero dispersions) with the pad attitude of the azimuth p3[1]."""
-        g = geometry(self.scenario)
-        z = STATE.unpack(np.asarray(self.base.initial(np.zeros(self.base.initial.size1_in(0)))).ravel())
-        q0 = qt.dcm_to_q(sm.mtimes(sm.mtimes(pad_T_g2b(p3[1]), g.T_p2g), T_i2p(g.xi0)))
-        z = {k: ca.DM(v) for k, v in z.items()}
-        z.update(q_ib=q0, omega_b=sm.mtimes(qt.qdcm(q0), ca.DM(g.omega_p_i)), qh_ib=q0, qhold_ib=q0)
+        """Initial state (zero dispersions) with the pad attitude of the azimuth p3[1] (the other values from
+        the parameter input k)."""
+        M = self.model
+        g = M.sym.geom
+        z = STATE.unpack(self.base.initial(ca.DM.zeros(SOURCES.n), M.k_sym))
+        q0 = qt.dcm_to_q(sm.mtimes(sm.mtimes(pad_T_g2b(p3[1]), g.T_p2g), guidance.T_i2p(g.xi0)))
+        z.update(q_ib=q0, omega_b=sm.mtimes(qt.qdcm(q0), g.omega_p_i), qh_ib=q0, qhold_ib=q0)
         return STATE.pack(z)
 
     @cached_property
@@ -127,24 +127,24 @@ class ProfileLoop:
         z, w, t, h, d = (ca.SX.sym("z", STATE.n), ca.SX.sym("w", NOISE.n), ca.SX.sym("t"),
                          ca.SX.sym("h"), ca.SX.sym("d", 2))
         S = ca.SX.sym("S", STATE.n, 3)
-        p3, dur = self.p3, self.dur
+        p3, dur, k = self.p3, self.dur, M.k_sym
         out = {}
         for mode in ("vr", "po", "peg", "fc"):
             zn = M.step_expr(z, w, t, h, d, mode)
             if mode in ("vr", "po"):
                 Sn = ca.jtimes(zn, z, S) + ca.jacobian(zn, p3)
-                out["step_" + mode] = ca.Function(f"prof_step_{mode}", [z, w, t, h, d, p3, dur], [zn])
-                out["sens_" + mode] = ca.Function(f"prof_sens_{mode}", [z, w, t, h, d, p3, dur, S],
+                out["step_" + mode] = ca.Function(f"prof_step_{mode}", [z, w, t, h, d, p3, dur, k], [zn])
+                out["sens_" + mode] = ca.Function(f"prof_sens_{mode}", [z, w, t, h, d, p3, dur, S, k],
                                                   [zn, ca.densify(Sn)])
             else:
-                out["sens_" + mode] = ca.Function(f"prof_sens_{mode}", [z, w, t, h, d, S],
+                out["sens_" + mode] = ca.Function(f"prof_sens_{mode}", [z, w, t, h, d, S, k],
                                                   [zn, ca.densify(ca.jtimes(zn, z, S))])
         for ev, expr in (("peg_init", M.peg_init_expr), ("peg_update", M.peg_update_expr),
                          ("fc_event", M.fc_event_expr)):
             zn = expr(z, t)
-            out["sens_" + ev] = ca.Function(f"prof_sens_{ev}", [z, t, S], [zn, ca.densify(ca.jtimes(zn, z, S))])
+            out["sens_" + ev] = ca.Function(f"prof_sens_{ev}", [z, t, S, k], [zn, ca.densify(ca.jtimes(zn, z, S))])
         z0 = self.initial_expr(p3)
-        out["initial"] = ca.Function("prof_initial", [p3], [ca.densify(z0), ca.densify(ca.jacobian(z0, p3))])
+        out["initial"] = ca.Function("prof_initial", [p3, k], [ca.densify(z0), ca.densify(ca.jacobian(z0, p3))])
         return out
 
     @cached_property
@@ -172,7 +172,7 @@ class ProfileLoop:
         p3 = np.asarray(p3, float)
         dur = float(t_peg) - self.scenario.profile.vertical_rise_s
         cl = ClosedLoop(with_profile(self.scenario, p3, t_peg))     # its schedule (and metadata)
-        z0, S0 = K["initial"](p3)
+        z0, S0 = K["initial"](p3, cl.k)
         z0 = z0.ravel()
         if sens:
             S = [S0]
@@ -181,8 +181,8 @@ class ProfileLoop:
             def prof(mode):
                 f = K["sens_" + mode]
 
-                def call(z, w, t, h, d):
-                    zn, Sn = f(z, w, t, h, d, p3, dur, cur["S"].ravel(order="F"))
+                def call(z, w, t, h, d, k):
+                    zn, Sn = f(z, w, t, h, d, p3, dur, cur["S"].ravel(order="F"), k)
                     cur["S"] = Sn
                     S.append(Sn)
                     return zn.ravel()
@@ -191,14 +191,14 @@ class ProfileLoop:
             def plain(name, step):
                 f = K["sens_" + name]
                 if step:
-                    def call(z, w, t, h, d):
-                        zn, Sn = f(z, w, t, h, d, cur["S"].ravel(order="F"))
+                    def call(z, w, t, h, d, k):
+                        zn, Sn = f(z, w, t, h, d, cur["S"].ravel(order="F"), k)
                         cur["S"] = Sn
                         S.append(Sn)
                         return zn.ravel()
                 else:
-                    def call(z, t):
-                        zn, Sn = f(z, t, cur["S"].ravel(order="F"))
+                    def call(z, t, k):
+                        zn, Sn = f(z, t, cur["S"].ravel(order="F"), k)
                         cur["S"] = Sn
                         S.append(Sn)
                         return zn.ravel()
@@ -211,11 +211,11 @@ class ProfileLoop:
         else:
             S = None
             V = self.value_kernels
-            funcs = {k: (lambda f_: lambda z, t: f_(z, t)[0].ravel())(V[k])
-                     for k in ("peg_init", "peg_update", "fc_event")}
-            funcs.update({"step_" + m: (lambda f_: lambda z, w, t, h, d: f_(z, w, t, h, d)[0].ravel())(V["step_" + m])
-                          for m in ("peg", "fc")})
-            funcs.update({"step_" + m: (lambda f_: lambda z, w, t, h, d: f_(z, w, t, h, d, p3, dur)[0].ravel())(
+            funcs = {n: (lambda f_: lambda z, t, k: f_(z, t, k)[0].ravel())(V[n])
+                     for n in ("peg_init", "peg_update", "fc_event")}
+            funcs.update({"step_" + m: (lambda f_: lambda z, w, t, h, d, k: f_(z, w, t, h, d, k)[0].ravel())(
+                V["step_" + m]) for m in ("peg", "fc")})
+            funcs.update({"step_" + m: (lambda f_: lambda z, w, t, h, d, k: f_(z, w, t, h, d, p3, dur, k)[0].ravel())(
                 V["step_" + m]) for m in ("vr", "po")})
         fl = simulate.fly(cl, z0, funcs=funcs)
         grad = None

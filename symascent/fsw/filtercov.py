@@ -17,7 +17,9 @@ FILTER_NOISE = Layout([Block("eta_acc", 3), Block("eta_gyro", 3)] +
                       [Block("xi_" + n, ERROR_SIZES[n]) for n in NAV_MODELED])
 
 
-def filter_covariance_function(mu: float, taus: dict, dt: float) -> ca.Function:
+def filter_covariance_function(mu, taus: dict, dt, k: ca.SX | None = None) -> ca.Function:
+    """(x, acc, gyr, h[, k]) → (x⁺, Φ̂, Γ).  When mu, taus, dt are expressions of a parameter symbol ``k``,
+    pass it: it becomes the last input (values as inputs, one compiled kernel per structure)."""
     x = ca.SX.sym("x", FILTER.n)
     dx = ca.SX.sym("dx", FILTER.nt)
     w = ca.SX.sym("w", FILTER_NOISE.n)
@@ -35,5 +37,7 @@ def filter_covariance_function(mu: float, taus: dict, dt: float) -> ca.Function:
     g = FILTER.local(prop(FILTER.retract(x, dx), w), xn)
     zero = lambda e: ca.densify(ca.substitute(ca.substitute(e, dx, ca.DM.zeros(FILTER.nt)),
                                               w, ca.DM.zeros(FILTER_NOISE.n)))
-    return ca.Function("filter_cov_jac", [x, acc, gyr, h], [xn, zero(ca.jacobian(g, dx)), zero(ca.jacobian(g, w))],
-                       ["x", "acc", "gyr", "h"], ["x_next", "Phi", "Gamma"])
+    ks = [] if k is None else [k]
+    return ca.Function("filter_cov_jac", [x, acc, gyr, h, *ks],
+                       [xn, zero(ca.jacobian(g, dx)), zero(ca.jacobian(g, w))],
+                       ["x", "acc", "gyr", "h", *(["k"] if ks else [])], ["x_next", "Phi", "Gamma"])

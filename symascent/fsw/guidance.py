@@ -15,8 +15,8 @@ def T_i2p(xi):
 
 def vertical_rise_command(t, fp: FswParams):
     """Attitude held fixed to the rotating planet, Eqs. (3.95)–(3.96): (q_cmd, ω_cmd_i)."""
-    w = float(np.linalg.norm(fp.omega_p_i))
-    T = sm.mtimes(fp.pad_T_g2b @ fp.pad_T_p2g, T_i2p(fp.xi0 + w * t))
+    w = sm.norm(fp.omega_p_i)
+    T = sm.mtimes(fp.pad_T_g2b, fp.pad_T_p2g, T_i2p(fp.xi0 + w * t))
     return qt.dcm_to_q(T), fp.omega_p_i + 0 * t
 
 

@@ -173,7 +173,11 @@ def numpy_call(f: ca.Function):
     for i, a in enumerate(outs):
         buf.set_res(i, memoryview(a))
 
+    n_in = len(ins)
+
     def call(*args):
+        if len(args) != n_in:
+            raise TypeError(f"{f.name()}: {len(args)} arguments given, {n_in} expected")
         for a, x, (r, c) in zip(ins, args, shapes_in):
             a[:] = np.asarray(x, dtype=float).ravel(order="F")   # CasADi is column-major
         trigger()

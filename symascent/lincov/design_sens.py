@@ -145,15 +145,16 @@ class DesignSensitivity:
         S = self._seed_syms()
         z, t, h, d, dz, dt, dh, dd, eps = (S[k] for k in ("z", "t", "h", "d", "dz", "dt", "dh", "dd", "eps"))
         J = self.lin.step_jacobian(mode)
-        _, A, B = J(STATE.retract(z, eps * dz), ca.DM.zeros(NOISE.n), t + eps * dt, h + eps * dh, d + eps * dd)
+        k = self.cl.k_sym
+        _, A, B = J(STATE.retract(z, eps * dz), ca.DM.zeros(NOISE.n), t + eps * dt, h + eps * dh, d + eps * dd, k)
         act = [int(i) for i in self.act]
         g = ca.vertcat(ca.vec(A[act, act]), ca.vec(B[act, :]))
         dg = ca.substitute(ca.jtimes(g, eps, ca.SX(1)), eps, ca.SX(0))
         na = len(act)
         dA = ca.reshape(dg[:na * na], na, na)
         dB = ca.reshape(dg[na * na:], na, NOISE.n)
-        return ca.Function(f"tan_jac_step_{mode}", [z, t, h, d, dz, dt, dh, dd], [ca.densify(dA), ca.densify(dB)],
-                           ["z", "t", "h", "d", "dz", "dt", "dh", "dd"], ["dA", "dB"])
+        return ca.Function(f"tan_jac_step_{mode}", [z, t, h, d, dz, dt, dh, dd, k], [ca.densify(dA), ca.densify(dB)],
+                           ["z", "t", "h", "d", "dz", "dt", "dh", "dd", "k"], ["dA", "dB"])
 
     def _jvp_step(self, mode: str, p: int = 3) -> ca.Function:
         """Tangent of the next nominal state for p directions: Ż⁺ = A Ż + F_t ṫ + F_h ḣ + F_d ḋ."""
@@ -162,30 +163,33 @@ class DesignSensitivity:
                           ca.SX.sym("dD", len(DESIGN), p))
         eps = ca.SX.sym("eps", p)
         F = self.cl.step_function(mode)
+        k = self.cl.k_sym
         w0 = ca.DM.zeros(NOISE.n)
         zn = F(STATE.retract(z, ca.mtimes(dZ, eps)), w0, t + ca.mtimes(dT, eps), h + ca.mtimes(dH, eps),
-               d + ca.mtimes(dD, eps))
-        g = STATE.local(zn, F(z, w0, t, h, d))
+               d + ca.mtimes(dD, eps), k)
+        g = STATE.local(zn, F(z, w0, t, h, d, k))
         dg = ca.substitute(ca.jtimes(g, eps, ca.SX.eye(p)), eps, ca.SX.zeros(p))
-        return ca.Function(f"jvp_step_{mode}", [z, t, h, d, dZ, dT, dH, dD], [ca.densify(dg)],
-                           ["z", "t", "h", "d", "dZ", "dT", "dH", "dD"], ["dZ_next"])
+        return ca.Function(f"jvp_step_{mode}", [z, t, h, d, dZ, dT, dH, dD, k], [ca.densify(dg)],
+                           ["z", "t", "h", "d", "dZ", "dT", "dH", "dD", "k"], ["dZ_next"])
 
     def _jvp_event(self, name: str, p: int = 3) -> ca.Function:
         """Tangent of the state after a PEG-call map (at its fixed step time) for p directions."""
         z, t, dZ, eps = ca.SX.sym("z", STATE.n), ca.SX.sym("t"), ca.SX.sym("dZ", STATE.nt, p), ca.SX.sym("eps", p)
-        E = self.cl.events[name]
-        g = STATE.local(E(STATE.retract(z, ca.mtimes(dZ, eps)), t), E(z, t))
+        E, k = self.cl.events[name], self.cl.k_sym
+        g = STATE.local(E(STATE.retract(z, ca.mtimes(dZ, eps)), t, k), E(z, t, k))
         dg = ca.substitute(ca.jtimes(g, eps, ca.SX.eye(p)), eps, ca.SX.zeros(p))
-        return ca.Function(f"jvp_{name}", [z, t, dZ], [ca.densify(dg)], ["z", "t", "dZ"], ["dZ_next"])
+        return ca.Function(f"jvp_{name}", [z, t, dZ, k], [ca.densify(dg)], ["z", "t", "dZ", "k"], ["dZ_next"])
 
     def _tangent_event(self, name: str) -> ca.Function:
         """Ȧ[act, act] of a PEG-call map along one state direction (its time is a fixed step time)."""
         z, t, dz, eps = ca.SX.sym("z", STATE.n), ca.SX.sym("t"), ca.SX.sym("dz", STATE.nt), ca.SX.sym("eps")
-        _, A, _ = self.lin.events[name](STATE.retract(z, eps * dz), t)
+        k = self.cl.k_sym
+        _, A, _ = self.lin.events[name](STATE.retract(z, eps * dz), t, k)
         act = [int(i) for i in self.act]
         dA = ca.substitute(ca.jtimes(ca.vec(A[act, act]), eps, ca.SX(1)), eps, ca.SX(0))
         na = len(act)
-        return ca.Function(f"tan_{name}", [z, t, dz], [ca.densify(ca.reshape(dA, na, na))], ["z", "t", "dz"], ["dA"])
+        return ca.Function(f"tan_{name}", [z, t, dz, k], [ca.densify(ca.reshape(dA, na, na))], ["z", "t", "dz", "k"],
+                           ["dA"])
 
     @cached_property
     def _event_pieces(self) -> ca.Function:
@@ -195,11 +199,12 @@ class DesignSensitivity:
         z, t, d = ca.SX.sym("z", STATE.n), ca.SX.sym("t"), ca.SX.sym("d", len(DESIGN))
         dz, dt, dd, eps = ca.SX.sym("dz", STATE.nt), ca.SX.sym("dt"), ca.SX.sym("dd", len(DESIGN)), ca.SX.sym("eps")
         act = [int(i) for i in self.act]
+        k = self.cl.k_sym
 
         def pieces(zz, tt, ddd):
-            _, G, Gt = lin.events["fc_event"](zz, tt)
-            f = lin.rate(zz, tt, ddd)[2]
-            _, dpsi, dpsi_dt, _ = lin.psi_gradient(zz, tt, self.sc.profile.fine_count_s)
+            _, G, Gt = lin.events["fc_event"](zz, tt, k)
+            f = lin.rate(zz, tt, ddd, k)[2]
+            _, dpsi, dpsi_dt, _ = lin.psi_gradient(zz, tt, self.sc.profile.fine_count_s, k)
             dpsi = ca.reshape(dpsi, STATE.nt, 1)[act]
             G, Gt, f = G[act, act], Gt[act], f[act]
             psidot = ca.dot(dpsi, f) + dpsi_dt
@@ -209,7 +214,7 @@ class DesignSensitivity:
         g0 = pieces(z, t, d)
         ge = pieces(STATE.retract(z, eps * dz), t + eps * dt, d + eps * dd)
         dg = ca.substitute(ca.jtimes(ge, eps, ca.SX(1)), eps, ca.SX(0))
-        return ca.Function("fc_event_pieces", [z, t, d, dz, dt, dd], [ca.densify(g0), ca.densify(dg)])
+        return ca.Function("fc_event_pieces", [z, t, d, dz, dt, dd, k], [ca.densify(g0), ca.densify(dg)])
 
     @cached_property
     def _output_rows(self) -> ca.Function:
@@ -245,7 +250,7 @@ class DesignSensitivity:
         if t_fc != sc.profile.fine_count_s:
             plan = plan.replace_transition("fine_count", params=(t_fc,)).replace_transition("meco", delay_s=t_fc)
         funcs = {"step_" + m: simulate.wrap(f) for m, f in K["step"].items()}
-        z0 = np.asarray(self.cl.initial(np.zeros(self.cl.initial.size1_in(0)))).ravel()
+        z0 = self.cl.initial_state()
         fl = simulate.fly(self.cl, z0, funcs=funcs, design=d, plan=plan)
         timing["nominal_s"] = time.perf_counter() - t1
         # how each transition's parameters and delay move along the design directions
@@ -274,6 +279,8 @@ class DesignSensitivity:
         inject.setdefault(ev_op, []).extend(
             (c, ev_p["rho"], ev_p["drho"]) for c in range(len(rows_meco), len(rows_meco) + len(rows_ev)))
 
+        kv = self.cl.k
+
         def tangent(j, lop):
             op = ops[j]
             if op.role == "step":
@@ -283,11 +290,11 @@ class DesignSensitivity:
                     if not (np.any(Zd[j][:, p]) or tdot[p] or hdot[p] or np.any(dd_cols[p])):
                         out.append(None)                 # Ȧ = Ḃ = 0 along this direction here
                         continue
-                    dA, dB = K["tan"][op.mode](Z[j], op.t, op.h, d, Zd[j][:, p], tdot[p], hdot[p], dd_cols[p])
+                    dA, dB = K["tan"][op.mode](Z[j], op.t, op.h, d, Zd[j][:, p], tdot[p], hdot[p], dd_cols[p], kv)
                     out.append((dA, dB))
                 return out
             if op.role in ("call", "jump"):
-                return [(K["ev_tan"][op.kind](Z[j], op.t, Zd[j][:, p])[0], None) if np.any(Zd[j][:, p]) else None
+                return [(K["ev_tan"][op.kind](Z[j], op.t, Zd[j][:, p], kv)[0], None) if np.any(Zd[j][:, p]) else None
                         for p in range(nd)]
             return [(ev_p["dS"][p], None) for p in range(nd)]
 
@@ -300,7 +307,7 @@ class DesignSensitivity:
 
     def _grouped(self, Lam, nwc, dLam, dnwc, col_owner, nd):
         """V[output, group] and ∂V/∂d from the adjoint columns: initial sources through G0, noise channels."""
-        G0 = np.asarray(self.lin.initial()["G0"])[self.act]
+        G0 = np.asarray(self.lin.initial(self.cl.k)[1])[self.act]
         S0 = source_variances(self.sc)
         s_ = Lam @ G0
         groups, Vrow = budget.group_sum(self.sc, S0 * s_ * s_, nwc)
@@ -390,7 +397,7 @@ class DesignSensitivity:
         length tangents (ṫ, ḣ) from the moving transition times; calls and jumps by their JVPs; at a state-
         triggered event ṫ_e = −(∂Ψ/∂z Ż⁻ + ∂Ψ/∂p ṗ)/Ψ̇ (Ż⁻ with the event at its nominal time), then the step up
         to it again with ḣ including ṫ_e, and Ż⁺ = G Ż⁻ + G_t ṫ_e."""
-        K, lin = self._kernels, self.lin
+        K, lin, kv = self._kernels, self.lin, self.cl.k
         ops, Z = fl.ops, fl.z
         nops = len(ops)
         Zd = np.zeros((nops + 1, STATE.nt, P))
@@ -411,19 +418,19 @@ class DesignSensitivity:
                 tdot = time_dot(op.t_ref)
                 end = plan.transition(op.end_ref) if op.end_ref else None
                 if end is not None and end.state_triggered:
-                    (z0d,) = K["jvp"][op.mode](Z[j], op.t, op.h, d, Zj, tdot[None, :], -tdot[None, :], dD)
+                    (z0d,) = K["jvp"][op.mode](Z[j], op.t, op.h, d, Zj, tdot[None, :], -tdot[None, :], dD, kv)
                     tdot_ev[end.name] = self._crossing_dot(plan, end, Z[j + 1], ops[j + 1].t, d, z0d, pdot)
                 hdot = time_dot(op.end_ref) - tdot if op.end_ref else -tdot
                 seeds[j] = (tdot, hdot)
-                (Zd[j + 1],) = K["jvp"][op.mode](Z[j], op.t, op.h, d, Zj, tdot[None, :], hdot[None, :], dD)
+                (Zd[j + 1],) = K["jvp"][op.mode](Z[j], op.t, op.h, d, Zj, tdot[None, :], hdot[None, :], dD, kv)
             elif op.role in ("call", "jump"):
-                (Zd[j + 1],) = K["ev_jvp"][op.kind](Z[j], op.t, Zj)
+                (Zd[j + 1],) = K["ev_jvp"][op.kind](Z[j], op.t, Zj, kv)
             else:
                 tr = plan.transition(op.transition)
                 if tr.jump is None:
                     Zd[j + 1] = Zj
                 else:
-                    _, G, Gt = (np.asarray(x) for x in lin.map_jacobian(tr.jump, plan.maps[tr.jump])(Z[j], op.t))
+                    _, G, Gt = (np.asarray(x) for x in lin.map_jacobian(tr.jump, plan.maps[tr.jump])(Z[j], op.t, kv))
                     Zd[j + 1] = G @ Zj + Gt.reshape(-1, 1) * tdot_ev[tr.name][None, :]
         return Zd, seeds, tdot_ev
 
@@ -432,8 +439,8 @@ class DesignSensitivity:
         from symascent.closedloop.assembly import MODES
         p = np.array(tr.params, float)
         _, dpsi, dpsi_dt, dpsi_dp = (np.asarray(x) for x in
-                                     self.lin.trigger_gradient(tr.trigger, plan.maps[tr.trigger])(zm, te, p))
-        f = np.asarray(self.lin.rate(zm, te, d)[MODES.index(plan.phase(tr.source).mode)]).ravel()
+                                     self.lin.trigger_gradient(tr.trigger, plan.maps[tr.trigger])(zm, te, p, self.cl.k))
+        f = np.asarray(self.lin.rate(zm, te, d, self.cl.k)[MODES.index(plan.phase(tr.source).mode)]).ravel()
         psidot = float(dpsi.ravel() @ f + dpsi_dt.ravel()[0])
         return -(dpsi.ravel() @ z0d + dpsi_dp.ravel() @ pdot[tr.name]) / psidot
 
@@ -445,7 +452,7 @@ class DesignSensitivity:
         P = Zd.shape[2]
         dirs = [(Zd[j][:, p], te_dot[tr.name][p], dd_cols[p]) for p in range(nd)] or \
             [(np.zeros(STATE.nt), 0.0, np.zeros(len(DESIGN)))]
-        ev = [[np.asarray(x).ravel() for x in self._event_pieces(fl.z[j], op.t, d, *dr)] for dr in dirs]
+        ev = [[np.asarray(x).ravel() for x in self._event_pieces(fl.z[j], op.t, d, *dr, self.cl.k)] for dr in dirs]
         del P
         return {"rho": ev[0][0][na * na:],
                 "dS": [e[1][:na * na].reshape(na, na, order="F") for e in ev[:nd]],

@@ -61,6 +61,7 @@ class Propagator:
         self.plan = flight.plan
         self.act = active_coordinates()
         self.d = cl.design0() if d is None else np.asarray(d, float)
+        self.k = cl.k
         self.timing = {}
 
     @cached_property
@@ -81,12 +82,12 @@ class Propagator:
         out = []
         for j, op in enumerate(fl.ops):
             if op.role == "step":
-                _, A, B = steps[op.mode](fl.z[j], w0, op.t, op.h, self.d)
+                _, A, B = steps[op.mode](fl.z[j], w0, op.t, op.h, self.d, self.k)
                 out.append(LinOp(A[ix], B[act]))
             elif op.role in ("call", "jump"):
                 if op.kind not in maps:
                     maps[op.kind] = numpy_call(lin.map_jacobian(op.kind, self.plan.maps[op.kind]))
-                _, A, _ = maps[op.kind](fl.z[j], op.t)
+                _, A, _ = maps[op.kind](fl.z[j], op.t, self.k)
                 out.append(LinOp(A[ix]))
             else:
                 out.append(self._event(j, op))
@@ -100,21 +101,21 @@ class Propagator:
         zm, te = fl.z[j], op.t
         na = len(act)
         if tr.jump is not None:
-            _, G, Gt = (np.asarray(x) for x in lin.map_jacobian(tr.jump, plan.maps[tr.jump])(zm, te))
+            _, G, Gt = (np.asarray(x) for x in lin.map_jacobian(tr.jump, plan.maps[tr.jump])(zm, te, self.k))
             G, Gt = G[np.ix_(act, act)], Gt.ravel()[act]
         else:
             G, Gt = np.eye(na), np.zeros(na)
         src = plan.phase(tr.source).mode
-        f_minus = np.asarray(lin.rate(zm, te, self.d)[MODES.index(src)]).ravel()[act]
+        f_minus = np.asarray(lin.rate(zm, te, self.d, self.k)[MODES.index(src)]).ravel()[act]
         p = np.array(tr.params, float)
         grad = lin.trigger_gradient(tr.trigger, plan.maps[tr.trigger])
-        _, dpsi, dpsi_dt, _ = (np.asarray(x) for x in grad(zm, te, p))
+        _, dpsi, dpsi_dt, _ = (np.asarray(x) for x in grad(zm, te, p, self.k))
         dpsi = dpsi.ravel()[act]
         psidot = float(dpsi @ f_minus + dpsi_dt.ravel()[0])
         jump_rate = G @ f_minus + Gt.ravel()
         if not tr.align_clock and tr.target is not None:
             zp = fl.z[j + 1]
-            f_plus = np.asarray(lin.rate(zp, te, self.d)[MODES.index(plan.phase(tr.target).mode)]).ravel()[act]
+            f_plus = np.asarray(lin.rate(zp, te, self.d, self.k)[MODES.index(plan.phase(tr.target).mode)]).ravel()[act]
             jump_rate = jump_rate - f_plus
         shaping = G + np.outer(jump_rate, -dpsi / psidot)
         return LinOp(shaping, event=tr.name, dpsi=dpsi, psidot=psidot)

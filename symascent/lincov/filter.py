@@ -17,14 +17,15 @@ from symascent.io.compile import maybe_compile, numpy_call
 def filter_covariance_history(cl: ClosedLoop, fl: Flight, C0: np.ndarray) -> dict:
     """Onboard filter covariance P̂ along the nominal (seed §3.2.1), initialised P̂(t0) = P(t0)."""
     sc = cl.scenario
-    f = filter_covariance_function(cl.fp.mu_m3ps2, cl.taus, cl.dt)
+    sym = cl.sym         # the parameters enter symbolically: the kernel is compiled once per structure
+    f = filter_covariance_function(sym.fp.mu_m3ps2, sym.taus, sym.dt, cl.k_sym)
     # assembly: the measurements the flight computer sees at the step start feed the filter model
     zs, ts, hs = ca.SX.sym("z", STATE.n), ca.SX.sym("t"), ca.SX.sym("h")
     acc, gyr = imu_measurements(cl, zs, ca.DM.zeros(NOISE.n), ts, "peg", cl.design0())
     u = STATE.unpack(zs)
     x = ca.vertcat(u["rh_i"], u["vh_i"], u["qh_ib"], *[u["h_" + n] for n in NAV_MODELED])
-    _, Phi, Gam = f(x, acc, gyr, hs)
-    step = numpy_call(maybe_compile(ca.Function("filter_cov_step", [zs, ts, hs], [Phi, Gam])))
+    _, Phi, Gam = f(x, acc, gyr, hs, cl.k_sym)
+    step = numpy_call(maybe_compile(ca.Function("filter_cov_step", [zs, ts, hs, cl.k_sym], [Phi, Gam])))
     E = nav_error_matrix()
     P = E @ C0 @ E.T                                   # same ordering as FILTER's tangent space
     q_all = noise_variances(sc)
@@ -35,7 +36,7 @@ def filter_covariance_history(cl: ClosedLoop, fl: Flight, C0: np.ndarray) -> dic
         if op.kind != "step":
             continue
         hist.append(np.sqrt(np.maximum(np.diag(P)[:9], 0)))
-        Phi, Gam = step(fl.z[j], op.t, op.h)
+        Phi, Gam = step(fl.z[j], op.t, op.h, cl.k)
         P = Phi @ P @ Phi.T + (Gam * qf) @ Gam.T
         P = 0.5 * (P + P.T)
     hist.append(np.sqrt(np.maximum(np.diag(P)[:9], 0)))

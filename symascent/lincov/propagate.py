@@ -128,7 +128,7 @@ def _run(cl, flight, lin) -> LinCovResult:
     # of E L, H L), so a small variance obtained by cancellation of large correlated terms (the
     # clock-aligned angular velocity at t_fc, the navigation errors δx − δx̂) carries round-off of
     # eps·κ instead of eps·κ² as in C-form (κ: ratio of the contributing to the resulting 1σ)
-    G0 = np.asarray(lin.initial()["G0"])
+    G0 = np.asarray(lin.initial(cl.k)[1])
     S0 = source_variances(sc)
     L = G0[act] * np.sqrt(S0)
     L = L[:, np.any(L != 0, axis=0)]

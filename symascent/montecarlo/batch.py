@@ -56,37 +56,40 @@ class BatchKernels:
         compiled = dict(zip(base, compile_many(list(base.values()))))
         self.single = {k: numpy_call(f) for k, f in compiled.items()}
         # a serial map: for kernels this small (1–3 µs per sample-step) CasADi's thread map costs
-        # 4–7x more than it saves; parallelism comes from --workers / Dask instead
-        self.batch = {k: numpy_call(f.map(B)) for k, f in compiled.items()}
+        # 4–7x more than it saves; parallelism comes from --workers / Dask instead.  The parameter input
+        # k (the last) is shared by the batch, not repeated
+        self.batch = {k: numpy_call(f.map(f.name() + "_map", "serial", B, [f.n_in() - 1], []))
+                      for k, f in compiled.items()}
         self.d = cl.design0()
+        self.k = cl.k
 
     def step(self, mode, Z, W, t, H):
         B = Z.shape[0]
         (zn,) = self.batch["step_" + mode](Z.T, W.T, np.full((1, B), t), np.asarray(H, float).reshape(1, B),
-                                           np.tile(self.d[:, None], (1, B)))
+                                           np.tile(self.d[:, None], (1, B)), self.k)
         return zn.T
 
     def map(self, name, Z, t):
         B = Z.shape[0]
-        (zn,) = self.batch[name](Z.T, np.broadcast_to(np.asarray(t, float), (B,)).reshape(1, B))
+        (zn,) = self.batch[name](Z.T, np.broadcast_to(np.asarray(t, float), (B,)).reshape(1, B), self.k)
         return zn.T
 
     def crossing(self, name, Z, p):
         B = Z.shape[0]
-        (tc,) = self.batch[name](Z.T, np.tile(np.asarray(p, float).reshape(-1, 1), (1, B)))
+        (tc,) = self.batch[name](Z.T, np.tile(np.asarray(p, float).reshape(-1, 1), (1, B)), self.k)
         return tc.ravel()
 
     def step1(self, mode, z, w, t, h):
-        return self.single["step_" + mode](z, w, t, h, self.d)[0].ravel()
+        return self.single["step_" + mode](z, w, t, h, self.d, self.k)[0].ravel()
 
     def map1(self, name, z, t):
-        return self.single[name](z, t)[0].ravel()
+        return self.single[name](z, t, self.k)[0].ravel()
 
     def trigger1(self, name, z, t, p) -> float:
-        return float(self.single[name](z, t, p)[0].ravel()[0])
+        return float(self.single[name](z, t, p, self.k)[0].ravel()[0])
 
     def crossing1(self, name, z, p) -> float:
-        return float(self.single[name](z, p)[0].ravel()[0])
+        return float(self.single[name](z, p, self.k)[0].ravel()[0])
 
 
 @dataclass
@@ -146,7 +149,7 @@ def fly_batch(cl: ClosedLoop, kern: BatchKernels, nominal: Flight, root_seed: in
     indices = np.asarray(indices)
     K = max_steps(sc)
     draws = [draw(sc, root_seed, int(i), K) for i in indices]
-    Z = np.array([np.asarray(cl.initial(d_.sources)).ravel() for d_ in draws])
+    Z = np.array([cl.initial_state(d_.sources) for d_ in draws])
     W = np.stack([d_.noise for d_ in draws], axis=1)      # (K, B, nw)
     for b, i in enumerate(indices):
         if int(i) in force_fail:

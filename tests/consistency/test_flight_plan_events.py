@@ -11,7 +11,7 @@ import pytest
 from symascent import lincov
 from symascent.closedloop import flight as simulate
 from symascent.closedloop.assembly import SOURCES, STATE, ClosedLoop
-from symascent.closedloop.flightplan import Phase, Transition, ascent_plan, trigger_function
+from symascent.closedloop.flightplan import Phase, Transition, ascent_plan, jump_function, trigger_function
 from symascent.config import load
 from symascent.montecarlo.batch import BatchKernels, fly_batch
 from symascent.montecarlo.sampling import draw, max_steps
@@ -21,23 +21,25 @@ T_JETTISON_S = 150.05         # inside the step [150.0, 150.1), after the altitu
 DM_ALT_KG, DM_JET_KG = 20.0, 25.0
 
 
-def _drop(name, dm):
-    z, t = ca.SX.sym("z", STATE.n), ca.SX.sym("t")
-    u = dict(STATE.unpack(z))
-    u["m"] = u["m"] - dm
-    return ca.Function(name, [z, t], [STATE.pack(u)], ["z", "t"], ["z_next"])
+def _drop(cl, name, dm):
+    def expr(z, t):
+        u = dict(STATE.unpack(z))
+        u["m"] = u["m"] - dm
+        return STATE.pack(u)
+    return jump_function(name, ca.SX.sym("z", STATE.n), ca.SX.sym("t"), expr, cl.k_sym)
 
 
-def _psi_alt(radius_m):
+def _psi_alt(cl, radius_m):
     z, t = ca.SX.sym("z", STATE.n), ca.SX.sym("t")
-    return trigger_function("psi_alt", z, t, lambda zz, tt, p: p[0] - (ca.norm_2(STATE.unpack(zz)["rh_i"]) - radius_m))
+    return trigger_function("psi_alt", z, t, lambda zz, tt, p: p[0] - (ca.norm_2(STATE.unpack(zz)["rh_i"]) - radius_m),
+                            cl.k_sym)
 
 
 def declared_plan(cl, alt_jump: bool = True, align_clock: bool = False):
     """The seed's flight plus two declared events (the declaration is all there is)."""
     plan = ascent_plan(cl)
     dt = cl.scenario.sim.dt_s
-    maps = {"psi_alt": _psi_alt(cl.scenario.planet.radius_m)} | ({"drop_alt": _drop("drop_alt", DM_ALT_KG)}
+    maps = {"psi_alt": _psi_alt(cl, cl.scenario.planet.radius_m)} | ({"drop_alt": _drop(cl, "drop_alt", DM_ALT_KG)}
                                                                if alt_jump else {})
     plan = plan.with_transition(
         Transition("altitude_5km", "peg", "peg_high", jump="drop_alt" if alt_jump else None, trigger="psi_alt",
@@ -45,7 +47,7 @@ def declared_plan(cl, alt_jump: bool = True, align_clock: bool = False):
         split=Phase("peg_high", "peg", call="peg_update", call_period_s=dt))
     return plan.with_transition(
         Transition("jettison", "peg_high", "peg_light", jump="drop_jet", at_s=T_JETTISON_S),
-        {"drop_jet": _drop("drop_jet", DM_JET_KG)},
+        {"drop_jet": _drop(cl, "drop_jet", DM_JET_KG)},
         split=Phase("peg_light", "peg", call="peg_update", call_period_s=dt))
 
 
@@ -97,7 +99,7 @@ def test_event_time_shaping_against_retriggered_nonlinear_flights(setup):
     errs = []
     for eps in (0.2, 0.1):
         s = eps * xi
-        fl2 = simulate.fly(cl, np.asarray(cl.initial(s)).ravel(), plan=plan)
+        fl2 = simulate.fly(cl, cl.initial_state(s), plan=plan)
         dte = fl2.event_times["altitude_5km"] - fl.event_times["altitude_5km"]
         dz = _linear_maps_to(res, j) @ (res.G0 @ s)
         pred = -(lop.dpsi @ dz) / lop.psidot
@@ -130,7 +132,7 @@ def _residuals(cl, plan, key):
     out = []
     for eps in (0.02, 0.01):
         s = eps * xi
-        fl2 = simulate.fly(cl, np.asarray(cl.initial(s)).ravel(), plan=plan)
+        fl2 = simulate.fly(cl, cl.initial_state(s), plan=plan)
         assert abs(fl2.event_times["altitude_5km"] - fl.event_times["altitude_5km"]) > 1e-4   # the event moved
         d_nl = np.asarray(STATE.local(fl2.z[-1], fl.z[-1])).ravel()[res.act]
         d = M @ (res.G0 @ s)
@@ -171,7 +173,7 @@ def test_monte_carlo_batch_walk_equals_single_flights(setup):
     assert r.ok.all()
     for b, i in enumerate((0, 1)):
         d = draw(cl.scenario, 11, i, max_steps(cl.scenario))
-        single = simulate.fly(cl, np.asarray(cl.initial(d.sources)).ravel(), noise=lambda k, w=d.noise: w[k],
+        single = simulate.fly(cl, cl.initial_state(d.sources), noise=lambda k, w=d.noise: w[k],
                               plan=plan, funcs={k: (lambda *a, f=f: f(*a)[0].ravel()) for k, f in kern.single.items()
                                                 if k.startswith("step_") or k in plan.maps})
         np.testing.assert_allclose(r.z_key[b, -1], single.z[-1], rtol=0, atol=1e-9)

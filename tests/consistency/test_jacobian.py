@@ -68,10 +68,11 @@ def test_step_jacobian_matches_central_differences(FL, mode):
     w = rng.standard_normal(NOISE.n) * WSCALE
     d = CL.design0()
     F = CL.step_function(mode)
-    zn, A, B = (np.asarray(x) for x in LIN.step_jacobian(mode)(z, w, op.t, op.h, d))
+    zn, A, B = (np.asarray(x) for x in LIN.step_jacobian(mode)(z, w, op.t, op.h, d, CL.k))
     zn = zn.ravel()
-    g_z = lambda dz: np.asarray(STATE.local(np.asarray(F(STATE.retract(z, dz), w, op.t, op.h, d)).ravel(), zn)).ravel()
-    g_w = lambda dw: np.asarray(STATE.local(np.asarray(F(z, w + dw, op.t, op.h, d)).ravel(), zn)).ravel()
+    g_z = lambda dz: np.asarray(STATE.local(np.asarray(F(STATE.retract(z, dz), w, op.t, op.h, d, CL.k)).ravel(),
+                                            zn)).ravel()
+    g_w = lambda dw: np.asarray(STATE.local(np.asarray(F(z, w + dw, op.t, op.h, d, CL.k)).ravel(), zn)).ravel()
     A_fd = fd_jacobian(g_z, np.zeros(STATE.nt), SCALE)
     B_fd = fd_jacobian(g_w, np.zeros(NOISE.n), WSCALE)
     assert rel_err(A, A_fd, SCALE) < 1e-6
@@ -86,11 +87,11 @@ def test_event_jacobian_matches_central_differences(FL, name):
     z = random_state(FL, j, rng) if name != "peg_init" else np.asarray(
         STATE.retract(FL.z[j], rng.standard_normal(STATE.nt) * SCALE * 0.2)).ravel()
     E = CL.events[name]
-    zn, A, Gt = (np.asarray(x) for x in LIN.events[name](z, op.t))
+    zn, A, Gt = (np.asarray(x) for x in LIN.events[name](z, op.t, CL.k))
     zn = zn.ravel()
-    g = lambda dz: np.asarray(STATE.local(np.asarray(E(STATE.retract(z, dz), op.t)).ravel(), zn)).ravel()
+    g = lambda dz: np.asarray(STATE.local(np.asarray(E(STATE.retract(z, dz), op.t, CL.k)).ravel(), zn)).ravel()
     A_fd = fd_jacobian(g, np.zeros(STATE.nt), SCALE)
     assert rel_err(A, A_fd, SCALE) < 1e-6
-    gt = lambda dt: np.asarray(STATE.local(np.asarray(E(z, op.t + dt[0])).ravel(), zn)).ravel()
+    gt = lambda dt: np.asarray(STATE.local(np.asarray(E(z, op.t + dt[0], CL.k)).ravel(), zn)).ravel()
     Gt_fd = fd_jacobian(gt, np.zeros(1), np.ones(1), eps=1e-4)
     assert np.linalg.norm(Gt.ravel() - Gt_fd.ravel()) <= 1e-6 * max(np.linalg.norm(Gt_fd), 1e-12) + 1e-12

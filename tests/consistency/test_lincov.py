@@ -55,7 +55,7 @@ def _c_form_errors(cl, res, names=("t_po", "t_peg")):
     fl = res.nominal
     lin = Linearization(cl)
     act = lincov.active_coordinates()
-    G0 = np.asarray(lin.initial()["G0"])[act]
+    G0 = np.asarray(lin.initial(cl.k)[1])[act]
     C = G0 @ np.diag(lincov.source_variances(cl.scenario)) @ G0.T
     C_nn = C.copy()
     q = lincov.noise_variances(cl.scenario)
@@ -76,12 +76,12 @@ def _c_form_errors(cl, res, names=("t_po", "t_peg")):
             if len(out) == len(names):
                 break
             if op.kind == "step":
-                _, A, B = jac[op.mode](fl.z[j], w0, op.t, op.h, d)
+                _, A, B = jac[op.mode](fl.z[j], w0, op.t, op.h, d, cl.k)
                 A, B = A[np.ix_(act, act)], B[act]
                 C = A @ C @ A.T + (B * q) @ B.T
                 C_nn = A @ C_nn @ A.T
             elif op.kind in ("peg_init", "peg_update"):
-                A = np.asarray(lin.events[op.kind](fl.z[j], op.t)[1])[np.ix_(act, act)]
+                A = np.asarray(lin.events[op.kind](fl.z[j], op.t, cl.k)[1])[np.ix_(act, act)]
                 C, C_nn = A @ C @ A.T, A @ C_nn @ A.T
     return out
 
@@ -109,7 +109,7 @@ def test_square_root_covariance_matches_an_independent_c_form_propagation(runs):
 def test_initial_covariance_reproduces_seed_correlations():
     cl = ClosedLoop(config.load("baseline"))
     lin = Linearization(cl)
-    G0 = np.asarray(lin.initial()["G0"])
+    G0 = np.asarray(lin.initial(cl.k)[1])
     C = G0 @ np.diag(lincov.source_variances(cl.scenario)) @ G0.T
     g = geometry(cl.scenario)
     e = cl.scenario.errors
@@ -160,16 +160,16 @@ def test_shaping_against_retriggered_nonlinear_run():
     from symascent.closedloop.assembly import SOURCES
     s = np.zeros(SOURCES.n)
     s[SOURCES.slice("dm")] = 2.0
-    z0 = np.asarray(cl.initial(s)).ravel()
+    z0 = cl.initial_state(s)
     fl2 = simulate.fly(cl, z0)
     dte = fl2.t_fc - fl.t_fc
     # linear prediction of δt_e from the pre-event dispersion propagated linearly = nonlinear difference
     j2 = next(i for i, op in enumerate(fl2.ops) if op.kind == "fc_event")
     dz_pre = np.asarray(STATE.local(fl2.z[j2], fl.z[j])).ravel()
     _, dpsi, dpsi_dt, _ = (np.asarray(x) for x in lin.psi_gradient(fl.z[j], fl.ops[j].t,
-                                                                   cl.scenario.profile.fine_count_s))
+                                                                   cl.scenario.profile.fine_count_s, cl.k))
     # the dispersed flight's pre-event state is taken at its own trigger; bring it back to the nominal time
-    f_minus = np.asarray(lin.rate(fl.z[j], fl.ops[j].t, cl.design0())[2]).ravel()
+    f_minus = np.asarray(lin.rate(fl.z[j], fl.ops[j].t, cl.design0(), cl.k)[2]).ravel()
     dz_nom_time = dz_pre - f_minus * dte
     pred = float(dpsi.ravel() @ dz_nom_time)    # δt_e = −∂Ψ δz / Ψ̇ with Ψ̇ = −1
     assert abs(dte) > 1e-3
@@ -202,7 +202,7 @@ def test_linearisation_second_order_over_whole_trajectory_with_event():
     out = []
     for eps in (0.02, 0.01):
         s = eps * xi
-        fl2 = simulate.fly(cl, np.asarray(cl.initial(s)).ravel())
+        fl2 = simulate.fly(cl, cl.initial_state(s))
         d_nl = np.asarray(STATE.local(fl2.z[-1], fl.z[-1])).ravel()[act]
         d = res.G0 @ s
         for lop in res.propagator.ops:

@@ -52,10 +52,10 @@ def test_forced_failure_is_isolated_and_reported():
 def test_drawn_accelerometer_bias_reaches_the_measurements():
     cl = ClosedLoop(SC)
     d = montecarlo.draw(SC, 4, 7, 10)
-    z0 = np.asarray(cl.initial(d.sources)).ravel()
+    z0 = cl.initial_state(d.sources)
     s_nb = d.sources.copy()
     s_nb[SOURCES.slice("p_acc_bias")] = 0.0
-    z0_nb = np.asarray(cl.initial(s_nb)).ravel()
+    z0_nb = cl.initial_state(s_nb)
     w0 = np.zeros(cl.step_function("vr").size1_in(1))
     a, _ = imu_measurements(cl, z0, w0, 0.0, "vr", cl.design0())
     a_nb, _ = imu_measurements(cl, z0_nb, w0, 0.0, "vr", cl.design0())

@@ -65,7 +65,7 @@ def test_fine_count_trigger_is_a_zero_of_psi(baseline):
     t_e = fl.ops[j].t
     assert s["t_fine_count_s"] == t_e
     assert abs(_psi(fl.z[j], t_e, t_fc_s)) < 1e-9
-    assert abs(float(cl.events["psi"](fl.z[j], t_e, t_fc_s))) < 1e-9   # the model's Ψ (LinCov's shaping) too
+    assert abs(float(cl.events["psi"](fl.z[j], t_e, t_fc_s, cl.k))) < 1e-9   # the model's Ψ (LinCov's shaping) too
     step = fl.ops[j - 1]
     assert step.kind == "step" and step.mode == "peg" and 0 < t_e - step.t < cl.scenario.sim.dt_s
     assert _psi(fl.z[j - 1], step.t, t_fc_s) > 0

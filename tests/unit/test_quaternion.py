@@ -289,7 +289,7 @@ def z_nominal():
     from symascent.closedloop.assembly import ClosedLoop
     from symascent.config import scenario as config
     cl = ClosedLoop(config.load("baseline"))
-    return np.asarray(cl.initial(np.zeros(cl.initial.size1_in(0)))).ravel()
+    return cl.initial_state()
 
 
 def test_retract_local_inverse(z_nominal):

@@ -1,0 +1,114 @@
+"""The interactive-speed benchmark (issue 13), in one process: prints a JSON table.
+
+    python3 studies/benchmarks/run.py [--mc-samples 500] [--skip-design]
+
+Measured, warm (every case is run once untimed first, so kernels come from the compile cache):
+
+* ``symascent lincov --case baseline --json`` — the wall it prints, and the split of LinCov's time;
+* LinCov on high_cost, low_cost and a changed-value scenario (site, azimuth, vehicle, target, profile,
+  gains, slosh frequency), with the number of kernels compiled for it (0: values are kernel inputs);
+* a serial Monte Carlo of ``--mc-samples`` baseline samples: wall, samples per second, and LinCov's
+  time over one MC sample's time;
+* the grades-only sizing of ``studies/sizing/requirements.toml`` including its verification LinCov (no
+  MC), and the sizing with the ACS ω/ζ as design variables (``requirements_design.toml``);
+* the speed-up over the seed's published times (Rose 2012 §7.3: LinCov 357 s, one MC run 740 s);
+* the machine's load average at the start and the end.
+"""
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import logging
+import os
+import sys
+import time
+from contextlib import redirect_stdout
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+SEED_LINCOV_S = 357.0          # Rose (2012) §7.3: one LinCov run
+SEED_MC_RUN_S = 740.0          # Rose (2012) §7.3: one Monte Carlo run (sample)
+CHANGED = {"site.latitude_deg": 10.0, "site.rotation_angle_deg": "first_opportunity", "profile.azimuth_deg": "in_plane",
+           "vehicle.thrust_n": 27000.0, "target.altitude_m": 16240.0, "profile.pitch_angle_deg": 57.0,
+           "control.natural_freq_radps": 4.0, "errors.slosh.frequency_radps": 1.8}
+
+
+class _Compiles(logging.Handler):
+    """Counts the kernels the compile cache builds (the ``symascent.compile`` logger announces them)."""
+
+    def __init__(self):
+        super().__init__(logging.INFO)
+        self.n = 0
+
+    def emit(self, record):
+        msg = record.getMessage()
+        if "compiling" in msg:
+            self.n += int(msg.split("compiling ")[1].split(" ")[0])
+
+
+def _cli_json(argv: list[str]) -> dict:
+    from symascent.cli.main import main
+    buf = io.StringIO()
+    with redirect_stdout(buf):
+        main(argv)
+    return json.loads(buf.getvalue())
+
+
+def _lincov(case_args: list[str], counter: _Compiles) -> dict:
+    n0 = counter.n
+    t0 = time.perf_counter()
+    out = _cli_json(["lincov", *case_args, "--json", "--quiet"])
+    return {"wall_printed_s": out["wall_s"], "wall_call_s": time.perf_counter() - t0,
+            "kernels_compiled": counter.n - n0, "timing_s": out.get("timing_s", {})}
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--mc-samples", type=int, default=500)
+    ap.add_argument("--skip-design", action="store_true", help="skip the sizing with ACS design variables")
+    a = ap.parse_args(argv)
+    counter = _Compiles()
+    logging.getLogger("symascent.compile").addHandler(counter)
+    logging.getLogger("symascent.compile").setLevel(logging.INFO)
+    table = {"machine": {"cpus": os.cpu_count(), "load_avg_start": os.getloadavg()}}
+
+    sets = [x for k, v in CHANGED.items() for x in ("--set", f"{k}={v}")]
+    cases = {"baseline": ["--case", "baseline"], "high_cost": ["--case", "high_cost"],
+             "low_cost": ["--case", "low_cost"], "changed_values": ["--case", "baseline", *sets]}
+    _lincov(cases["baseline"], counter)                    # warm-up (compiles on a cold cache)
+    table["first_run_kernels_compiled"] = counter.n
+    table["lincov"] = {name: _lincov(args, counter) for name, args in cases.items()}
+
+    from symascent import montecarlo
+    from symascent.config import load
+    sc = load("baseline")
+    montecarlo.run(sc, 10, 1)                             # warm-up
+    t0 = time.perf_counter()
+    montecarlo.run(sc, a.mc_samples, 1)
+    mc_s = time.perf_counter() - t0
+    lc_s = table["lincov"]["baseline"]["wall_printed_s"]
+    table["montecarlo"] = {"samples": a.mc_samples, "wall_s": mc_s, "samples_per_s": a.mc_samples / mc_s,
+                           "lincov_over_one_sample": lc_s / (mc_s / a.mc_samples)}
+    table["speedup_over_seed"] = {"lincov": SEED_LINCOV_S / lc_s, "mc_sample": SEED_MC_RUN_S / (mc_s / a.mc_samples)}
+
+    req = ROOT / "studies" / "sizing"
+    size = ["size", "--no-montecarlo", "--quiet", "--no-plots", "--json"]
+    _cli_json([*size, "--requirements", str(req / "requirements.toml")])      # warm-up (budget cache)
+    t0 = time.perf_counter()
+    _cli_json([*size, "--requirements", str(req / "requirements.toml")])
+    table["sizing_grades_s"] = time.perf_counter() - t0
+    if not a.skip_design:
+        _cli_json([*size, "--requirements", str(req / "requirements_design.toml")])
+        t0 = time.perf_counter()
+        _cli_json([*size, "--requirements", str(req / "requirements_design.toml")])
+        table["sizing_design_s"] = time.perf_counter() - t0
+    table["machine"]["load_avg_end"] = os.getloadavg()
+    print(json.dumps(table, indent=1))
+    return table
+
+
+if __name__ == "__main__":
+    main()
