@@ -305,6 +305,19 @@ class ClosedLoop:
         s, k = self._sym["s"], self._sym["k"]
         return ca.Function("initial", [s, k], [self.initial_expr(s)], ["s", "k"], ["z0"])
 
+    def command_function(self, mode: str) -> ca.Function:
+        """(z, w, t, d, k) → (q_cmd, ω_cmd_i, m_cmd_b): the guidance and ACS commands of a mode, for numeric
+        use (figures, diagnostics)."""
+        memo = self.__dict__.setdefault("_cmd_funcs", {})
+        if mode not in memo:
+            S = self._sym
+            z, wn = STATE.unpack(S["z"]), NOISE.unpack(S["w"])
+            q_c, w_c = self.command(z, S["t"], mode)
+            m_c = self.acs_command(z, wn, S["t"], mode, S["d"])
+            memo[mode] = ca.Function(f"commands_{mode}", [S["z"], S["w"], S["t"], S["d"], S["k"]], [q_c, w_c, m_c],
+                                     ["z", "w", "t", "d", "k"], ["q_cmd", "w_cmd_i", "m_cmd_b"])
+        return memo[mode]
+
     def initial_state(self, sources=None) -> np.ndarray:
         """The numeric initial state of the scenario for independent sources ``s`` (default: none)."""
         s = np.zeros(SOURCES.n) if sources is None else sources

@@ -69,17 +69,17 @@ def nominal_histories(cl: ClosedLoop, flight) -> dict:
     r, v, q, w, m = X["r_i"], X["v_i"], X["q_ib"], X["omega_b"], X["m"][:, 0]
 
     d = cl.design0()
-    wn = NOISE.unpack(np.zeros(NOISE.n))
+    w0 = np.zeros(NOISE.n)
     n = len(t)
     q_cmd = np.empty((n, 4))
     w_cmd_b = np.empty((n, 3))
     m_acs = np.empty((n, 3))
     for i in range(n):
         z = STATE.unpack(Z[i])
-        qc, wc_i = cl.command(z, t[i], modes[i])
-        q_cmd[i] = np.asarray(qc, float).ravel()
-        w_cmd_b[i] = np.asarray(qt.qdcm(z["q_ib"]), float) @ np.asarray(wc_i, float).ravel()
-        m_acs[i] = np.asarray(cl.acs_command(z, wn, t[i], modes[i], d), float).ravel()
+        qc, wc_i, mc = (np.asarray(x, float).ravel() for x in cl.command_function(modes[i])(Z[i], w0, t[i], d, cl.k))
+        q_cmd[i] = qc
+        w_cmd_b[i] = np.asarray(qt.qdcm(z["q_ib"]), float) @ wc_i
+        m_acs[i] = mc
 
     el = np.array([orbit.elements(r[i], v[i], sc.planet.radius_m) for i in range(n)], float)
     raan = np.unwrap(el[:, 4])
