@@ -28,6 +28,7 @@ import numpy as np
 
 from symascent.analysis import order_statistics as vs
 from symascent.config import ConfigError
+from symascent.montecarlo.runner import DEFAULT_BATCH
 
 DEFAULT_PROBABILITY = 0.9973
 DEFAULT_CONFIDENCE = 0.90
@@ -135,10 +136,10 @@ def lincov_side(sp: dict, summ: dict, res) -> dict:
 # ------------------------------------------------------------------------------------------------
 # Monte Carlo side
 
-def run_range(sc, seed: int, start: int, stop: int, batch: int = 50, workers: int = 1) -> dict:
+def run_range(sc, seed: int, start: int, stop: int, batch: int = DEFAULT_BATCH, workers: int = 1) -> dict:
     """Samples start … stop−1 (sample i from SeedSequence(seed) spawn i), merged like montecarlo.run."""
     from symascent import montecarlo
-    B = max(1, min(batch, stop - start))
+    B = max(1, min(batch, stop - start, -(-(stop - start) // max(workers, 1))))   # a batch per worker at least
     chunks = [list(range(i, min(i + B, stop))) for i in range(start, stop, B)]
     if workers > 1 and len(chunks) > 1:
         import multiprocessing as mp
@@ -188,7 +189,7 @@ def next_n(rows: list[dict], n: int, max_n: int) -> int:
 _LINCOV: dict = {}
 
 
-def verify(sc, reqs, n: int | None = None, seed: int = 1, batch: int = 50, workers: int = 1,
+def verify(sc, reqs, n: int | None = None, seed: int = 1, batch: int = DEFAULT_BATCH, workers: int = 1,
            extend: bool = True, max_n: int = 20000, say=lambda *a: None) -> dict:
     """The verify analysis (module docstring); returns the JSON-ready result."""
     from symascent import lincov, montecarlo
@@ -320,7 +321,7 @@ def precise_enough(hw: dict, rel: float) -> tuple[bool, str, float]:
     return wv <= rel, worst, wv
 
 
-def run_until_ci(sc, cl, fl, rel: float, n0: int, seed: int, batch: int = 50, workers: int = 1,
+def run_until_ci(sc, cl, fl, rel: float, n0: int, seed: int, batch: int = DEFAULT_BATCH, workers: int = 1,
                  max_n: int = 20000, quiet: bool = True):
     """Batches of ``batch`` samples after the first ``n0`` until :func:`precise_enough` or ``max_n``;
     returns (data, statistics, precision record).  The samples are those of a fixed-N run of the N reached."""

@@ -19,6 +19,7 @@ from symascent.cli.verify import add_until_ci_arguments, add_verify_arguments
 from symascent.closedloop.flight import FlightFailed
 from symascent.config.scenario import ConfigError, InfeasibleGeometry, load, parse_value
 from symascent.design.ipopt import OptimizationFailed
+from symascent.montecarlo.runner import DEFAULT_BATCH
 
 COMMANDS = ("nominal", "lincov", "montecarlo", "compare")
 
@@ -111,7 +112,8 @@ def parser() -> argparse.ArgumentParser:
         q.add_argument("-n", "--samples", type=positive_int, default=500, help="number of samples")
         q.add_argument("--seed", type=nonnegative_int, default=1,
                        help="root seed (sample i uses SeedSequence(seed).spawn index i)")
-        q.add_argument("--batch", type=positive_int, default=50, help="samples stepped together per kernel call")
+        q.add_argument("--batch", type=positive_int, default=DEFAULT_BATCH,
+                       help="samples stepped together per kernel call")
         q.add_argument("--workers", type=positive_int, default=1, help="local worker processes")
         q.add_argument("--scheduler", default=None, help="Dask scheduler address ('local' starts a local cluster)")
         q.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from symascent.cli.argtypes import nonnegative_int, positive_float, positive_int
+from symascent.montecarlo.runner import DEFAULT_BATCH
 
 
 def add_until_ci_arguments(q) -> None:
@@ -23,7 +24,7 @@ def add_verify_arguments(q) -> None:
                    help="initial samples (default: the largest zero-failure sample size of the requirements)")
     q.add_argument("--seed", type=nonnegative_int, default=1,
                    help="root seed (sample i uses SeedSequence(seed) spawn i)")
-    q.add_argument("--batch", type=positive_int, default=50, help="samples stepped together per kernel call")
+    q.add_argument("--batch", type=positive_int, default=DEFAULT_BATCH, help="samples stepped together per kernel call")
     q.add_argument("--workers", type=positive_int, default=1, help="local worker processes")
     q.add_argument("--no-extend", dest="extend", action="store_false",
                    help="do not run more samples when N is too small for a verdict")

@@ -13,6 +13,7 @@ from symascent.closedloop import flight as simulate
 from symascent.closedloop.assembly import ClosedLoop
 from symascent.config.units import DEG
 from symascent.design.catalogue import GROUP_KEYS, Catalogue
+from symascent.montecarlo.runner import DEFAULT_BATCH
 
 #: columns of ``montecarlo.statistics(...).insertion_deviations``
 MC_INSERTION_COLUMNS = ("burn_time_s", "altitude_m", "speed_mps", "fpa_deg", "inclination_deg", "raan_deg",
@@ -95,7 +96,7 @@ def mc_samples(stats, name: str) -> np.ndarray:
     return e.reshape(-1)
 
 
-def verify_montecarlo(sc_sized, limits: dict, n: int = 500, seed: int = 1, batch: int = 50, workers: int = 1,
+def verify_montecarlo(sc_sized, limits: dict, n: int = 500, seed: int = 1, batch: int = DEFAULT_BATCH, workers: int = 1,
                       progress=None, cl=None) -> dict:
     """Monte Carlo of the sized scenario; per requirement the MC 3σ, its percentile-bootstrap 95 % interval
     and met_95 = (lower bound ≤ limit): the MC does not show, at 95 % confidence, that the requirement is

@@ -185,3 +185,30 @@ def numpy_call(f: ca.Function):
 
     call.keepalive = (f, buf, trigger, ins, outs)   # the buffer points into these
     return call
+
+
+def numpy_views(f: ca.Function):
+    """Like :func:`numpy_call`, but ``call(*args)`` returns the flat output buffers themselves (column-major,
+    no copy): valid until the next call.  For loops that take a few entries of large outputs."""
+    buf, trigger = f.buffer()
+    ins = [np.zeros(f.nnz_in(i)) for i in range(f.n_in())]
+    outs = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
+    for i in range(f.n_out()):
+        if f.nnz_out(i) != f.numel_out(i):
+            raise ValueError(f"numpy_views: output {i} of {f.name()} is not dense")
+    for i, a in enumerate(ins):
+        buf.set_arg(i, memoryview(a))
+    for i, a in enumerate(outs):
+        buf.set_res(i, memoryview(a))
+    n_in = len(ins)
+
+    def call(*args):
+        if len(args) != n_in:
+            raise TypeError(f"{f.name()}: {len(args)} arguments given, {n_in} expected")
+        for a, x in zip(ins, args):
+            a[:] = np.asarray(x, dtype=float).ravel(order="F")
+        trigger()
+        return outs
+
+    call.keepalive = (f, buf, trigger, ins, outs)
+    return call

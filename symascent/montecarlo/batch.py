@@ -12,7 +12,7 @@ from symascent.closedloop.flight import Flight, Walker
 from symascent.closedloop.flightplan import EPS_S, FlightPlan, ascent_plan
 from symascent.closedloop.outputs import KEY_POINTS
 from symascent.io.compile import compile_many, numpy_call
-from symascent.montecarlo.sampling import draw, max_steps
+from symascent.montecarlo.sampling import NoiseStream
 
 HIST_EVERY_S = 1.0   # history spacing in the quiet middle of the flight (plots); key points are exact
 HIST_FULL_UNTIL_S = 20.0     # every step before this (the 0–1 s body-rate transient, pitch-over, PEG engagement)
@@ -147,16 +147,14 @@ def fly_batch(cl: ClosedLoop, kern: BatchKernels, nominal: Flight, root_seed: in
     plan = plan or nominal.plan
     B = kern.B
     indices = np.asarray(indices)
-    K = max_steps(sc)
-    draws = [draw(sc, root_seed, int(i), K) for i in indices]
-    Z = np.array([cl.initial_state(d_.sources) for d_ in draws])
-    W = np.stack([d_.noise for d_ in draws], axis=1)      # (K, B, nw)
+    noise = NoiseStream(sc, root_seed, indices)            # the samples' own streams, drawn as the walk goes
+    Z = np.array([cl.initial_state(s_) for s_ in noise.sources])
     for b, i in enumerate(indices):
         if int(i) in force_fail:
             Z[b, STATE.slice("m")] = np.nan                 # a sample forced to fail (tests)
     obs = HistoryObserver(plan, nominal, B)
     Z0 = Z.copy()
-    wk = Walker(plan, kern, lambda k: W[min(k, K - 1)], observer=obs)
+    wk = Walker(plan, kern, noise, observer=obs)
     wk.run(Z)
     ws = wk.ws
     z_key = np.full((B, len(KEY_POINTS), STATE.n), np.nan)
@@ -167,5 +165,5 @@ def fly_batch(cl: ClosedLoop, kern: BatchKernels, nominal: Flight, root_seed: in
     for b in np.where(~ok)[0]:
         reason[b] = reason[b] or "incomplete"
     end = plan.end.name
-    return BatchResult(indices, ok, reason, np.array([d_.sources for d_ in draws]), ws.times[plan.aligned_event.name],
+    return BatchResult(indices, ok, reason, noise.sources, ws.times[plan.aligned_event.name],
                        ws.times[end], z_key, obs.z_hist)

@@ -17,6 +17,10 @@ from symascent.montecarlo.batch import BatchKernels, fly_batch
 _CACHE: dict = {}
 
 
+#: samples stepped together per kernel call: the walk's Python work per step (~0.3 ms) is shared by the
+#: batch, so 250 costs ~17 % less CPU than 50 for 500 samples (measured); results do not depend on it
+DEFAULT_BATCH = 250
+
 def _context(sc, B: int):
     key = (json.dumps(sc.to_dict(), sort_keys=True), B)
     if key not in _CACHE:
@@ -39,7 +43,7 @@ def run_batch(sc, root_seed: int, indices, B: int, force_fail=()) -> dict:
             "z_key": r.z_key[:n], "z_hist": r.z_hist[:n]}
 
 
-def run(sc, n: int, seed: int, batch: int = 50, workers: int = 1, scheduler: str | None = None,
+def run(sc, n: int, seed: int, batch: int = DEFAULT_BATCH, workers: int = 1, scheduler: str | None = None,
         out: str | Path | None = None, resume: bool = False, progress=None, force_fail=(),
         keep_batches: bool = True) -> dict:
     """Run n samples; returns the merged per-sample arrays.  With ``out``, every finished batch is
@@ -47,7 +51,7 @@ def run(sc, n: int, seed: int, batch: int = 50, workers: int = 1, scheduler: str
     ``out/mc_batches/`` and ``resume`` skips batches already there; ``keep_batches=False`` removes the
     folder once the run is complete (the CLI's default; ``--keep-batches`` keeps it).  ``progress(done,
     total, t0)`` is called as samples finish (the CLI's progress bar)."""
-    B = min(batch, n)
+    B = min(batch, n, -(-n // max(workers, 1)))     # at least one batch per local worker
     chunks = [list(range(i, min(i + B, n))) for i in range(0, n, B)]
     bdir = Path(out) / "mc_batches" if out else None
     if bdir:

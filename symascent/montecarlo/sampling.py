@@ -29,3 +29,41 @@ def draw(sc, root_seed: int, index: int, n_steps: int) -> SampleDraw:
 
 def max_steps(sc) -> int:
     return int(np.ceil(sc.sim.t_max_s / sc.sim.dt_s)) + 2
+
+
+class NoiseStream:
+    """The noise of a batch of samples, drawn lazily in blocks of steps: row k is exactly row k of
+    :func:`draw`'s ``noise`` for each sample (NumPy's Generator fills normals sequentially, so drawing a
+    prefix of the stream block by block gives the same numbers), but only the steps a flight reaches are
+    drawn and no (K, B, nw) array is built.  ``stream(k)`` → (B, NOISE.n); k must not decrease below the
+    current block (the walk only moves forward)."""
+
+    def __init__(self, sc, root_seed: int, indices, block: int = 256):
+        self.K = max_steps(sc)
+        self.block = block
+        self.sq = np.sqrt(noise_variances(sc))
+        self.rngs, src = [], []
+        sq_s = np.sqrt(source_variances(sc))
+        for i in indices:
+            rng = np.random.default_rng(np.random.SeedSequence(root_seed, spawn_key=(int(i),)))
+            src.append(rng.standard_normal(SOURCES.n) * sq_s)
+            self.rngs.append(rng)
+        self.sources = np.array(src).reshape(len(self.rngs), SOURCES.n)
+        self.k0 = 0
+        self.buf = self._draw(0)
+
+    def _draw(self, k0: int) -> np.ndarray:
+        n = min(self.block, self.K - k0)
+        out = np.empty((n, len(self.rngs), NOISE.n))
+        for b, rng in enumerate(self.rngs):
+            out[:, b] = rng.standard_normal((n, NOISE.n)) * self.sq
+        return out
+
+    def __call__(self, k: int) -> np.ndarray:
+        k = min(k, self.K - 1)
+        if k < self.k0:
+            raise ValueError(f"NoiseStream: step {k} is before the current block (from {self.k0})")
+        while k >= self.k0 + len(self.buf):
+            self.k0 += len(self.buf)
+            self.buf = self._draw(self.k0)
+        return self.buf[k - self.k0]
