@@ -58,11 +58,21 @@ def _cli_json(argv: list[str]) -> dict:
 
 
 def _lincov(case_args: list[str], counter: _Compiles) -> dict:
+    """The wall the CLI prints, the call's wall and the kernels compiled for it."""
     n0 = counter.n
     t0 = time.perf_counter()
     out = _cli_json(["lincov", *case_args, "--json", "--quiet"])
     return {"wall_printed_s": out["wall_s"], "wall_call_s": time.perf_counter() - t0,
-            "kernels_compiled": counter.n - n0, "timing_s": out.get("timing_s", {})}
+            "kernels_compiled": counter.n - n0}
+
+
+def _lincov_split() -> dict:
+    """Where LinCov's time goes (baseline, warm, through the API: the same run the CLI makes)."""
+    from symascent import lincov
+    from symascent.closedloop.assembly import ClosedLoop
+    from symascent.config import load
+    res = lincov.run(ClosedLoop(load("baseline")))
+    return {"wall_s": res.wall_s, **{k: v for k, v in res.timing.items()}}
 
 
 def main(argv=None) -> dict:
@@ -81,6 +91,7 @@ def main(argv=None) -> dict:
     _lincov(cases["baseline"], counter)                    # warm-up (compiles on a cold cache)
     table["first_run_kernels_compiled"] = counter.n
     table["lincov"] = {name: _lincov(args, counter) for name, args in cases.items()}
+    table["lincov_split_s"] = _lincov_split()
 
     from symascent import montecarlo
     from symascent.config import load

@@ -45,4 +45,4 @@ def output_function(cl: ClosedLoop) -> ca.Function:
 
     y = outs(z)
     H = ca.substitute(ca.jacobian(outs(STATE.retract(z, dz)), dz), dz, ca.DM.zeros(STATE.nt))
-    return ca.Function("outputs", [z], [y, H], ["z"], ["y", "H"])
+    return ca.Function("outputs", [z], [y, ca.densify(H)], ["z"], ["y", "H"])

@@ -92,12 +92,10 @@ class LinCovResult:
 
 
 def _batched(f: ca.Function, args: list[np.ndarray]):
-    """Evaluate f over many argument columns in one mapped call; returns list of outputs per call."""
+    """Evaluate f over many argument columns in one mapped call (zero-copy buffers); returns the outputs."""
+    from symascent.io.compile import numpy_call
     N = args[0].shape[0]
-    fm = f.map(N, "thread", 2)
-    res = fm(*[a.T for a in args])
-    res = res if isinstance(res, (list, tuple)) else [res]
-    return [np.asarray(r) for r in res]
+    return list(numpy_call(f.map(N))(*[a.T for a in args]))
 
 
 def run(cl: ClosedLoop, flight: simulate.Flight | None = None, lin: Linearization | None = None) -> LinCovResult:
@@ -115,7 +113,7 @@ def _run(cl, flight, lin) -> LinCovResult:
     timing = {}
     sc = cl.scenario
     lin = lin or Linearization(cl)
-    fl = flight or simulate.nominal(cl)
+    fl = flight or simulate.nominal(cl, compiled=True)    # compiled kernels: bit-identical to the VM, faster
     timing["nominal_s"] = time.perf_counter() - t_wall
     nt = STATE.nt
     Q = noise_variances(sc)
