@@ -29,32 +29,37 @@ def _maps(env, vehicles: dict, m_bo1: float, m_bo2: float, m_ign2: float) -> dic
     return maps
 
 
-def case17_plan(env, v1, vc, v2, v4, h_s: float, t_end_s: float) -> FlightPlan:
+def case17_plan(env, v1, vc, v2, v4, h_s: float, t_end_s: float, coast_s: float = twostage.COAST_S) -> FlightPlan:
     maps = _maps(env, {"s1": v1, "coast": vc, "s2": v2, "orbit": v4},
                  v1.m_stage1_burnout_kg, v2.m_stage2_burnout_kg, v2.m_stage2_ignition_kg)
     phases = (Phase("stage1", "s1"), Phase("coast", "coast"), Phase("stage2", "s2"), Phase("orbit_coast", "orbit"))
     trans = (Transition("stage1_burnout", "stage1", "coast", trigger="psi_bo1", align_clock=True),
              Transition("staging", "coast", "stage2", jump="stage_drop", after="stage1_burnout",
-                        delay_s=twostage.COAST_S),
+                        delay_s=coast_s),
              Transition("stage2_burnout", "stage2", "orbit_coast", trigger="psi_bo2", align_clock=True),
              Transition("end", "orbit_coast", None, at_s=t_end_s))
     return FlightPlan(phases, trans, maps, (), h_s, t_end_s + 10.0)
 
 
 def fly_case17(env, h_s=0.01, models_dir=twostage.NESC_DIR / "models", lift_scale=1.0, pitch_deg=55.220,
-               inertia_rate=False, t_end_s=twostage.T_NESC_END_S):
+               inertia_rate=False, t_end_s=twostage.T_NESC_END_S, files=None, x0=None,
+               coast_s=twostage.COAST_S):
     """Fly NESC case 17 to ``t_end_s``; returns the event times, the history per powered/coast phase
     (vehicle, T, X) (states at every step start and at the phase's end), the state at stage-2 depletion
-    (``x_final``) and the orbit-coast history (``coast``: T, X)."""
-    v1, vc, v2, v4 = (twostage.TwoStage(p, models_dir, lift_scale=lift_scale, inertia_rate=inertia_rate)
+    (``x_final``) and the orbit-coast history (``coast``: T, X).  ``files``: other DAVE-ML files
+    (:class:`~symascent.truth.earth.twostage.TwoStage`); ``x0``: a lift-off state in place of the NESC
+    pad's (``x0(vehicle)`` -> state); ``coast_s``: stage-1 depletion to staging."""
+    v1, vc, v2, v4 = (twostage.TwoStage(p, models_dir, lift_scale=lift_scale, inertia_rate=inertia_rate,
+                                        files=files)
                       for p in (twostage.LIFTOFF, twostage.COAST, twostage.STAGE2, twostage.ORBIT_COAST))
-    plan = case17_plan(env, v1, vc, v2, v4, h_s, t_end_s)
+    plan = case17_plan(env, v1, vc, v2, v4, h_s, t_end_s, coast_s)
     funcs = {k: wrap(f) for k, f in plan.maps.items()}
     for m in ("s1", "coast", "s2", "orbit"):
         step = funcs["step_" + m]
         funcs["step_" + m] = (lambda s: lambda z, w, t, h, d: s(z, t, h))(step)
     wk = Walker(plan, SingleKernels(funcs, np.zeros(0)), lambda k: np.zeros((1, 0)), record=True)
-    Z = wk.run(twostage.initial_state(env, v1, pitch_deg)[None, :])
+    z0 = twostage.initial_state(env, v1, pitch_deg) if x0 is None else x0(v1)
+    Z = wk.run(np.asarray(z0, float)[None, :])
     if wk.ws.reason[0]:
         raise RuntimeError(f"case 17: {wk.ws.reason[0]}")
     times = {n: float(v[0]) for n, v in wk.ws.times.items()}

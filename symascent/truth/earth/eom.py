@@ -23,6 +23,8 @@ from symascent.math import smath as sm
 from symascent.truth.earth import aero, atmosphere, geodesy, gravity
 
 NX = 14
+MASS = 13            # index of the mass in the state
+_MU, _J2, _A = gravity.MU_WGS84_M3PS2, gravity.J2_WGS84, gravity.A_WGS84_M   # (the field `gravity` hides the module)
 
 @dataclass(frozen=True)
 class Environment:
@@ -30,12 +32,15 @@ class Environment:
     gravity: str = "j2"                  # "j2" | "point" (= NESC "1/R²")
     atmosphere: str = "us76"             # "us76" | "exponential" | "none"
     wind_ned: Callable | None = None     # alt_m -> v_wind_ned (m/s); None: still air
+    mu_m3ps2: float = _MU
+    j2_coef: float = _J2
+    j2_radius_m: float = _A              # reference radius of the J2 term
 
     def gravity_i(self, r_i):
         if self.gravity == "j2":
-            return gravity.j2(r_i)
+            return gravity.j2(r_i, self.mu_m3ps2, self.j2_coef, self.j2_radius_m)
         if self.gravity == "point":
-            return gravity.point_mass(r_i)
+            return gravity.point_mass(r_i, self.mu_m3ps2)
         raise ValueError(f"unknown gravity model {self.gravity!r}")
 
     def air(self, alt_m):

@@ -10,6 +10,7 @@ import numpy as np
 
 from symascent.truth.earth import aero
 from symascent.truth.earth.eom import (
+    MASS,
     NX,
     AirContext,
     Environment,
@@ -21,7 +22,7 @@ from symascent.truth.earth.eom import (
     unpack,
 )
 
-__all__ = ["NX", "OUTPUT_NAMES", "AirContext", "Environment", "T_ned2b_euler", "context",
+__all__ = ["MASS", "NX", "OUTPUT_NAMES", "AirContext", "Environment", "T_ned2b_euler", "context",
            "evaluate_outputs", "initial_state", "outputs_function", "rates", "rk4_step",
            "simulate", "step_function", "step_function_h", "unpack"]
 
@@ -47,20 +48,23 @@ def simulate(env, vehicle, x0, t_end_s: float, h_s: float):
 
 
 def outputs_function(env) -> ca.Function:
-    """(x, t) -> [alt_m, lat_rad, lon_rad, v_ned (3), rho, p, T, a, q̄, Mach] (NESC columns)."""
+    """(x, t) -> [alt_m, lat_rad, lon_rad, v_ned (3), rho, p, T, a, q̄, Mach, α, α_T] (the NESC columns, then
+    the air-data angles)."""
     x = ca.SX.sym("x", NX)
     t = ca.SX.sym("t")
     ctx = context(x, t, env)
     a = ctx.air
     speed = ca.norm_2(ctx.v_air_b_mps)
+    _, alpha, _, alpha_t = aero.air_angles(ctx.v_air_b_mps)
     y = ca.vertcat(ctx.alt_m, ctx.lat_rad, ctx.lon_rad, ctx.v_ned_mps, a.density_kgpm3,
                    a.pressure_pa, a.temperature_k, a.sound_speed_mps,
-                   aero.dynamic_pressure(a.density_kgpm3, speed), aero.mach(speed, a.sound_speed_mps))
+                   aero.dynamic_pressure(a.density_kgpm3, speed), aero.mach(speed, a.sound_speed_mps),
+                   alpha, alpha_t)
     return ca.Function("earth6dof_outputs", [x, t], [y])
 
 
 OUTPUT_NAMES = ("alt_m", "lat_rad", "lon_rad", "v_north_mps", "v_east_mps", "v_down_mps",
-                "rho_kgpm3", "p_pa", "t_k", "a_mps", "qbar_pa", "mach")
+                "rho_kgpm3", "p_pa", "t_k", "a_mps", "qbar_pa", "mach", "alpha_rad", "alpha_total_rad")
 
 
 def evaluate_outputs(env, t, X) -> dict:

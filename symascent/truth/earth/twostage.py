@@ -43,13 +43,16 @@ class TwoStage:
     """Vehicle with ``loads(ctx)`` and ``inertia_b(ctx)`` for :func:`sixdof.rates`."""
 
     def __init__(self, phase: Phase, models_dir=NESC_DIR / "models", method="linear",
-                 lift_scale: float = 1.0, inertia_rate: bool = False):
+                 lift_scale: float = 1.0, inertia_rate: bool = False, files: dict | None = None):
+        """``files`` may name other DAVE-ML files for ``"aero"``, ``"inertia"``, ``"prop"`` (default: the
+        ``twostage_*.dml`` of ``models_dir``)."""
         self.phase = phase
         self.lift_scale = lift_scale     # 1: the model; other values only for diagnostics
         self.inertia_rate = inertia_rate
-        self.aero = dml.load(str(models_dir / "twostage_aero.dml"), method)
-        self.inertia = dml.load(str(models_dir / "twostage_inertia.dml"), method)
-        self.prop = dml.load(str(models_dir / "twostage_prop.dml"), method)
+        path = {k: models_dir / f"twostage_{k}.dml" for k in ("aero", "inertia", "prop")} | (files or {})
+        self.aero = dml.load(str(path["aero"]), method)
+        self.inertia = dml.load(str(path["inertia"]), method)
+        self.prop = dml.load(str(path["prop"]), method)
         c = self.inertia.evaluate({"stagedFlag": 0.0, "stg1fuelUsed": 0.0, "stg2fuelUsed": 0.0},
                                   ["stg1igniteMass", "stg1burnoutMass", "stg2igniteMass",
                                    "stg2burnoutMass"])
@@ -102,6 +105,31 @@ class TwoStage:
         if self.inertia_rate:            # d(Jω)/dt = M:  −J̇ω = (dJ/dm) ṁ_prop ω
             m_cm = m_cm + p["mdot"] * sm.mtimes(sm.mat(self.dJ_dm.tolist()), ctx.omega_b)
         return f_a + f_t, m_cm, p["mdot"]
+
+
+#: the variables :class:`TwoStage` reads from each of its DAVE-ML models (inputs and outputs)
+NEEDS = {
+    "aero": ("alpha", "beta", "sref", "bspan", "cbar", "totalCoefficientOfDrag", "totalCoefficientOfLift",
+             "aeroBodyForceCoefficient_Y", "aeroBodyMomentCoefficient_Roll", "aeroBodyMomentCoefficient_Pitch",
+             "aeroBodyMomentCoefficient_Yaw"),
+    "inertia": ("stagedFlag", "stg1fuelUsed", "stg2fuelUsed", "stg1igniteMass", "stg1burnoutMass", "stg2igniteMass",
+                "stg2burnoutMass", "XIXX", "XIYY", "XIZZ", "DXCG", "DYCG", "DZCG"),
+    "prop": ("stg1firing", "stg2firing", "thrust", "thrustY", "thrustZ", "thrustll", "thrustlm", "thrustln", "mdot"),
+}
+
+
+def check_model(kind: str, path) -> None:
+    """Raise :class:`~symascent.truth.earth.dml.DmlError` naming the file unless it is a DAVE-ML model that
+    defines every variable of ``NEEDS[kind]`` (a wrong or swapped file fails here, not inside a flight)."""
+    import xml.etree.ElementTree as ET
+    try:
+        model = dml.load(str(path))
+    except (ET.ParseError, OSError) as exc:
+        raise dml.DmlError(f"{path}: not a readable DAVE-ML file ({exc})") from None
+    missing = [n for n in NEEDS[kind] if n not in model.variables
+               and all(v.name != n for v in model.variables.values())]
+    if missing:
+        raise dml.DmlError(f"{path}: not a two-stage {kind} model (no variable {', '.join(missing)})")
 
 
 COAST_S = 96.79          # NESC: coast between stage-1 depletion and staging
