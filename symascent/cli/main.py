@@ -17,6 +17,7 @@ from pathlib import Path
 from symascent.cli.argtypes import nonnegative_int, positive_int
 from symascent.cli.verify import add_until_ci_arguments, add_verify_arguments
 from symascent.closedloop.flight import FlightFailed
+from symascent.config.environment import CLOSED_LOOP_KIND, require_closed_loop
 from symascent.config.scenario import ConfigError, InfeasibleGeometry, load, parse_value
 from symascent.design.ipopt import OptimizationFailed
 
@@ -47,7 +48,8 @@ def close_progress_line() -> None:
 
 
 def _common(p, out=True, plots=True):
-    p.add_argument("--case", default="baseline", help="built-in case (baseline, high_cost, low_cost) or a TOML path")
+    p.add_argument("--case", default="baseline", help="built-in case (baseline, high_cost, low_cost, "
+                   "nesc_two_stage) or a TOML path")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="override any scenario key, e.g. --set control.damping=0.8 (repeatable)")
     if out:
@@ -160,6 +162,9 @@ def _say(args, msg):
 
 
 def cmd_nominal(args, sc) -> dict:
+    if sc.vehicle.kind != CLOSED_LOOP_KIND:          # an open-loop vehicle (NESC case 17)
+        from symascent.cli.open_loop import cmd_nominal_open_loop
+        return cmd_nominal_open_loop(args, sc)
     from symascent.closedloop import flight as simulate
     from symascent.closedloop.assembly import STATE, ClosedLoop
     from symascent.io import results
@@ -276,6 +281,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         sc = _load(args)
+        if args.command != "nominal":             # the other commands fly the closed loop
+            require_closed_loop(sc, args.command)
         if getattr(args, "out", None):            # before any work: a bad --out must not cost a run
             check_out(args.out)
     except ConfigError as exc:

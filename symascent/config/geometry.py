@@ -56,7 +56,7 @@ class Geometry:
 
 
 def geometry(sc: Scenario) -> Geometry:
-    w = sc.planet.rate_dps * DEG
+    w = sc.planet.rate_dps * DEG if sc.planet.rotating else 0.0      # planet.rotating = false: a fixed planet
     om = np.array([0.0, 0.0, w])
     xi0 = sc.site.rotation_angle_deg * DEG
     lat, lon = sc.site.latitude_deg * DEG, sc.site.longitude_deg * DEG

@@ -7,7 +7,7 @@ from __future__ import annotations
 import dataclasses
 from typing import get_type_hints
 
-from symascent.config.scenario import GEOMETRY_OPTIONS, Scenario, Vec3
+from symascent.config.scenario import GEOMETRY_OPTIONS, Floats, Scenario, Vec3
 
 #: key suffix → unit (longest suffix first when matching)
 UNITS = {
@@ -21,9 +21,37 @@ UNITS = {
 DOC = {
     "meta.name": ("case name used in outputs and file names; a file defaults to its own stem", "any"),
     "meta.description": ("free text recorded in the outputs", "any"),
-    "planet.radius_m": ("spherical planet radius", "> 0"),
+    "planet.name": ("the planet; selects which environment models are allowed (\"moon\": the seed's, no "
+                    "atmosphere; \"earth\": docs/earth.md). Default the Moon, so the lunar cases are unchanged",
+                    "moon, earth"),
+    "planet.radius_m": ("spherical planet radius (the equatorial radius with planet.shape = \"wgs84\"); the "
+                        "reference of altitudes", "> 0; 6378137 with wgs84"),
     "planet.rate_dps": ("planet rotation rate about the inertial z axis", "finite"),
     "planet.mu_m3ps2": ("gravitational parameter", "> 0"),
+    "planet.rotating": ("the planet turns at planet.rate_dps (false: a fixed planet, as NESC case 04). Default "
+                        "true: the seed's Moon turns", "true, false"),
+    "planet.gravity": ("gravity model: \"point_mass\" (-μ r/r³, the seed's Eq. 3.8, default), "
+                       "\"inverse_square\" (the NESC \"1/R²\" name of the same field), \"j2\" (point mass + "
+                       "zonal J2 about the inertial z axis, reference radius planet.radius_m)",
+                       "point_mass, inverse_square, j2"),
+    "planet.j2": ("zonal coefficient J2 of the \"j2\" gravity model (WGS-84/NESC Earth: 1.08262668e-3). Default 0: "
+                  "unused by the default point mass", "≥ 0; > 0 with gravity = j2"),
+    "planet.shape": ("figure for geodetic latitude and altitude: \"sphere\" (radius planet.radius_m, default: the "
+                     "seed's Moon) or \"wgs84\" (the Earth ellipsoid, f = 1/298.257223563)",
+                     "sphere, wgs84 (planet.name = earth)"),
+    "planet.atmosphere": ("atmosphere model: \"none\" (default: the Moon has none), \"us1976\" (US Standard "
+                          "Atmosphere 1976), \"exponential\" (1.225 kg/m³, 7.2 km scale height)",
+                          "none, us1976, exponential; none on the Moon"),
+    "planet.wind": ("wind model: \"none\" (default, still air), \"steady\" (planet.wind_ned_mps), "
+                    "\"profile\" (planet.wind_profile_*, linear in altitude)",
+                    "none, steady, profile; needs an atmosphere"),
+    "planet.wind_ned_mps": ("steady wind: velocity of the air w.r.t. the surface, north, east, down (a wind "
+                            "from the west is +east). Default still air", "finite"),
+    "planet.wind_profile_alt_m": ("profile wind: altitudes of the table (held constant outside). Default empty: "
+                                  "no profile", "increasing, ≥ 2 entries with wind = profile"),
+    "planet.wind_profile_north_mps": ("profile wind: air velocity north at those altitudes",
+                                      "one per altitude"),
+    "planet.wind_profile_east_mps": ("profile wind: air velocity east at those altitudes", "one per altitude"),
     "site.latitude_deg": ("pad latitude (planetocentric)", "[-90, 90]; within the plane's highest latitude "
                           "(inclination, or 180 - inclination if retrograde)"),
     "site.longitude_deg": ("pad longitude, east positive", "finite"),
@@ -46,6 +74,17 @@ DOC = {
     "vehicle.thrust_n": ("main-engine thrust along body x", "> 0; thrust-to-weight at lift-off > 1"),
     "vehicle.isp_s": ("specific impulse", "> 0"),
     "vehicle.g0_mps2": ("standard gravity of the mass-flow law ṁ = T / (Isp g0)", "> 0"),
+    "vehicle.kind": ("\"lunar_single_stage\": the seed's closed-loop GN&C vehicle (the keys above; every command). "
+                     "\"nesc_two_stage\": the NESC case-17 DAVE-ML rocket, open loop (vehicle.*_tables, "
+                     "open_loop.*; symascent nominal only; the keys above are not used)",
+                     "lunar_single_stage, nesc_two_stage"),
+    "vehicle.aero_tables": ("DAVE-ML aerodynamic model; a relative path is looked up in symascent/data/nesc/models "
+                            "(or $SYMASCENT_NESC_DIR/models). Default \"\": no aerodynamics (the vacuum lunar "
+                            "vehicle)", "an existing file; required with an atmosphere"),
+    "vehicle.mass_tables": ("DAVE-ML mass-properties model (nesc_two_stage), looked up as vehicle.aero_tables",
+                            "an existing file; required for nesc_two_stage"),
+    "vehicle.propulsion_tables": ("DAVE-ML propulsion model (nesc_two_stage), looked up as vehicle.aero_tables",
+                                  "an existing file; required for nesc_two_stage"),
     "target.altitude_m": ("insertion altitude above the spherical radius", "> 0"),
     "target.speed_mps": ("inertial insertion speed", "> 0"),
     "target.fpa_deg": ("insertion flight-path angle", "(-90, 90)"),
@@ -67,9 +106,21 @@ DOC = {
     "guidance.cold_start_angle_deg": ("prograde guess of the cutoff position", "finite"),
     "control.natural_freq_radps": ("attitude-control natural frequency ω (Rose 2012 Eqs. 3.114-3.115)", "> 0"),
     "control.damping": ("attitude-control damping ratio ζ", "> 0"),
-    "sim.dt_s": ("step of the discrete map (control and navigation rate)", "> 0"),
+    "sim.dt_s": ("step of the discrete map (control and navigation rate); the RK4 step of an open-loop vehicle",
+                 "> 0"),
     "sim.t_max_s": ("the flight fails if MECO has not happened by then", "> 0"),
     "sim.max_body_rate_dps": ("the flight fails (attitude diverged) when the true body rate exceeds this", "> 0"),
+    "open_loop.initial_pitch_deg": ("nesc_two_stage: body x above the local horizontal at lift-off (heading "
+                                    "profile.azimuth_deg). Default NESC case 17's 55.220", "(-90, 90]"),
+    "open_loop.initial_speed_mps": ("nesc_two_stage: Earth-relative speed along body x at lift-off. Default NESC "
+                                    "case 17's 0.1 ft/s", "≥ 0"),
+    "open_loop.coast_s": ("nesc_two_stage: coast from stage-1 depletion to staging. Default NESC case 17's",
+                          "≥ 0"),
+    "open_loop.t_end_s": ("nesc_two_stage: end of the flight. Default 200 s, where the NESC tools' histories end",
+                          "> 0"),
+    "open_loop.inertia_rate": ("nesc_two_stage: integrate d(Jω)/dt = M (adds -J̇ω) instead of J ω̇ = M - ω × Jω. "
+                               "Default false: the NESC model defines no J̇ω term (docs/earth.md §10)",
+                               "true, false"),
     "errors.scale": ("multiplies every 3σ below (high_cost 0.1, low_cost 10)", "≥ 0"),
     "errors.initial.position_north_m": ("3σ initial true-position dispersion, north (Rose 2012 Table 7.1)", "≥ 0"),
     "errors.initial.position_east_m": ("3σ initial true-position dispersion, east", "≥ 0"),
@@ -122,7 +173,7 @@ def rows() -> list[dict]:
             if dataclasses.is_dataclass(t):
                 walk(t, key + ".", val)
                 continue
-            tname = "3 numbers" if t == Vec3 else t.__name__
+            tname = "3 numbers" if t == Vec3 else "list of numbers" if t == Floats else t.__name__
             if key in GEOMETRY_OPTIONS:
                 tname += f' or "{GEOMETRY_OPTIONS[key]}"'
             if key in DOC:
@@ -151,7 +202,7 @@ def render() -> str:
              "| key | type | unit | default | meaning | valid range |", "|---|---|---|---|---|---|"]
     for r in rows():
         d = r["default"]
-        d = f'"{d}"' if isinstance(d, str) else str(d)
+        d = f'"{d}"' if isinstance(d, str) else str(d).lower() if isinstance(d, bool) else str(d)
         lines.append(f"| `{r['key']}` | {r['type']} | {r['unit']} | {d} | {r['meaning']} | {r['range']} |")
     return "\n".join(lines) + "\n"
 

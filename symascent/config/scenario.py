@@ -17,7 +17,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, get_type_hints
 
-BUILTIN = ("baseline", "high_cost", "low_cost")
+BUILTIN = ("baseline", "high_cost", "low_cost", "nesc_two_stage")
 
 #: float keys that also accept a word, resolved to a number by :func:`build` (symascent.config.geometry)
 GEOMETRY_OPTIONS = {"site.rotation_angle_deg": "first_opportunity", "profile.azimuth_deg": "in_plane"}
@@ -34,6 +34,7 @@ class InfeasibleGeometry(ConfigError):
 
 
 Vec3 = tuple[float, float, float]
+Floats = tuple[float, ...]                # a list of numbers of any length (e.g. a wind-profile table)
 
 
 @dataclass(frozen=True)
@@ -44,9 +45,22 @@ class Meta:
 
 @dataclass(frozen=True)
 class Planet:
-    radius_m: float = 1738090.18          # spherical radius
+    """The planet and its environment models; the defaults are the seed's Moon (point-mass gravity, sphere,
+    no atmosphere).  Option words and their checks: :mod:`symascent.config.environment`."""
+    name: str = "moon"                    # "moon" | "earth"
+    radius_m: float = 1738090.18          # spherical radius (the equatorial radius of an ellipsoid)
     rate_dps: float = 1.52504146e-4       # rotation rate about inertial z, deg/s
     mu_m3ps2: float = 4.902777969e12      # gravitational parameter
+    rotating: bool = True                 # false: the planet does not turn (rate_dps unused)
+    gravity: str = "point_mass"           # "point_mass" | "inverse_square" | "j2"
+    j2: float = 0.0                       # zonal coefficient of the "j2" gravity model
+    shape: str = "sphere"                 # "sphere" | "wgs84"
+    atmosphere: str = "none"              # "none" | "us1976" | "exponential"
+    wind: str = "none"                    # "none" | "steady" | "profile"
+    wind_ned_mps: Vec3 = (0.0, 0.0, 0.0)  # steady wind: air velocity w.r.t. the surface, north-east-down
+    wind_profile_alt_m: Floats = ()       # profile wind: altitudes of the table, increasing
+    wind_profile_north_mps: Floats = ()   # air velocity north at those altitudes (linear between)
+    wind_profile_east_mps: Floats = ()    # air velocity east at those altitudes
 
 
 @dataclass(frozen=True)
@@ -68,6 +82,10 @@ class Vehicle:
     thrust_n: float = 25600.0
     isp_s: float = 320.0
     g0_mps2: float = 9.80665
+    kind: str = "lunar_single_stage"      # or "nesc_two_stage" (DAVE-ML vehicle, open loop)
+    aero_tables: str = ""                 # DAVE-ML aerodynamic model ("": none, a vacuum vehicle)
+    mass_tables: str = ""                 # DAVE-ML mass-properties model (nesc_two_stage)
+    propulsion_tables: str = ""           # DAVE-ML propulsion model (nesc_two_stage)
 
 
 @dataclass(frozen=True)
@@ -110,6 +128,16 @@ class Sim:
     dt_s: float = 0.1                     # step of the discrete map (control/navigation rate)
     t_max_s: float = 600.0                # give up if MECO has not happened by then
     max_body_rate_dps: float = 60.0       # attitude diverged: true |ω_b| beyond this (seed nominal peak 7.9)
+
+
+@dataclass(frozen=True)
+class OpenLoop:
+    """The open-loop flight of ``vehicle.kind = "nesc_two_stage"`` (NESC case 17; unused by the closed loop)."""
+    initial_pitch_deg: float = 55.220     # body x above the local horizontal at lift-off
+    initial_speed_mps: float = 0.03048    # Earth-relative speed along body x at lift-off (NESC: 0.1 ft/s)
+    coast_s: float = 96.79                # from stage-1 depletion to staging
+    t_end_s: float = 200.0                # end of the flight (the NESC histories end at 200 s)
+    inertia_rate: bool = False            # integrate d(J w)/dt = M instead of J dw/dt = M - w x J w
 
 
 @dataclass(frozen=True)
@@ -199,6 +227,7 @@ class Scenario:
     guidance: Guidance = Guidance()
     control: Control = Control()
     sim: Sim = Sim()
+    open_loop: OpenLoop = OpenLoop()
     errors: Errors = Errors()
 
     def get(self, dotted: str):
@@ -280,6 +309,17 @@ def _coerce(cls, data: dict, prefix: str):
             if not math.isfinite(v):
                 raise ConfigError(f"{key}: must be finite, got {v!r}")
             kwargs[f.name] = float(v)
+        elif t == Floats:
+            if not isinstance(v, (list, tuple)) or not all(
+                    isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+                raise ConfigError(f"{key}: expected a list of numbers, got {v!r}")
+            if not all(math.isfinite(x) for x in v):
+                raise ConfigError(f"{key}: must be finite, got {v!r}")
+            kwargs[f.name] = tuple(float(x) for x in v)
+        elif t is bool:
+            if not isinstance(v, bool):
+                raise ConfigError(f"{key}: expected true or false, got {v!r}")
+            kwargs[f.name] = v
         elif t is int:
             if isinstance(v, bool) or not (isinstance(v, int) or (isinstance(v, float) and v.is_integer())):
                 raise ConfigError(f"{key}: expected an integer, got {v!r}")
@@ -319,9 +359,11 @@ def _check(sc: Scenario) -> None:
     pos("vehicle.thrust_n", v.thrust_n)
     pos("vehicle.isp_s", v.isp_s)
     pos("vehicle.g0_mps2", v.g0_mps2)
+    from symascent.config.environment import check_environment
+    check_environment(sc)                 # planet models, vehicle kind and tables, open-loop flight
     g_pad = sc.planet.mu_m3ps2 / (sc.planet.radius_m + sc.site.altitude_m) ** 2
     twr = v.thrust_n / (v.wet_mass_kg * g_pad)
-    if twr <= 1.0:
+    if v.kind == "lunar_single_stage" and twr <= 1.0:     # a DAVE-ML vehicle's thrust is in its tables
         raise ConfigError(f"vehicle.thrust_n: thrust-to-weight at lift-off is {twr:.3f} (must exceed 1)")
     pos("target.altitude_m", sc.target.altitude_m)
     pos("target.speed_mps", sc.target.speed_mps)
@@ -462,7 +504,8 @@ def load(case: str | Path = "baseline", overrides: dict | None = None) -> Scenar
                 raise ConfigError(f"--set: malformed key '{key}'")
         data = merge(data, _nest(overrides))
     sc = build(data)
-    _warn_off_plane(sc)
+    if sc.vehicle.kind == "lunar_single_stage":      # an open-loop vehicle has no target plane to fly
+        _warn_off_plane(sc)
     return sc
 
 

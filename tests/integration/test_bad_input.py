@@ -124,6 +124,69 @@ def test_impossible_geometry_or_gains_are_bad_input(argv, named, capsys):
     assert_bad_input(rc, err, named)
 
 
+NESC = ["--case", "nesc_two_stage"]
+#: the [planet] section and the vehicle kinds (issue 11): unknown model names, an atmosphere on the Moon,
+#: missing aero tables for an atmospheric vehicle, inconsistent model choices, an open-loop vehicle given to
+#: a closed-loop command
+PLANET = [
+    (["nominal", "--set", "planet.name=mars"], "planet.name"),
+    (["nominal", "--set", "planet.gravity=newton"], "planet.gravity"),
+    (["lincov", "--set", "planet.shape=oblate"], "planet.shape"),
+    (["nominal", "--set", "planet.atmosphere=jacchia"], "planet.atmosphere"),
+    (["nominal", *NESC, "--set", "planet.wind=gusty"], "planet.wind"),
+    (["nominal", "--set", "vehicle.kind=falcon"], "vehicle.kind"),
+    (["nominal", "--set", "planet.atmosphere=us1976"], "planet.atmosphere"),              # the Moon has none
+    (["budget", "--set", "planet.atmosphere=exponential"], "planet.atmosphere"),
+    (["nominal", *NESC, "--set", "planet.name=moon"], "planet.atmosphere"),
+    (["nominal", "--set", "planet.name=earth", "--set", "planet.atmosphere=us1976"], "vehicle.aero_tables"),
+    (["nominal", *NESC, "--set", 'vehicle.aero_tables=""'], "vehicle.aero_tables"),
+    (["nominal", *NESC, "--set", "vehicle.aero_tables=no_such_tables.dml"], "vehicle.aero_tables"),
+    (["nominal", *NESC, "--set", 'vehicle.propulsion_tables=""'], "vehicle.propulsion_tables"),
+    (["nominal", "--set", "planet.name=earth", "--set", "planet.atmosphere=us1976",
+      "--set", "vehicle.aero_tables=twostage_aero.dml"], "planet.atmosphere"),       # closed loop: no aero yet
+    (["nominal", "--set", "planet.gravity=j2"], "planet.j2"),                         # J2 without its coefficient
+    (["nominal", "--set", "planet.j2=-1e-3"], "planet.j2"),
+    (["nominal", "--set", "planet.shape=wgs84"], "planet.shape"),                     # an Earth ellipsoid on the Moon
+    (["nominal", *NESC, "--set", "planet.shape=wgs84"], "planet.radius_m"),
+    (["nominal", *NESC, "--set", "planet.atmosphere=none", "--set", "planet.wind=steady"], "planet.wind"),
+    (["nominal", *NESC, "--set", "planet.wind=profile"], "planet.wind_profile_alt_m"),
+    (["nominal", *NESC, "--set", "planet.wind=profile", "--set", "planet.wind_profile_alt_m=[1000.0, 0.0]",
+      "--set", "planet.wind_profile_north_mps=[0.0, 0.0]", "--set", "planet.wind_profile_east_mps=[0.0, 0.0]"],
+     "planet.wind_profile_alt_m"),
+    (["nominal", *NESC, "--set", "planet.wind=profile", "--set", "planet.wind_profile_alt_m=[0.0, 1000.0]",
+      "--set", "planet.wind_profile_north_mps=[1.0]", "--set", "planet.wind_profile_east_mps=[0.0, 0.0]"],
+     "planet.wind_profile_north_mps"),
+    (["nominal", *NESC, "--set", "planet.wind_profile_east_mps=[0.0, nan]"], "planet.wind_profile_east_mps"),
+    (["nominal", *NESC, "--set", 'planet.wind_profile_alt_m=["low"]'], "planet.wind_profile_alt_m"),
+    (["nominal", "--set", "planet.rotating=1"], "planet.rotating"),
+    (["nominal", *NESC, "--set", "open_loop.t_end_s=0"], "open_loop.t_end_s"),
+    (["nominal", *NESC, "--set", "open_loop.initial_pitch_deg=95"], "open_loop.initial_pitch_deg"),
+    (["nominal", *NESC, "--set", "open_loop.coast_s=-1"], "open_loop.coast_s"),
+    (["lincov", *NESC], "vehicle.kind"),
+    (["montecarlo", "-n", "2", *NESC], "vehicle.kind"),
+    (["geometry", *NESC], "vehicle.kind"),
+]
+
+
+@pytest.mark.parametrize("argv,named", PLANET, ids=[" ".join(a) for a, _ in PLANET])
+def test_bad_planet_or_vehicle_models_are_bad_input(argv, named, capsys):
+    rc, err = run(argv, capsys)
+    assert_bad_input(rc, err, named)
+
+
+@pytest.mark.parametrize("text", ["<notDaveML/>", "not xml at all <", None])
+def test_a_table_file_that_is_not_the_dave_ml_model_is_bad_input(tmp_path, capsys, text):
+    """Not XML, not DAVE-ML, or a real DAVE-ML file of the wrong model (the propulsion file as aero tables)."""
+    f = tmp_path / "aero.dml"
+    if text is None:
+        from symascent.config.environment import table_path
+        f = table_path("twostage_prop.dml")
+    else:
+        f.write_text(text)
+    rc, err = run(["nominal", *NESC, "--no-plots", "--set", f"vehicle.aero_tables={f}"], capsys)
+    assert_bad_input(rc, err, "vehicle.aero_tables")
+
+
 def test_impossible_inclination_names_the_site_latitude(capsys):
     rc, err = run(["nominal", "--set", "target.inclination_deg=10"], capsys)
     assert rc == 1 and "site.latitude_deg = 26" in err
@@ -200,7 +263,7 @@ def test_bad_scenario_file(tmp_path, capsys):
 
 
 def corpus_size(tmp_path) -> int:
-    return (len(nonfinite_cases()) + len(GEOMETRY) + 1 + len(options_cases(tmp_path)) + 2)
+    return (len(nonfinite_cases()) + len(GEOMETRY) + len(PLANET) + 3 + len(options_cases(tmp_path)) + 2)
 
 
 def test_corpus_has_at_least_50_cases(tmp_path):
