@@ -36,6 +36,7 @@ from symascent.fsw.params import fsw_params
 from symascent.math import quaternion as qt
 from symascent.math import smath as sm
 from symascent.math.layout import Block, Layout
+from symascent.truth import environment
 from symascent.truth import models as plant
 from symascent.truth.errors import ERROR_SIZES, NOISE_SIZES, error_states
 
@@ -128,8 +129,9 @@ class ClosedLoop:
         f_b, a_d = self._thrust_and_slosh(z, wn, t)
         al_d = plant.slosh(t, z["slosh_d1"], z["slosh_d2"], pp.slosh_freq_radps)
         m_b = plant.acs_moment(m_cmd, z["acs_sf"], z["acs_ma"], z["acs_bias"], wn["w_acs"])
+        g_i = environment.acceleration(x["r_i"], pp.mu_m3ps2, environment.gravity_spec(self.scenario.planet))
         rd, vd, qd, wd, md, a_ng_b = plant.rigid_body_rates(
-            x["r_i"], x["v_i"], x["q_ib"], x["omega_b"], x["m"], f_b, m_b, a_d, al_d, pp)
+            x["r_i"], x["v_i"], x["q_ib"], x["omega_b"], x["m"], f_b, m_b, a_d, al_d, pp, g_i=g_i)
         acc, gyr = self._measure(x, z, wn["eta_acc"], wn["eta_gyro"], a_ng_b)
         a_hat, w_hat = self._compensate(z, acc, gyr)
         rhd, vhd, qhd, dvd = navigation.nav_rates(x["rh_i"], x["vh_i"], x["qh_ib"], a_hat, w_hat, self.fp.mu_m3ps2)

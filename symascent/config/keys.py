@@ -136,6 +136,15 @@ DOC = {
     "errors.slosh.translational_mps2": ("3σ translational slosh amplitudes c1, c2 per axis", "≥ 0"),
     "errors.slosh.rotational_radps2": ("3σ rotational slosh amplitudes d1, d2 per axis", "≥ 0"),
     "errors.thruster.misalignment_tau_s": ("correlation time of the thrust misalignment", "> 0"),
+    "errors.atmosphere.wind_mps": ("3σ Gauss-Markov wind error north, east, down (truth/environment.py; an Earth "
+                                   "atmosphere only, not yet an error state of the map). Default 1σ 5, 5, 0.5 m/s: "
+                                   "placeholders until a range wind database is adopted (docs/earth.md §4)",
+                                   "each ≥ 0"),
+    "errors.atmosphere.wind_corr_alt_m": ("correlation altitude of the wind error. Default 2 km: the order of the "
+                                          "thickness of jet-stream shear layers", "> 0"),
+    "errors.atmosphere.density_rel": ("3σ Gauss-Markov relative density error. Default 1σ 3 %: the order of "
+                                      "seasonal and diurnal departures from US 1976 below 30 km", "≥ 0"),
+    "errors.atmosphere.density_corr_alt_m": ("correlation altitude of the density error. Default 5 km", "> 0"),
 }
 
 #: meanings shared by the sensor/actuator groups (errors.gyro, .accelerometer, .thruster, .acs; Table 7.1)

@@ -204,6 +204,15 @@ class Slosh:
 
 
 @dataclass(frozen=True)
+class Atmosphere:
+    """3σ Gauss–Markov atmosphere dispersions (truth/environment.py; not yet error states of the map)."""
+    wind_mps: Vec3 = (15.0, 15.0, 1.5)    # wind error north, east, down
+    wind_corr_alt_m: float = 2000.0       # its correlation altitude
+    density_rel: float = 0.09             # relative density error
+    density_corr_alt_m: float = 5000.0    # its correlation altitude
+
+
+@dataclass(frozen=True)
 class Errors:
     """All 3σ values of Tables 7.1–7.2; ``scale`` multiplies every one of them."""
     scale: float = 1.0
@@ -214,6 +223,7 @@ class Errors:
     thruster: Thruster = Thruster()
     acs: ACS = ACS()
     slosh: Slosh = Slosh()
+    atmosphere: Atmosphere = Atmosphere()
 
 
 @dataclass(frozen=True)
@@ -414,7 +424,7 @@ def _check(sc: Scenario) -> None:
             key = prefix + f.name
             if dataclasses.is_dataclass(val):
                 walk(val, key + ".")
-            elif f.name.startswith("tau") or f.name.endswith("tau_s"):
+            elif f.name.startswith("tau") or f.name.endswith("tau_s") or f.name.endswith("corr_alt_m"):
                 pos(key, val)
             elif f.name == "frequency_radps":
                 pos(key, val, strict=False)

@@ -57,13 +57,15 @@ def inertia(m, pp: PlantParams):
     return pp.inertia_dry_kgm2 + f * (pp.inertia_wet_kgm2 - pp.inertia_dry_kgm2)
 
 
-def rigid_body_rates(r_i, v_i, q_ib, omega_b, m, f_b, m_b, a_dist_b, alpha_dist_b, pp: PlantParams):
+def rigid_body_rates(r_i, v_i, q_ib, omega_b, m, f_b, m_b, a_dist_b, alpha_dist_b, pp: PlantParams, g_i=None):
     """Derivatives of (r, v, q, ω, m), Eqs. (3.1)–(3.4), (3.7), (3.9).
 
-    f_b: applied thrust force, m_b: applied ACS moment, a_dist_b / alpha_dist_b: disturbances."""
+    f_b: applied thrust force, m_b: applied ACS moment, a_dist_b / alpha_dist_b: disturbances; g_i: the
+    gravitational acceleration of the scenario's model (:func:`symascent.truth.environment.acceleration`),
+    default the point mass of Eq. (3.8)."""
     a_ng_b = f_b / m + a_dist_b
     T_i2b = qt.qdcm(q_ib)
-    v_dot = gravity(r_i, pp.mu_m3ps2) + sm.mtimes(sm.T(T_i2b), a_ng_b)
+    v_dot = (gravity(r_i, pp.mu_m3ps2) if g_i is None else g_i) + sm.mtimes(sm.T(T_i2b), a_ng_b)
     J = inertia(m, pp)
     Jw = J * omega_b
     w_dot = (m_b - sm.cross(omega_b, Jw)) / J + alpha_dist_b

@@ -162,6 +162,8 @@ PLANET = [
     (["nominal", *NESC, "--set", "open_loop.t_end_s=0"], "open_loop.t_end_s"),
     (["nominal", *NESC, "--set", "open_loop.initial_pitch_deg=95"], "open_loop.initial_pitch_deg"),
     (["nominal", *NESC, "--set", "open_loop.coast_s=-1"], "open_loop.coast_s"),
+    (["nominal", "--set", "errors.atmosphere.wind_corr_alt_m=0"], "errors.atmosphere.wind_corr_alt_m"),
+    (["lincov", "--set", "errors.atmosphere.density_rel=-0.1"], "errors.atmosphere.density_rel"),
     (["lincov", *NESC], "vehicle.kind"),
     (["montecarlo", "-n", "2", *NESC], "vehicle.kind"),
     (["geometry", *NESC], "vehicle.kind"),
