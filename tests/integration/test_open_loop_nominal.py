@@ -73,6 +73,19 @@ def test_scenario_is_the_case17_flight_of_the_nesc_definition(cli_run):
     assert d["max_qbar_pa"] == pytest.approx(qmax, rel=1e-9) and d["t_max_qbar_s"] == pytest.approx(t_q)
 
 
+def test_wgs84_and_j2_keys_are_the_nesc_ellipsoidal_earth():
+    """planet.shape = wgs84 + gravity j2 (J2, a of WGS-84) fly the flight of the WGS-84 + J2 environment the
+    NESC cases use (truth.earth.geodesy.WGS84, gravity.j2), not a round Earth with a J2 term."""
+    s = _fly(**{"planet.shape": "wgs84", "planet.radius_m": 6378137.0, "planet.gravity": "j2",
+                "planet.j2": 1.08262668e-3})
+    env = sixdof.Environment(geodesy.WGS84, "j2", "us76")
+    ref = case17.fly_case17(env, 0.02)
+    x = ref["x_final"]
+    oe = twostage.orbit_elements(x[0:3], x[3:6], 3.986004418e14, geodesy.A_WGS84_M)
+    assert s["orbit"]["perigee_alt_m"] == pytest.approx(oe["perigee_alt_m"], rel=1e-9)
+    assert s["orbit"]["apogee_alt_m"] == pytest.approx(oe["apogee_alt_m"], rel=1e-9)
+
+
 def test_out_writes_histories_metadata_and_the_six_figures(cli_run):
     d, out = cli_run
     arrays, meta = results.load(out, "nominal")
