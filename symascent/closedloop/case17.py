@@ -12,7 +12,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from symascent.closedloop.flight import SingleKernels, Walker, wrap
+from symascent.closedloop.flight import FlightFailed, SingleKernels, Walker, wrap
 from symascent.closedloop.flightplan import FlightPlan, Phase, Transition
 from symascent.truth.earth import sixdof, twostage
 
@@ -61,7 +61,7 @@ def fly_case17(env, h_s=0.01, models_dir=twostage.NESC_DIR / "models", lift_scal
     z0 = twostage.initial_state(env, v1, pitch_deg) if x0 is None else x0(v1)
     Z = wk.run(np.asarray(z0, float)[None, :])
     if wk.ws.reason[0]:
-        raise RuntimeError(f"case 17: {wk.ws.reason[0]}")
+        raise FlightFailed(f"case 17: {wk.ws.reason[0]}")
     times = {n: float(v[0]) for n, v in wk.ws.times.items()}
     zs = np.array(wk.zs + [Z[0]])
     hist = {}

@@ -11,7 +11,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from symascent.closedloop import case17
+from symascent.closedloop.oplist import FlightFailed
 from symascent.config.environment import table_path
+from symascent.config.scenario import ConfigError
 from symascent.math import smath as sm
 from symascent.truth.earth import geodesy, sixdof, twostage, winds
 
@@ -52,6 +54,31 @@ def launch_state(sc, env, vehicle) -> np.ndarray:
                                 vehicle.m_liftoff_kg, env.earth)
 
 
+def stage2_burnout_s(v1, coast_s: float) -> float:
+    """Time of stage-2 depletion from the propulsion and mass tables alone (burns at constant mass flow)."""
+    mdot1 = v1.prop.evaluate({"stg1firing": 1.0, "stg2firing": 0.0})["mdot"]
+    mdot2 = v1.prop.evaluate({"stg1firing": 0.0, "stg2firing": 1.0})["mdot"]
+    return float((v1.m_liftoff_kg - v1.m_stage1_burnout_kg) / mdot1 + coast_s
+                 + (v1.m_stage2_ignition_kg - v1.m_stage2_burnout_kg) / mdot2)
+
+
+#: how far below the pad altitude counts as having hit the ground (the flight is not valid after that)
+GROUND_MARGIN_M = 1.0
+PHASES = (("stage1_burnout", "stage1"), ("staging", "coast"), ("stage2_burnout", "stage2"))
+
+
+def _check_ground(hist, res, pad_alt_m) -> None:
+    """A named physical failure (cause, time, phase) if the vehicle goes below the pad: neither the NESC case
+    nor the Walker stops a flight at the ground, so a lift-off attitude that points into it would otherwise
+    fly on through the planet."""
+    below = np.nonzero(hist["alt_m"] < pad_alt_m - GROUND_MARGIN_M)[0]
+    if below.size:
+        t = float(hist["t_s"][below[0]])
+        phase = next((p for ev, p in PHASES if t <= res[f"t_{ev}_s"]), "orbit_coast")
+        raise FlightFailed(f"the vehicle hit the ground (altitude {hist['alt_m'][below[0]]:.1f} m) at t = {t:.2f} s "
+                           f"in phase {phase}")
+
+
 @dataclass(frozen=True)
 class OpenLoopFlight:
     summary: dict            # JSON-able (symascent nominal --json)
@@ -77,12 +104,17 @@ def fly(sc) -> OpenLoopFlight:
     v = sc.vehicle
     files = {"aero": table_path(v.aero_tables), "inertia": table_path(v.mass_tables),
              "prop": table_path(v.propulsion_tables)}
-    res = case17.fly_case17(env, sc.sim.dt_s, inertia_rate=sc.open_loop.inertia_rate,
+    t_bo2 = stage2_burnout_s(twostage.TwoStage(twostage.LIFTOFF, files=files), sc.open_loop.coast_s)
+    if sc.open_loop.t_end_s <= t_bo2:
+        raise ConfigError(f"open_loop.t_end_s: {sc.open_loop.t_end_s:g} s ends the flight before its stage-2 burnout "
+                          f"at {t_bo2:.3f} s")
+    res = case17.fly_case17(env, sc.sim.dt_s, inertia_rate=sc.open_loop.inertia_rate,     # FlightFailed: named
                             t_end_s=sc.open_loop.t_end_s, files=files, coast_s=sc.open_loop.coast_s,
                             x0=lambda veh: launch_state(sc, env, veh))
     x = res["x_final"]
     oe = twostage.orbit_elements(x[0:3], x[3:6], sc.planet.mu_m3ps2, sc.planet.radius_m)
     hist = _history(env, res)
+    _check_ground(hist, res, sc.site.altitude_m)
     k = int(np.argmax(hist["qbar_pa"]))
     summary = {"case": sc.meta.name, "vehicle": v.kind,
                "events": {"stage1_burnout_s": res["t_stage1_burnout_s"], "staging_s": res["t_staging_s"],

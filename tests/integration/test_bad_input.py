@@ -160,6 +160,7 @@ PLANET = [
     (["nominal", *NESC, "--set", 'planet.wind_profile_alt_m=["low"]'], "planet.wind_profile_alt_m"),
     (["nominal", "--set", "planet.rotating=1"], "planet.rotating"),
     (["nominal", *NESC, "--set", "open_loop.t_end_s=0"], "open_loop.t_end_s"),
+    (["nominal", *NESC, "--no-plots", "--set", "open_loop.t_end_s=150"], "open_loop.t_end_s"),   # before burnout
     (["nominal", *NESC, "--set", "open_loop.initial_pitch_deg=95"], "open_loop.initial_pitch_deg"),
     (["nominal", *NESC, "--set", "open_loop.coast_s=-1"], "open_loop.coast_s"),
     (["nominal", "--set", "errors.atmosphere.wind_corr_alt_m=0"], "errors.atmosphere.wind_corr_alt_m"),

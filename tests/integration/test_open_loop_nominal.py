@@ -110,6 +110,20 @@ def test_human_readable_summary(capsys):
         assert word in text, text
 
 
+@pytest.mark.parametrize("pitch_deg", [-10.0, 5.0])
+def test_a_lift_off_into_the_ground_is_a_named_failure(pitch_deg, capsys):
+    """Pitched into the ground (or too flat to lift off at T/W 5.5): status 1, one line with cause, time and
+    phase, instead of a trajectory through the planet."""
+    rc = main(["nominal", "--case", "nesc_two_stage", "--no-plots", "--set", "sim.dt_s=0.02",
+               "--set", f"open_loop.initial_pitch_deg={pitch_deg}"])
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert rc == 1 and len(lines) == 1 and "Traceback" not in err, err
+    assert lines[0].startswith("symascent: failed: the vehicle hit the ground") and "in phase stage1" in lines[0]
+    t = float(lines[0].split("t = ")[1].split(" s")[0])
+    assert 0 < t < 2.0
+
+
 BROKEN = {
     "missing event": lambda d: d["events"].pop("staging_s"),
     "missing perigee": lambda d: d["orbit"].pop("perigee_alt_m"),
@@ -142,6 +156,9 @@ def test_schema_rejects_a_broken_summary(cli_run, what):
     {"planet.mu_m3ps2": 3.986e14},
     {"open_loop.initial_pitch_deg": 50.0},
     {"profile.azimuth_deg": 45.0},
+    {"open_loop.inertia_rate": True},
+    {"open_loop.initial_speed_mps": 3.0},
+    {"open_loop.coast_s": 90.0},
 ], ids=lambda o: ",".join(f"{k}={v}" for k, v in o.items()))
 def test_every_planet_model_choice_reaches_the_flight(overrides):
     """Each [planet] choice (and the lift-off keys) changes the flown orbit: none is silently ignored."""
