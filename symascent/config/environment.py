@@ -22,6 +22,11 @@ VEHICLE_KINDS = ("lunar_single_stage", "nesc_two_stage")
 #: the closed-loop GN&C vehicle (nominal, lincov, montecarlo, …); the others fly open loop (nominal only)
 CLOSED_LOOP_KIND = "lunar_single_stage"
 WGS84_A_M = 6378137.0                     # the wgs84 shape's equatorial radius (truth.earth.geodesy)
+#: planet.name -> (μ m³/s², mean radius m): planet.mu_m3ps2 and planet.radius_m must lie within
+#: CONSTANTS_TOLERANCE of them, so that a name and another planet's constants (μ differs ×81, the radius
+#: ×3.7 between the Moon and the Earth) are caught, while variations for a study stay possible
+PLANET_CONSTANTS = {"moon": (4.9028e12, 1737.4e3), "earth": (3.986004418e14, 6371.0e3)}
+CONSTANTS_TOLERANCE = 0.1
 #: where a relative ``vehicle.*_tables`` path is looked up: the NESC model folder (as truth.earth.nesc.NESC_DIR)
 TABLES_DIR = Path(os.environ.get("SYMASCENT_NESC_DIR", Path(__file__).resolve().parents[1] / "data" / "nesc")) \
     / "models"
@@ -57,6 +62,11 @@ def _check_planet(pl) -> None:
     if pl.name == "moon" and pl.atmosphere != "none":
         raise ConfigError(f"planet.atmosphere: the Moon has no atmosphere (got {pl.atmosphere!r}); "
                           f"use \"none\" or planet.name = \"earth\"")
+    for key, value, ref in (("mu_m3ps2", pl.mu_m3ps2, PLANET_CONSTANTS[pl.name][0]),
+                            ("radius_m", pl.radius_m, PLANET_CONSTANTS[pl.name][1])):
+        if abs(value / ref - 1.0) > CONSTANTS_TOLERANCE:
+            raise ConfigError(f"planet.{key}: {value:g} is more than {100 * CONSTANTS_TOLERANCE:g} % off the "
+                              f"{pl.name}'s {ref:g} (planet.name = {pl.name!r}): another planet's constant?")
     if pl.wind != "none" and pl.atmosphere == "none":
         raise ConfigError(f"planet.wind: a wind ({pl.wind!r}) needs an atmosphere (planet.atmosphere is \"none\")")
     if pl.wind == "profile":

@@ -22,12 +22,13 @@ DOC = {
     "meta.name": ("case name used in outputs and file names; a file defaults to its own stem", "any"),
     "meta.description": ("free text recorded in the outputs", "any"),
     "planet.name": ("the planet; selects which environment models are allowed (\"moon\": the seed's, no "
-                    "atmosphere; \"earth\": docs/earth.md). Default the Moon, so the lunar cases are unchanged",
-                    "moon, earth"),
+                    "atmosphere; \"earth\": docs/earth.md), and checks planet.mu_m3ps2 and planet.radius_m "
+                    "against it (within 10 %: the Moon's and the Earth's differ ×81 and ×3.7). Default the Moon, "
+                    "so the lunar cases are unchanged", "moon, earth"),
     "planet.radius_m": ("spherical planet radius (the equatorial radius with planet.shape = \"wgs84\"); the "
-                        "reference of altitudes", "> 0; 6378137 with wgs84"),
+                        "reference of altitudes", "> 0; within 10 % of planet.name's; 6378137 with wgs84"),
     "planet.rate_dps": ("planet rotation rate about the inertial z axis", "finite"),
-    "planet.mu_m3ps2": ("gravitational parameter", "> 0"),
+    "planet.mu_m3ps2": ("gravitational parameter", "> 0; within 10 % of planet.name's"),
     "planet.rotating": ("the planet turns at planet.rate_dps (false: a fixed planet, as NESC case 04). Default "
                         "true: the seed's Moon turns", "true, false"),
     "planet.gravity": ("gravity model: \"point_mass\" (-μ r/r³, the seed's Eq. 3.8, default), "

@@ -138,12 +138,15 @@ PLANET = [
     (["nominal", "--set", "planet.atmosphere=us1976"], "planet.atmosphere"),              # the Moon has none
     (["budget", "--set", "planet.atmosphere=exponential"], "planet.atmosphere"),
     (["nominal", *NESC, "--set", "planet.name=moon"], "planet.atmosphere"),
-    (["nominal", "--set", "planet.name=earth", "--set", "planet.atmosphere=us1976"], "vehicle.aero_tables"),
+    (["nominal", "--set", "planet.name=earth"], "planet.mu_m3ps2"),                  # with the Moon's constants
+    (["nominal", *NESC, "--set", "planet.radius_m=1738e3"], "planet.radius_m"),
+    (["nominal", *NESC, "--set", "planet.name=moon", "--set", "planet.atmosphere=none"], "planet.mu_m3ps2"),
+    (["nominal", *NESC, "--set", "vehicle.kind=lunar_single_stage", "--set", 'vehicle.aero_tables=""'],
+     "vehicle.aero_tables"),
     (["nominal", *NESC, "--set", 'vehicle.aero_tables=""'], "vehicle.aero_tables"),
     (["nominal", *NESC, "--set", "vehicle.aero_tables=no_such_tables.dml"], "vehicle.aero_tables"),
     (["nominal", *NESC, "--set", 'vehicle.propulsion_tables=""'], "vehicle.propulsion_tables"),
-    (["nominal", "--set", "planet.name=earth", "--set", "planet.atmosphere=us1976",
-      "--set", "vehicle.aero_tables=twostage_aero.dml"], "planet.atmosphere"),       # closed loop: no aero yet
+    (["nominal", *NESC, "--set", "vehicle.kind=lunar_single_stage"], "planet.atmosphere"),   # closed loop: no aero
     (["nominal", "--set", "planet.gravity=j2"], "planet.j2"),                         # J2 without its coefficient
     (["nominal", "--set", "planet.j2=-1e-3"], "planet.j2"),
     (["nominal", "--set", "planet.shape=wgs84"], "planet.shape"),                     # an Earth ellipsoid on the Moon
