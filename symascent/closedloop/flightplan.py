@@ -27,7 +27,9 @@ Fine count and MECO are two declarations of :func:`ascent_plan`; adding an event
 more transition (see :meth:`FlightPlan.with_transition`).  All maps are CasADi Functions held by name
 in :attr:`FlightPlan.maps`; every analysis (nominal, Monte Carlo, LinCov, budget, design
 sensitivities) walks the plan through :mod:`symascent.closedloop.flight` and the operation list it
-yields.
+yields.  A plan can instead be *optimised* (:func:`symascent.design.multiphase.problem_from_plan`): its
+phases then carry a continuous-time ``rates`` map, their ``propulsion`` and, when a state trigger ends
+them, a ``max_duration_s`` (the Delta III benchmark, :func:`symascent.design.delta3.delta3_plan`).
 """
 from __future__ import annotations
 
@@ -49,6 +51,10 @@ class Phase:
     mode: str                          # steps use the map ``step_<mode>``
     call: str | None = None            # guidance-call map name, applied at step starts every period
     call_period_s: float = 0.0         # call period (a whole number of steps); first call one period after entry
+    # trajectory optimisation (design/multiphase.py); a phase with ``rates`` needs no step map
+    rates: str | None = None           # continuous-time dynamics map (x, u, π) -> ẋ of this phase
+    propulsion: tuple = ()             # π of ``rates``: this phase's own propulsion (e.g. thrust, mass flow)
+    max_duration_s: float | None = None  # bound (and guess) of the duration when a state trigger ends the phase
 
 
 @dataclass(frozen=True)
@@ -117,8 +123,10 @@ class FlightPlan:
                 if m is not None and m not in self.maps:
                     raise ConfigError(f"flight plan: transition '{tr.name}' uses unknown map '{m}'")
         for ph in self.phases:
-            if "step_" + ph.mode not in self.maps:
+            if "step_" + ph.mode not in self.maps and ph.rates is None:
                 raise ConfigError(f"flight plan: phase '{ph.name}' has no step map 'step_{ph.mode}'")
+            if ph.rates is not None and ph.rates not in self.maps:
+                raise ConfigError(f"flight plan: phase '{ph.name}' has unknown rates map '{ph.rates}'")
             if ph.call is not None and ph.call not in self.maps:
                 raise ConfigError(f"flight plan: phase '{ph.name}' calls unknown map '{ph.call}'")
 

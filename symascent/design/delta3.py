@@ -1,8 +1,14 @@
 """Betts' Delta III launch to GTO (Betts 2010, Example 6.15) on :mod:`symascent.design.multiphase`.
 
-Four phases (6 boosters + stage 1, 3 boosters + stage 1, stage 1, stage 2 with free duration);
-state x = (r, v, m) in an Earth-centred inertial frame, control the thrust direction û (|û| = 1);
-dynamics from :mod:`symascent.truth.earth.exponential`.  Mass jumps by the jettisoned inert masses.
+The mission is a :class:`~symascent.closedloop.flightplan.FlightPlan` built from the scenario
+(:func:`delta3_plan`): four phases (6 boosters + stage 1, 3 boosters + stage 1, stage 1, stage 2), each
+with the one point-mass ``rates`` map (x, u, π) → ẋ and its own propulsion π = (thrust, mass flow);
+time-triggered transitions at 75.2 s, 75.2 s later and 110.6 s later whose jump maps drop the spent
+casings and the first stage; the last phase ends state-triggered on reaching the target orbit (free
+duration ≤ 700 s).  The transcription takes its phases, propulsion, durations and jump maps from that
+plan (:func:`symascent.design.multiphase.problem_from_plan`).  State x = (r, v, m) in an Earth-centred
+inertial frame, control the thrust direction û (|û| = 1); dynamics from
+:mod:`symascent.truth.earth.exponential`.
 Terminal orbit: the five elements a, e, i, Ω, ω as the smooth equalities h(r, v) = h* (angular
 momentum vector: p, i, Ω) and e(r, v)·P̂* = e*, e(r, v)·Q̂* = 0 (eccentricity vector in the target
 perifocal frame: e, ω), so no atan2/acos branch enters the NLP.  Objective: maximum final mass.
@@ -26,6 +32,7 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from symascent.closedloop.flightplan import FlightPlan, Phase, Transition, trigger_function
 from symascent.config import ConfigError
 from symascent.design import multiphase as mp
 from symascent.truth.earth import exponential as ex
@@ -139,11 +146,13 @@ def _check_phases(case: dict) -> None:
 
 @dataclass(frozen=True)
 class Units:
-    """Nondimensionalisation: L = R_e, V = √(μ/R_e), T = L/V, M = lift-off mass."""
+    """Nondimensionalisation: L = R_e, V = √(μ/R_e), T = L/V, M = lift-off mass; ``mu`` is μ in these
+    units (1 by their definition; the SI value in :func:`si_units`)."""
     L: float
     V: float
     T: float
     M: float
+    mu: float = 1.0
 
     @property
     def F(self) -> float:
@@ -194,45 +203,95 @@ def target_frame(case: dict):
     return a * (1 - e * e), W, P, np.cross(W, P)
 
 
-def build_problem(case: dict) -> tuple[mp.Problem, Units]:
-    """The nondimensional four-phase problem and its units."""
+def scaled_units(case: dict) -> Units:
+    """The optimiser's nondimensional units."""
+    e = case["earth"]
+    return Units(e["radius_m"], np.sqrt(e["mu_m3ps2"] / e["radius_m"]),
+                 np.sqrt(e["radius_m"] ** 3 / e["mu_m3ps2"]), vehicle_masses(case)["m0"])
+
+
+def si_units(case: dict) -> Units:
+    return Units(1.0, 1.0, 1.0, 1.0, case["earth"]["mu_m3ps2"])
+
+
+def environment(case: dict, u: Units) -> dict:
+    """The constants of the truth model :func:`~symascent.truth.earth.exponential.rocket_rates` in units u."""
     e, v = case["earth"], case["vehicle"]
-    ms = vehicle_masses(case)
-    u = Units(e["radius_m"], np.sqrt(e["mu_m3ps2"] / e["radius_m"]),
-              np.sqrt(e["radius_m"] ** 3 / e["mu_m3ps2"]), ms["m0"])
-    x, uu, pi = ca.SX.sym("x", 7), ca.SX.sym("u", 3), ca.SX.sym("p", 2)
-    env = {"mu": 1.0, "r_e": 1.0, "rho0": e["rho0_kgpm3"] * u.L ** 3 / u.M, "h_scale": e["scale_height_m"] / u.L,
-           "cd_s": v["cd"] * v["area_m2"] / u.L ** 2, "omega_e": e["omega_radps"] * u.T}
-    rd, vd, md = ex.rocket_rates(x[0:3], x[3:6], x[6], uu, thrust=pi[0], mdot=pi[1], **env)
-    f = ca.Function("f", [x, uu, pi], [ca.vertcat(rd, vd, md)])
-    phases = []
-    for k, ph in enumerate(case["phases"]):
-        T, md_ = ms["propulsion"][k]
-        par = (T / u.F, md_ * u.T / u.M)
-        if "duration_s" in ph:
-            phases.append(mp.PhaseSpec(ph["name"], par, ph["duration_s"] / u.T))
-        else:
-            st = v["stage1"] if ph["stage"] == 1 else v["stage2"]
-            phases.append(mp.PhaseSpec(ph["name"], par, st["burn_s"] / u.T, True, (0.0, st["burn_s"] / u.T)))
-    jumps = []
-    for drop in ms["drops"]:
-        xm = ca.SX.sym("xm", 7)
-        jumps.append(ca.Function("jump", [xm], [ca.vertcat(xm[0:6], xm[6] - drop / u.M)]))
+    return {"mu": u.mu, "r_e": e["radius_m"] / u.L, "rho0": e["rho0_kgpm3"] * u.L ** 3 / u.M,
+            "h_scale": e["scale_height_m"] / u.L, "cd_s": v["cd"] * v["area_m2"] / u.L ** 2,
+            "omega_e": e["omega_radps"] * u.T}
+
+
+def insertion_conditions(case: dict, u: Units):
+    """ψ(r, v) of the target orbit in units u (angular momentum vector, eccentricity vector in the
+    target perifocal frame; see the module docstring) as an SX expression builder."""
     p, W, P, Q = target_frame(case)
-    xf = ca.SX.sym("xf", 7)
-    r, vv = xf[0:3], xf[3:6]
-    h = ca.cross(r, vv)
-    ecc = ca.cross(vv, h) - r / ca.norm_2(r)
-    psi = ca.vertcat(h - np.sqrt(p / u.L) * W, ca.dot(ecc, P) - case["target"]["eccentricity"], ca.dot(ecc, Q))
-    terminal = ca.Function("terminal", [xf], [psi])
-    tf = ca.SX.sym("tf")
+    ecc_t = case["target"]["eccentricity"]
+
+    def psi(z, t, params):
+        r, vv = z[0:3], z[3:6]
+        h = ca.cross(r, vv)
+        ecc = ca.cross(vv, h) / u.mu - r / ca.norm_2(r)
+        return ca.vertcat(h - np.sqrt(u.mu * p / u.L) * W, ca.dot(ecc, P) - ecc_t, ca.dot(ecc, Q))
+    return psi
+
+
+def _jettison(ph: dict, nxt: dict) -> str:
+    parts = ([f"{ph['boosters']} booster casings"] if ph["boosters"] else []) \
+        + ([f"stage {ph['stage']}"] if nxt["stage"] != ph["stage"] else [])
+    return "jettison " + " and ".join(parts) if parts else f"end of {ph['name']}"
+
+
+def delta3_plan(case: dict, u: Units | None = None) -> FlightPlan:
+    """The mission as a flight plan in units ``u`` (default SI; the optimiser uses :func:`scaled_units`):
+    per phase the truth model's rates map and its propulsion (thrust, mass flow); time-triggered
+    jettisons with mass-drop jump maps (z, t) → z; the last phase ends when the target orbit is reached
+    (state-triggered, Ψ = the insertion conditions; free duration up to its stage's burn time) or, if
+    the scenario gives its duration, at that time."""
+    u = si_units(case) if u is None else u
+    v, ms, rows = case["vehicle"], vehicle_masses(case), case["phases"]
+    x, uu, pi = ca.SX.sym("x", 7), ca.SX.sym("u", 3), ca.SX.sym("p", 2)
+    rd, vd, md = ex.rocket_rates(x[0:3], x[3:6], x[6], uu, thrust=pi[0], mdot=pi[1], **environment(case, u))
+    z, t = ca.SX.sym("z", 7), ca.SX.sym("t")
+    maps = {"rates": ca.Function("f", [x, uu, pi], [ca.vertcat(rd, vd, md)]),
+            "psi_insertion": trigger_function("psi_insertion", z, t, insertion_conditions(case, u), 0)}
+    phases, trans, prev = [], [], None
+    for k, ph in enumerate(rows):
+        thrust, mdot_ = ms["propulsion"][k]
+        free = "duration_s" not in ph
+        st = v["stage1"] if ph["stage"] == 1 else v["stage2"]
+        phases.append(Phase(ph["name"], "point_mass", rates="rates",
+                            propulsion=(float(thrust / u.F), float(mdot_ * u.T / u.M)),
+                            max_duration_s=float(st["burn_s"] / u.T) if free else None))
+        timing = {} if free else ({"at_s": float(ph["duration_s"] / u.T)} if prev is None
+                                  else {"after": prev, "delay_s": float(ph["duration_s"] / u.T)})
+        if k + 1 == len(rows):
+            trans.append(Transition("insertion", ph["name"], None, trigger="psi_insertion" if free else None,
+                                    **timing))
+            continue
+        name, jump = _jettison(ph, rows[k + 1]), f"drop_{k}"
+        maps[jump] = ca.Function(jump, [z, t], [ca.vertcat(z[0:6], z[6] - ms["drops"][k] / u.M)])
+        trans.append(Transition(name, ph["name"], rows[k + 1]["name"], jump=jump, **timing))
+        prev = name
+    t_max = sum(p_.max_duration_s or 0.0 for p_ in phases) + sum(r.get("duration_s", 0.0) for r in rows) / u.T
+    return FlightPlan(tuple(phases), tuple(trans), maps, t_max_s=t_max)
+
+
+def build_problem(case: dict) -> tuple[mp.Problem, Units]:
+    """The nondimensional multi-phase problem of :func:`delta3_plan` (in :func:`scaled_units`) and its units."""
+    u = scaled_units(case)
+    plan = delta3_plan(case, u)
+    xf, tf = ca.SX.sym("xf", 7), ca.SX.sym("tf")
     objective = ca.Function("objective", [xf, tf], [-xf[6]])
     path = ca.Function("path", [xf], [ca.sumsqr(xf[0:3])])
     r0, v0 = pad_state(case)
     x0 = np.r_[r0 / u.L, v0 / u.V, 1.0]
     lb = np.r_[np.full(6, -np.inf), 0.0]
-    prob = mp.Problem(7, 3, f, phases, jumps, x0, terminal, objective, path=path,
-                      path_lb=np.array([1.0]), path_ub=np.array([np.inf]), x_lb=lb)
+    prob = mp.problem_from_plan(plan, x0, objective, path=path, path_lb=np.array([1.0]),
+                                path_ub=np.array([np.inf]), x_lb=lb)
+    if not plan.end.state_triggered:      # a fixed-duration last phase: the orbit is a terminal condition
+        psi = insertion_conditions(case, u)
+        prob.terminal = ca.Function("terminal", [xf], [psi(xf, 0.0, ())])
     return prob, u
 
 
@@ -254,7 +313,7 @@ class HonestGuess:
         self.m_start = [prob.x0[6]]
         for k, ph in enumerate(prob.phases[:-1]):
             m_end = self.m_start[-1] - ph.params[1] * self.durations[k]
-            self.m_start.append(float(np.array(prob.jumps[k](np.r_[np.zeros(6), m_end]))[6, 0]))
+            self.m_start.append(float(np.array(prob.jumps[k](np.r_[np.zeros(6), m_end], 0.0))[6, 0]))
 
     def __call__(self, k, t, T):
         s = np.clip((np.asarray(t) - self.prob.t0) / self.tf, 0.0, 1.0)
@@ -289,17 +348,20 @@ def elements(r, v, mu) -> dict:
 
 
 def resimulate(case: dict, sol: mp.Solution, units: Units, rtol: float = 1e-12) -> dict:
-    """Fly the optimal thrust direction through the SI truth model with DOP853, interval by interval,
-    applying the staging jumps; return the SI history and the terminal elements."""
-    e, v = case["earth"], case["vehicle"]
-    ms = vehicle_masses(case)
-    env = {"mu": e["mu_m3ps2"], "r_e": e["radius_m"], "rho0": e["rho0_kgpm3"], "h_scale": e["scale_height_m"],
-           "cd_s": v["cd"] * v["area_m2"], "omega_e": e["omega_radps"]}
+    """Fly the optimal thrust direction through the SI truth model (numpy) with DOP853, interval by
+    interval, phase by phase of the SI flight plan (its propulsion, its jump maps at the transitions);
+    return the SI history and the terminal elements."""
+    e = case["earth"]
+    env = environment(case, si_units(case))
+    plan = delta3_plan(case)
+    chain = mp.plan_chain(plan)
+    if [ph.name for ph, _ in chain] != [ph.name for ph in sol.problem.phases]:
+        raise ValueError("resimulate: the solution's phases are not the flight plan's")
     r0, v0 = pad_state(case)
-    x = np.r_[r0, v0, ms["m0"]]
+    x = np.r_[r0, v0, vehicle_masses(case)["m0"]]
     ts, xs, us, phase = [], [], [], []
-    for p in range(len(sol.mesh)):
-        T, md = ms["propulsion"][p]
+    for p, (ph, tr) in enumerate(chain):
+        T, md = ph.propulsion
         for j in range(len(sol.mesh[p])):
             ta, tb, u = sol.interval_control(p, j)
 
@@ -311,8 +373,8 @@ def resimulate(case: dict, sol: mp.Solution, units: Units, rtol: float = 1e-12) 
             ts.append(r.t), xs.append(r.y), phase.append(np.full(r.t.size, p))
             us.append(np.array([u(tt / units.T) for tt in r.t]).T)
             x = r.y[:, -1]
-        if p < len(ms["drops"]):
-            x = np.r_[x[:6], x[6] - ms["drops"][p]]
+        if tr.jump is not None:
+            x = np.array(plan.maps[tr.jump](x, ts[-1][-1])).ravel()
     t, X, U = np.concatenate(ts), np.hstack(xs), np.hstack(us)
     return {"t_s": t, "phase": np.concatenate(phase), "r_m": X[0:3], "v_mps": X[3:6], "m_kg": X[6],
             "u": U / np.linalg.norm(U, axis=0), "final_mass_kg": float(X[6, -1]),

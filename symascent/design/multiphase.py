@@ -3,11 +3,20 @@
 A problem is a chain of phases p = 0 … P−1.  Each phase has the same state x (nx) and control u
 (nu) and one autonomous dynamics ẋ = f(x, u, π_p) whose parameter vector π_p (e.g. thrust and mass
 flow of the engines burning in that phase) is the phase's own; its duration T_p is fixed or free
-within bounds.  Phases are linked by jump maps x_{p+1}(0) = J_p(x_p(T_p)) (staging: drop an inert
-mass; position, velocity and time are continuous).  The first state is fixed; the last one obeys
-equality terminal conditions ψ(x_f) = 0 and the objective φ(x_f, t_f) is minimised.  Optional path
-constraints c(x) ∈ [lb, ub] hold at every collocation point, and a unit-vector control (|u| = 1,
-the thrust direction) can be imposed.
+within bounds.  Phases are linked by jump maps x_{p+1}(0) = J_p(x_p(T_p), t_p) (staging: drop an
+inert mass; position, velocity and time are continuous).  A phase may end on a condition
+Ψ_p(x_p(T_p), t_p, ρ_p) = 0 (its duration then is free).  The first state is fixed; the last one obeys
+equality terminal conditions ψ(x_f) = 0 (if given) and the objective φ(x_f, t_f) is minimised.
+Optional path constraints c(x) ∈ [lb, ub] hold at every collocation point, and a unit-vector control
+(|u| = 1, the thrust direction) can be imposed.
+
+Phases, their propulsion π_p, durations and jump maps come from a
+:class:`~symascent.closedloop.flightplan.FlightPlan` (:func:`problem_from_plan`): the chain of phases
+from the plan's first phase along its transitions to the end of the flight; each phase's ``rates`` map
+is f and its ``propulsion`` is π_p; a time-triggered transition fixes the duration of the phase it
+ends, a state-triggered one frees it (bounded by the phase's ``max_duration_s``) and imposes its
+trigger Ψ = 0 at the phase's end (on the last phase: the terminal conditions); each transition's
+``jump`` map (z, t) → z links the phases.  The transcription knows nothing of a particular vehicle.
 
 Transcription: each phase is cut into N_p intervals of lengths h_j = φ_j T_p (mesh fractions φ_j,
 Σφ_j = 1); on each interval the state is the degree-d polynomial through its start and the d Radau
@@ -48,27 +57,31 @@ class OptimizationFailed(RuntimeError):
 
 @dataclass(frozen=True)
 class PhaseSpec:
-    """One phase: dynamics parameters π, duration (fixed, or the guess if ``free``) and its bounds."""
+    """One phase: dynamics parameters π, duration (fixed, or the guess if ``free``) and its bounds;
+    optionally an end condition Ψ(x, t, ρ) = 0 at the phase's end (``end``, ρ = ``end_params``)."""
     name: str
     params: tuple
     duration: float
     free: bool = False
     duration_bounds: tuple = (0.0, np.inf)
+    end: ca.Function | None = None
+    end_params: tuple = ()
 
 
 @dataclass
 class Problem:
     """A multi-phase problem (nondimensional).  Functions are CasADi Functions (SX preferred):
 
-    f(x, u, π) → ẋ; jumps[p](x⁻) → x⁺ between phases p and p+1; terminal(x_f) → ψ (= 0);
-    objective(x_f, t_f) → scalar (minimised); path(x) → c with path_lb ≤ c ≤ path_ub."""
+    f(x, u, π) → ẋ; jumps[p](x⁻, t) → x⁺ between phases p and p+1; terminal(x_f) → ψ (= 0; None:
+    none beyond the phases' end conditions); objective(x_f, t_f) → scalar (minimised); path(x) → c
+    with path_lb ≤ c ≤ path_ub."""
     nx: int
     nu: int
     f: ca.Function
     phases: list
     jumps: list
     x0: np.ndarray
-    terminal: ca.Function
+    terminal: ca.Function | None
     objective: ca.Function
     t0: float = 0.0
     path: ca.Function | None = None
@@ -77,6 +90,69 @@ class Problem:
     unit_control: bool = True
     x_lb: np.ndarray | None = None
     x_ub: np.ndarray | None = None
+    plan: object = None                # the FlightPlan the problem was built from (problem_from_plan)
+
+
+def plan_chain(plan) -> list:
+    """(phase, the transition ending it) in flight order: from the plan's first phase along its (non-
+    failure) transitions to the end of the flight.  Each phase must be left by exactly one transition."""
+    chain, ph = [], plan.phases[0]
+    for _ in plan.phases:
+        out = plan.leaving(ph.name)
+        if len(out) != 1:
+            raise ValueError(f"multi-phase: phase '{ph.name}' is left by {len(out)} transitions (one expected)")
+        chain.append((ph, out[0]))
+        if out[0].target is None:
+            return chain
+        ph = plan.phase(out[0].target)
+    raise ValueError("multi-phase: the flight plan's transitions do not reach the end of the flight")
+
+
+def _phase_spec(plan, ph, tr, entering, t_entry, t_of) -> PhaseSpec:
+    """The transcription's view of one plan phase; ``t_of`` holds the known absolute transition times."""
+    if ph.rates is None:
+        raise ValueError(f"multi-phase: phase '{ph.name}' has no rates map")
+    if tr.state_triggered:
+        if ph.max_duration_s is None:
+            raise ValueError(f"multi-phase: phase '{ph.name}' ends on a trigger but has no max_duration_s")
+        return PhaseSpec(ph.name, tuple(ph.propulsion), ph.max_duration_s, True, (0.0, ph.max_duration_s),
+                         plan.maps[tr.trigger], tuple(tr.params))
+    if tr.after is not None and tr.after == entering:
+        duration = tr.delay_s            # exactly the delay (no round trip through absolute times)
+    else:
+        t_end = tr.at_s if tr.after is None else t_of.get(tr.after)
+        if t_end is None or t_entry is None:
+            raise ValueError(f"multi-phase: transition '{tr.name}' is timed from a free time")
+        duration = t_end + (0.0 if tr.after is None else tr.delay_s) - t_entry
+    return PhaseSpec(ph.name, tuple(ph.propulsion), duration)
+
+
+def problem_from_plan(plan, x0, objective: ca.Function, *, t0: float = 0.0, **options) -> "Problem":
+    """The multi-phase problem of a flight plan: its phases in flight order (:func:`plan_chain`), each
+    with its ``rates`` map and ``propulsion``, durations fixed by time-triggered transitions or free under
+    state-triggered ones (whose trigger = 0 is imposed at the phase's end), linked by the transitions'
+    jump maps (none: continuous state).  ``x0``, ``objective`` and ``options`` (path, bounds,
+    ``unit_control``) are the problem's own.  All phases must share one rates map (π carries the rest)."""
+    chain = plan_chain(plan)
+    rates = {ph.rates for ph, _ in chain}
+    if len(rates) != 1:
+        raise ValueError(f"multi-phase: the phases use different rates maps {sorted(map(str, rates))}")
+    f = plan.maps[rates.pop()]
+    phases, jumps, t_of, t_entry, entering = [], [], {}, t0, None
+    for k, (ph, tr) in enumerate(chain):
+        spec = _phase_spec(plan, ph, tr, entering, t_entry, t_of)
+        phases.append(spec)
+        t_entry = None if spec.free or t_entry is None else t_entry + spec.duration
+        t_of[tr.name], entering = t_entry, tr.name
+        if k + 1 < len(chain):
+            jumps.append(plan.maps[tr.jump] if tr.jump is not None else _identity_jump(f.size1_in(0)))
+    return Problem(f.size1_in(0), f.size1_in(1), f, phases, jumps, np.asarray(x0, float), None, objective,
+                   t0=t0, plan=plan, **options)
+
+
+def _identity_jump(nx: int) -> ca.Function:
+    x, t = ca.SX.sym("x", nx), ca.SX.sym("t")
+    return ca.Function("continuous", [x, t], [x])
 
 
 @cache
@@ -247,9 +323,14 @@ class Transcription:
             Xpts = ca.horzcat(*[X[:, 1:] for X in self.Xs])
             pm = P.path.map(Xpts.shape[1])
             add(pm(Xpts), np.tile(P.path_lb, Xpts.shape[1]), np.tile(P.path_ub, Xpts.shape[1]))
+        t_end = [P.t0 + sum(self.Ts[: k + 1]) for k in range(len(P.phases))]
         for k, J in enumerate(P.jumps):
-            add(self.Xs[k + 1][:, 0] - J(self.Xs[k][:, -1]), 0.0, 0.0)
-        add(P.terminal(self.Xs[-1][:, -1]), 0.0, 0.0)
+            add(self.Xs[k + 1][:, 0] - J(self.Xs[k][:, -1], t_end[k]), 0.0, 0.0)
+        for k, ph in enumerate(P.phases):
+            if ph.end is not None:
+                add(ph.end(self.Xs[k][:, -1], t_end[k], ca.DM(ph.end_params)), 0.0, 0.0)
+        if P.terminal is not None:
+            add(P.terminal(self.Xs[-1][:, -1]), 0.0, 0.0)
         tf = P.t0 + sum(self.Ts[k] for k in range(len(P.phases)))
         J = P.objective(self.Xs[-1][:, -1], tf)
         return ({"x": self.w, "f": J, "g": ca.vertcat(*g)}, np.concatenate(lb), np.concatenate(ub))

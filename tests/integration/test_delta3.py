@@ -68,9 +68,11 @@ def test_cli_writes_json_and_figures(refined):
 
 
 def test_terminal_conditions_are_smooth_and_independent():
-    """ψ has a finite, rank-5 Jacobian on the target orbit (no atan2/acos branch in the NLP)."""
+    """ψ (the trigger of the plan's insertion transition, imposed at the end of the last phase) has a
+    finite, rank-5 Jacobian on the target orbit (no atan2/acos branch in the NLP)."""
     case = d3.load_case()
     prob, u = d3.build_problem(case)
+    psi = prob.phases[-1].end
     p, _, P, Q = d3.target_frame(case)
     ecc = case["target"]["eccentricity"]
     for nu in (0.0, 0.3, 2.0):                       # states on the target orbit (scaled, μ = 1)
@@ -78,9 +80,9 @@ def test_terminal_conditions_are_smooth_and_independent():
         r = pp / (1 + ecc * np.cos(nu)) * (np.cos(nu) * P + np.sin(nu) * Q)
         v = np.sqrt(1 / pp) * (-np.sin(nu) * P + (ecc + np.cos(nu)) * Q)
         x = np.r_[r, v, 0.03]
-        assert np.allclose(np.array(prob.terminal(x)).ravel(), 0, atol=1e-12)
+        assert np.allclose(np.array(psi(x, 0.0, [])).ravel(), 0, atol=1e-12)
         xs = ca.SX.sym("x", 7)
-        J = np.array(ca.Function("J", [xs], [ca.jacobian(prob.terminal(xs), xs)])(x))
+        J = np.array(ca.Function("J", [xs], [ca.jacobian(psi(xs, 0.0, []), xs)])(x))
         assert np.all(np.isfinite(J)) and np.linalg.matrix_rank(J[:, :6], tol=1e-9) == 5
 
 
@@ -120,8 +122,8 @@ def test_bad_case_names_the_key(sets, key):
 def _double_integrator(unit_control, phases, objective, terminal):
     x, u, p = ca.SX.sym("x", 3), ca.SX.sym("u", 1), ca.SX.sym("p", 1)
     f = ca.Function("f", [x, u, p], [ca.vertcat(x[1], p[0] * u, u ** 2)])
-    xm = ca.SX.sym("xm", 3)
-    jump = ca.Function("J", [xm], [xm])
+    xm, tm = ca.SX.sym("xm", 3), ca.SX.sym("tm")
+    jump = ca.Function("J", [xm, tm], [xm])
     xf, tf = ca.SX.sym("xf", 3), ca.SX.sym("tf")
     return mp.Problem(3, 1, f, phases, [jump] * (len(phases) - 1), np.zeros(3),
                       ca.Function("psi", [xf], [terminal(xf)]), ca.Function("phi", [xf, tf], [objective(xf, tf)]),
@@ -152,3 +154,99 @@ def test_free_durations_minimum_time_bang_bang():
     prob = _double_integrator(True, phases, lambda xf, tf: tf, lambda xf: ca.vertcat(xf[0] - 1, xf[1]))
     sol = mp.Transcription(prob, mp.uniform_mesh([2, 2])).solve(_Guess([0.7, 0.7], [1.0, -1.0]))
     assert np.allclose(sol.durations, [1.0, 1.0], atol=1e-8)
+
+
+# -- the transcription takes its phases from the flight plan -------------------------------------
+
+def test_transcription_phases_durations_and_links_are_the_flight_plans():
+    """Phase list, propulsion, durations and jump maps of the NLP are the FlightPlan's (in the
+    optimiser's units); the plan's casing drops and stage separation are the published inert masses."""
+    case = d3.load_case()
+    prob, u = d3.build_problem(case)
+    chain = mp.plan_chain(prob.plan)
+    assert [ph.name for ph, _ in chain] == [sp.name for sp in prob.phases] == \
+        ["6 boosters + stage 1", "3 boosters + stage 1", "stage 1", "stage 2"]
+    assert [sp.params for sp in prob.phases] == [ph.propulsion for ph, _ in chain]
+    assert [tr.name for _, tr in chain] == ["jettison 6 booster casings", "jettison 3 booster casings",
+                                            "jettison stage 1", "insertion"]
+    assert [prob.jumps[k] is prob.plan.maps[tr.jump] for k, (_, tr) in enumerate(chain[:-1])] == [True] * 3
+    assert np.allclose([sp.duration * u.T for sp in prob.phases[:3]], [75.2, 75.2, 110.6], rtol=1e-15)
+    assert [sp.free for sp in prob.phases] == [False, False, False, True]
+    assert prob.phases[3].duration_bounds[1] * u.T == pytest.approx(700.0, rel=1e-15)
+    assert prob.phases[3].end is prob.plan.maps["psi_insertion"] and prob.terminal is None
+    si = d3.delta3_plan(case)                                     # the same plan in SI
+    x = np.r_[np.zeros(6), 2e5]
+    drops = [2e5 - float(np.array(si.maps[tr.jump](x, 0.0))[6, 0]) for _, tr in mp.plan_chain(si)[:-1]]
+    assert drops == pytest.approx([6 * 2280.0, 3 * 2280.0, 8830.0], abs=1e-9)
+    # the transcription follows the plan object: moving the first jettison moves only phase 1's end
+    moved = prob.plan.replace_transition("jettison 6 booster casings", at_s=70.0 / u.T)
+    p2 = mp.problem_from_plan(moved, prob.x0, prob.objective)
+    assert [sp.duration * u.T for sp in p2.phases[:3]] == pytest.approx([70.0, 75.2, 110.6], rel=1e-14)
+
+
+THREE_PHASES = """
+[[phases]]
+name = "9 boosters + stage 1"
+boosters = 9
+stage = 1
+duration_s = 75.2
+
+[[phases]]
+name = "stage 1"
+boosters = 0
+stage = 1
+duration_s = 185.8
+
+[[phases]]
+name = "stage 2"
+boosters = 0
+stage = 2
+"""
+
+
+def test_three_phase_plan_solves_and_its_links_hold(tmp_path):
+    """A 3-phase variant (all nine boosters with stage 1, then stage 1, then stage 2): the plan built
+    from the modified scenario has three phases and the transcription solves it; at the solution the
+    linking constraints are the plan's jump maps evaluated (to the NLP tolerance) and the orbit is met."""
+    text = d3.DEFAULT_CASE.read_text()
+    (tmp_path / "three.toml").write_text(text[: text.index("[[phases]]")] + THREE_PHASES)
+    case = d3.load_case(tmp_path / "three.toml")
+    prob, u = d3.build_problem(case)
+    assert len(prob.phases) == 3 and len(prob.jumps) == 2
+    sol = mp.Transcription(prob, mp.uniform_mesh([3, 5, 10])).solve(d3.HonestGuess(case, prob, u))
+    assert sol.status in mp.CONVERGED
+    ends = np.cumsum(sol.durations) * u.T
+    assert np.allclose(ends[:2], [75.2, 261.0]) and 261.0 < ends[2] < 961.0
+    plan = prob.plan
+    for k, (_, tr) in enumerate(mp.plan_chain(plan)[:-1]):
+        after = np.array(plan.maps[tr.jump](sol.X[k][:, -1], ends[k] / u.T)).ravel()
+        assert np.allclose(sol.X[k + 1][:, 0], after, rtol=0, atol=1e-9)
+    assert sol.X[0][6, -1] - sol.X[1][6, 0] == pytest.approx(9 * 2280.0 / u.M, rel=1e-9)
+    psi = np.array(plan.maps["psi_insertion"](sol.X[-1][:, -1], ends[-1] / u.T, [])).ravel()
+    assert np.max(np.abs(psi)) < 1e-8
+    assert 7000.0 < -sol.objective * u.M < 8000.0
+
+
+def test_state_triggered_transitions_free_the_durations():
+    """Minimum time rest to rest over 1 with |u| = 1 as a flight plan: 'accelerate' ends when x = 1/2
+    (a state-triggered transition, imposed at the phase's end), 'brake' ends at rest at x = 1; the
+    transcription frees both durations (analytic: 1 and 1)."""
+    from symascent.closedloop.flightplan import FlightPlan, Phase, Transition
+
+    x, u, p = ca.SX.sym("x", 3), ca.SX.sym("u", 1), ca.SX.sym("p", 1)
+    z, t, q = ca.SX.sym("z", 3), ca.SX.sym("t"), ca.SX.sym("q", 0)
+    maps = {"f": ca.Function("f", [x, u, p], [ca.vertcat(x[1], p[0] * u, u ** 2)]),
+            "half": ca.Function("half", [z, t, q], [z[0] - 0.5]),
+            "rest": ca.Function("rest", [z, t, q], [ca.vertcat(z[0] - 1.0, z[1])])}
+    plan = FlightPlan((Phase("accelerate", "-", rates="f", propulsion=(1.0,), max_duration_s=1.4),
+                       Phase("brake", "-", rates="f", propulsion=(1.0,), max_duration_s=1.4)),
+                      (Transition("midpoint", "accelerate", "brake", trigger="half"),
+                       Transition("arrival", "brake", None, trigger="rest")), maps)
+    with pytest.raises(ConfigError, match="unknown rates map 'g'"):
+        FlightPlan((Phase("accelerate", "-", rates="g"),), (Transition("end", "accelerate", None, at_s=1.0),), maps)
+    xf, tf = ca.SX.sym("xf", 3), ca.SX.sym("tf")
+    prob = mp.problem_from_plan(plan, np.zeros(3), ca.Function("phi", [xf, tf], [tf]))
+    assert [sp.free for sp in prob.phases] == [True, True]
+    sol = mp.Transcription(prob, mp.uniform_mesh([2, 2])).solve(_Guess([1.4, 1.4], [1.0, -1.0]))
+    assert np.allclose(sol.durations, [1.0, 1.0], atol=1e-8)
+    assert sol.X[0][0, -1] == pytest.approx(0.5, abs=1e-10)
