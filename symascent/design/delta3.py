@@ -32,7 +32,7 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from symascent.closedloop.flightplan import FlightPlan, Phase, Transition, trigger_function
+from symascent.closedloop.flightplan import FlightPlan, Phase, Transition
 from symascent.config import ConfigError
 from symascent.design import multiphase as mp
 from symascent.truth.earth import exponential as ex
@@ -245,16 +245,17 @@ def _jettison(ph: dict, nxt: dict) -> str:
 def delta3_plan(case: dict, u: Units | None = None) -> FlightPlan:
     """The mission as a flight plan in units ``u`` (default SI; the optimiser uses :func:`scaled_units`):
     per phase the truth model's rates map and its propulsion (thrust, mass flow); time-triggered
-    jettisons with mass-drop jump maps (z, t) → z; the last phase ends when the target orbit is reached
+    jettisons with mass-drop jump maps (z, t, k) → z (k empty); the last phase ends when the target orbit is reached
     (state-triggered, Ψ = the insertion conditions; free duration up to its stage's burn time) or, if
     the scenario gives its duration, at that time."""
     u = si_units(case) if u is None else u
     v, ms, rows = case["vehicle"], vehicle_masses(case), case["phases"]
     x, uu, pi = ca.SX.sym("x", 7), ca.SX.sym("u", 3), ca.SX.sym("p", 2)
     rd, vd, md = ex.rocket_rates(x[0:3], x[3:6], x[6], uu, thrust=pi[0], mdot=pi[1], **environment(case, u))
-    z, t = ca.SX.sym("z", 7), ca.SX.sym("t")
+    z, t, p_, k_ = ca.SX.sym("z", 7), ca.SX.sym("t"), ca.SX.sym("p", 0), ca.SX.sym("k", 0)   # k: no parameters
+    psi = insertion_conditions(case, u)(z, t, p_)
     maps = {"rates": ca.Function("f", [x, uu, pi], [ca.vertcat(rd, vd, md)]),
-            "psi_insertion": trigger_function("psi_insertion", z, t, insertion_conditions(case, u), 0)}
+            "psi_insertion": ca.Function("psi_insertion", [z, t, p_, k_], [psi], ["z", "t", "p", "k"], ["psi"])}
     phases, trans, prev = [], [], None
     for k, ph in enumerate(rows):
         thrust, mdot_ = ms["propulsion"][k]
@@ -270,7 +271,7 @@ def delta3_plan(case: dict, u: Units | None = None) -> FlightPlan:
                                     **timing))
             continue
         name, jump = _jettison(ph, rows[k + 1]), f"drop_{k}"
-        maps[jump] = ca.Function(jump, [z, t], [ca.vertcat(z[0:6], z[6] - ms["drops"][k] / u.M)])
+        maps[jump] = ca.Function(jump, [z, t, k_], [ca.vertcat(z[0:6], z[6] - ms["drops"][k] / u.M)])
         trans.append(Transition(name, ph["name"], rows[k + 1]["name"], jump=jump, **timing))
         prev = name
     t_max = sum(p_.max_duration_s or 0.0 for p_ in phases) + sum(r.get("duration_s", 0.0) for r in rows) / u.T
@@ -313,7 +314,7 @@ class HonestGuess:
         self.m_start = [prob.x0[6]]
         for k, ph in enumerate(prob.phases[:-1]):
             m_end = self.m_start[-1] - ph.params[1] * self.durations[k]
-            self.m_start.append(float(np.array(prob.jumps[k](np.r_[np.zeros(6), m_end], 0.0))[6, 0]))
+            self.m_start.append(float(np.array(mp.call_map(prob.jumps[k], np.r_[np.zeros(6), m_end], 0.0))[6, 0]))
 
     def __call__(self, k, t, T):
         s = np.clip((np.asarray(t) - self.prob.t0) / self.tf, 0.0, 1.0)
@@ -374,7 +375,7 @@ def resimulate(case: dict, sol: mp.Solution, units: Units, rtol: float = 1e-12) 
             us.append(np.array([u(tt / units.T) for tt in r.t]).T)
             x = r.y[:, -1]
         if tr.jump is not None:
-            x = np.array(plan.maps[tr.jump](x, ts[-1][-1])).ravel()
+            x = np.array(mp.call_map(plan.maps[tr.jump], x, ts[-1][-1])).ravel()
     t, X, U = np.concatenate(ts), np.hstack(xs), np.hstack(us)
     return {"t_s": t, "phase": np.concatenate(phase), "r_m": X[0:3], "v_mps": X[3:6], "m_kg": X[6],
             "u": U / np.linalg.norm(U, axis=0), "final_mass_kg": float(X[6, -1]),

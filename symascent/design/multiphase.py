@@ -16,7 +16,9 @@ from the plan's first phase along its transitions to the end of the flight; each
 is f and its ``propulsion`` is π_p; a time-triggered transition fixes the duration of the phase it
 ends, a state-triggered one frees it (bounded by the phase's ``max_duration_s``) and imposes its
 trigger Ψ = 0 at the phase's end (on the last phase: the terminal conditions); each transition's
-``jump`` map (z, t) → z links the phases.  The transcription knows nothing of a particular vehicle.
+``jump`` map (z, t) → z links the phases.  A plan map may take the plan's parameter vector k as one
+more, last input (Ψ(z, t, p, k), J(z, t, k)); it then gets ``Problem.k``.  The transcription knows
+nothing of a particular vehicle.
 
 Transcription: each phase is cut into N_p intervals of lengths h_j = φ_j T_p (mesh fractions φ_j,
 Σφ_j = 1); on each interval the state is the degree-d polynomial through its start and the d Radau
@@ -91,6 +93,13 @@ class Problem:
     x_lb: np.ndarray | None = None
     x_ub: np.ndarray | None = None
     plan: object = None                # the FlightPlan the problem was built from (problem_from_plan)
+    k: tuple = ()                      # values of the plan maps' parameter vector k (their optional last input)
+
+
+def call_map(f: ca.Function, *args, k=()):
+    """Evaluate a jump or trigger map on ``args``, appending the parameter vector k when the map takes it
+    as its last input (one input more than ``args``)."""
+    return f(*args, ca.DM(k)) if f.n_in() == len(args) + 1 else f(*args)
 
 
 def plan_chain(plan) -> list:
@@ -325,10 +334,10 @@ class Transcription:
             add(pm(Xpts), np.tile(P.path_lb, Xpts.shape[1]), np.tile(P.path_ub, Xpts.shape[1]))
         t_end = [P.t0 + sum(self.Ts[: k + 1]) for k in range(len(P.phases))]
         for k, J in enumerate(P.jumps):
-            add(self.Xs[k + 1][:, 0] - J(self.Xs[k][:, -1], t_end[k]), 0.0, 0.0)
+            add(self.Xs[k + 1][:, 0] - call_map(J, self.Xs[k][:, -1], t_end[k], k=P.k), 0.0, 0.0)
         for k, ph in enumerate(P.phases):
             if ph.end is not None:
-                add(ph.end(self.Xs[k][:, -1], t_end[k], ca.DM(ph.end_params)), 0.0, 0.0)
+                add(call_map(ph.end, self.Xs[k][:, -1], t_end[k], ca.DM(ph.end_params), k=P.k), 0.0, 0.0)
         if P.terminal is not None:
             add(P.terminal(self.Xs[-1][:, -1]), 0.0, 0.0)
         tf = P.t0 + sum(self.Ts[k] for k in range(len(P.phases)))

@@ -80,9 +80,9 @@ def test_terminal_conditions_are_smooth_and_independent():
         r = pp / (1 + ecc * np.cos(nu)) * (np.cos(nu) * P + np.sin(nu) * Q)
         v = np.sqrt(1 / pp) * (-np.sin(nu) * P + (ecc + np.cos(nu)) * Q)
         x = np.r_[r, v, 0.03]
-        assert np.allclose(np.array(psi(x, 0.0, [])).ravel(), 0, atol=1e-12)
+        assert np.allclose(np.array(mp.call_map(psi, x, 0.0, [])).ravel(), 0, atol=1e-12)
         xs = ca.SX.sym("x", 7)
-        J = np.array(ca.Function("J", [xs], [ca.jacobian(psi(xs, 0.0, []), xs)])(x))
+        J = np.array(ca.Function("J", [xs], [ca.jacobian(mp.call_map(psi, xs, 0.0, []), xs)])(x))
         assert np.all(np.isfinite(J)) and np.linalg.matrix_rank(J[:, :6], tol=1e-9) == 5
 
 
@@ -176,7 +176,7 @@ def test_transcription_phases_durations_and_links_are_the_flight_plans():
     assert prob.phases[3].end is prob.plan.maps["psi_insertion"] and prob.terminal is None
     si = d3.delta3_plan(case)                                     # the same plan in SI
     x = np.r_[np.zeros(6), 2e5]
-    drops = [2e5 - float(np.array(si.maps[tr.jump](x, 0.0))[6, 0]) for _, tr in mp.plan_chain(si)[:-1]]
+    drops = [2e5 - float(np.array(mp.call_map(si.maps[tr.jump], x, 0.0))[6, 0]) for _, tr in mp.plan_chain(si)[:-1]]
     assert drops == pytest.approx([6 * 2280.0, 3 * 2280.0, 8830.0], abs=1e-9)
     # the transcription follows the plan object: moving the first jettison moves only phase 1's end
     moved = prob.plan.replace_transition("jettison 6 booster casings", at_s=70.0 / u.T)
@@ -219,10 +219,10 @@ def test_three_phase_plan_solves_and_its_links_hold(tmp_path):
     assert np.allclose(ends[:2], [75.2, 261.0]) and 261.0 < ends[2] < 961.0
     plan = prob.plan
     for k, (_, tr) in enumerate(mp.plan_chain(plan)[:-1]):
-        after = np.array(plan.maps[tr.jump](sol.X[k][:, -1], ends[k] / u.T)).ravel()
+        after = np.array(mp.call_map(plan.maps[tr.jump], sol.X[k][:, -1], ends[k] / u.T)).ravel()
         assert np.allclose(sol.X[k + 1][:, 0], after, rtol=0, atol=1e-9)
     assert sol.X[0][6, -1] - sol.X[1][6, 0] == pytest.approx(9 * 2280.0 / u.M, rel=1e-9)
-    psi = np.array(plan.maps["psi_insertion"](sol.X[-1][:, -1], ends[-1] / u.T, [])).ravel()
+    psi = np.array(mp.call_map(plan.maps["psi_insertion"], sol.X[-1][:, -1], ends[-1] / u.T, [])).ravel()
     assert np.max(np.abs(psi)) < 1e-8
     assert 7000.0 < -sol.objective * u.M < 8000.0
 
@@ -234,10 +234,10 @@ def test_state_triggered_transitions_free_the_durations():
     from symascent.closedloop.flightplan import FlightPlan, Phase, Transition
 
     x, u, p = ca.SX.sym("x", 3), ca.SX.sym("u", 1), ca.SX.sym("p", 1)
-    z, t, q = ca.SX.sym("z", 3), ca.SX.sym("t"), ca.SX.sym("q", 0)
+    z, t, q, k = ca.SX.sym("z", 3), ca.SX.sym("t"), ca.SX.sym("q", 0), ca.SX.sym("k", 0)   # Ψ(z, t, p, k)
     maps = {"f": ca.Function("f", [x, u, p], [ca.vertcat(x[1], p[0] * u, u ** 2)]),
-            "half": ca.Function("half", [z, t, q], [z[0] - 0.5]),
-            "rest": ca.Function("rest", [z, t, q], [ca.vertcat(z[0] - 1.0, z[1])])}
+            "half": ca.Function("half", [z, t, q, k], [z[0] - 0.5]),
+            "rest": ca.Function("rest", [z, t, q, k], [ca.vertcat(z[0] - 1.0, z[1])])}
     plan = FlightPlan((Phase("accelerate", "-", rates="f", propulsion=(1.0,), max_duration_s=1.4),
                        Phase("brake", "-", rates="f", propulsion=(1.0,), max_duration_s=1.4)),
                       (Transition("midpoint", "accelerate", "brake", trigger="half"),
