@@ -308,4 +308,7 @@ def main(argv: list[str] | None = None) -> int:
         write_report(args.out)
     if args.json:
         print(json.dumps(out))
+    if args.command == "verify":                                  # 1: a requirement fails, 3: undecided
+        from symascent.cli.verify import exit_status
+        return exit_status(out)
     return 0

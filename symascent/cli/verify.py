@@ -30,6 +30,24 @@ def add_verify_arguments(q) -> None:
     q.add_argument("--max-n", type=positive_int, default=20000, metavar="N", help="sample cap when extending")
     q.add_argument("--sized", action="store_true",
                    help="verify at the grades 'symascent size' chooses for these requirements (else the case as given)")
+    q.epilog = (q.epilog or "") + "\n" + EXIT_HELP
+
+
+#: exit status of ``symascent verify`` by overall verdict (2 stays bad input, as for every command)
+EXIT_STATUS = {"pass": 0, "fail": 1, "not-enough-samples": 3}
+EXIT_HELP = """
+exit status:
+  0  every requirement passes
+  1  at least one requirement fails (or, as for every command, the nominal flight
+     fails physically: then stderr says 'symascent: failed: ...')
+  2  bad input (one line on stderr naming the key or option)
+  3  no requirement fails, but at least one has not enough samples for a verdict
+     (run more: a larger -n or --max-n, or drop --no-extend)"""
+
+
+def exit_status(out: dict) -> int:
+    """0 pass, 1 fail, 3 not-enough-samples (the overall verdict: fail wins over undecided)."""
+    return EXIT_STATUS[out["verdict"]]
 
 
 HEAD = ("requirement", "limit", "p/c", "N", "fail", "N0", "verdict", "LC 3σ", "LC P(meet)", "margin σ")

@@ -1,5 +1,6 @@
 """symascent verify (requirement verdicts from MC samples, LinCov probability and margin, same-seed
-extension) and montecarlo --until-ci (stops at a precision; equals the fixed-N run of the N reached).
+extension, exit status 0 / 1 / 3 by verdict) and montecarlo --until-ci (stops at a precision; equals the
+fixed-N run of the N reached).
 Small N throughout: probability/confidence 0.8/0.8 need N₀ = 8 samples."""
 import json
 import math
@@ -39,7 +40,7 @@ def test_violated_requirement_fails_and_generous_ones_pass(tmp_path, capsys):
                            "insertion_3sigma.speed_mps": 1e6,
                            "key_points.t_meco.nav_error_3sigma.position_m.rss": 1e9})
     rc, out = run_cli(capsys, ["verify", "--requirements", str(f), "--json", "--out", str(tmp_path / "v")])
-    assert rc == 0, out.err
+    assert rc == 1, out.err                              # a requirement fails: exit status 1
     d = json.loads(out.out)
     r = {x["name"]: x for x in d["requirements"]}
     assert d["n_samples"] == vs.zero_failure_n(P, C) == 8 and not d["extended"]
@@ -57,6 +58,12 @@ def test_violated_requirement_fails_and_generous_ones_pass(tmp_path, capsys):
     assert "| insertion_3sigma.altitude_m |" in (tmp_path / "v" / "verify.md").read_text()
     meta = json.loads((tmp_path / "v" / "verify.json").read_text())
     assert meta["kind"] == "verify" and meta["summary"]["verdict"] == "fail" and "_samples" not in meta["summary"]
+    # the same samples against the generous requirements only: every one passes, exit status 0
+    g = reqfile(tmp_path, {"insertion_3sigma.speed_mps": 1e6,
+                           "key_points.t_meco.nav_error_3sigma.position_m.rss": 1e9}, name="generous.toml")
+    rc, out = run_cli(capsys, ["verify", "--requirements", str(g), "--json"])
+    assert rc == 0, out.err
+    assert json.loads(out.out)["verdict"] == "pass"
 
 
 def test_extension_uses_the_same_per_index_seeds(tmp_path, capsys):
@@ -73,8 +80,8 @@ def test_extension_uses_the_same_per_index_seeds(tmp_path, capsys):
     np.testing.assert_array_equal(np.concatenate([a["z_key"], b["z_key"]]), data["z_key"])
     f = reqfile(tmp_path, {"insertion_3sigma.altitude_m": L})
     rc, out = run_cli(capsys, ["verify", "--requirements", str(f), "-n", "4", "--max-n", "10", "--json"])
-    assert rc == 0, out.err
     d = json.loads(out.out)
+    assert rc == {"pass": 0, "fail": 1, "not-enough-samples": 3}[d["verdict"]], out.err
     r = d["requirements"][0]
     N = d["n_samples"]
     assert d["extended"] and d["n_rounds"][0] == 4 and N == d["n_rounds"][-1] and 8 <= N <= 10
@@ -84,6 +91,16 @@ def test_extension_uses_the_same_per_index_seeds(tmp_path, capsys):
     rc, out = run_cli(capsys, ["verify", "--requirements", str(f), "-n", "4", "--no-extend", "--json"])
     d = json.loads(out.out)
     assert d["n_samples"] == 4 and d["requirements"][0]["verdict"] == "not-enough-samples"
+    assert rc == 3 and d["verdict"] == "not-enough-samples"          # undecided: exit status 3, not 0
+
+
+def test_exit_status_of_each_overall_verdict():
+    """fail wins over undecided; the three statuses differ from each other and from bad input (2)."""
+    from symascent.cli.verify import EXIT_STATUS, exit_status
+    assert exit_status({"verdict": vs.PASS}) == 0
+    assert exit_status({"verdict": vs.FAIL}) == 1
+    assert exit_status({"verdict": vs.MORE}) == 3
+    assert set(EXIT_STATUS) == {vs.PASS, vs.FAIL, vs.MORE} and len(set(EXIT_STATUS.values()) | {2}) == 4
 
 
 def test_unsupported_or_bad_requirement_exits_2_naming_the_key(tmp_path, capsys):
