@@ -81,6 +81,9 @@ COMMAND_HELP = {
                  "--set site.rotation_angle_deg=first_opportunity --set profile.azimuth_deg=in_plane"),
     "report": ("self-contained HTML report of one or more output folders",
                "symascent report out/baseline"),
+    "sweep": ("LinCov (and optionally a small Monte Carlo) over a grid of scenario values, with the top error sources",
+              "symascent sweep --set errors.slosh.frequency_radps=1.86,2.33,2.8 "
+              "--set errors.gyro.bias_dph=0.03,0.06 --out out/sweep"),
 }
 
 
@@ -122,6 +125,8 @@ def parser() -> argparse.ArgumentParser:
     q = _sub(sub, "verify")
     _common(q)
     add_verify_arguments(q)
+    from symascent.cli.sweep import add_sweep_arguments
+    add_sweep_arguments(_sub(sub, "sweep"))
     _common(_sub(sub, "geometry"), out=False, plots=False)
     q = _sub(sub, "report")
     q.add_argument("dirs", nargs="+", metavar="DIR", help="output folders written with --out")
@@ -294,6 +299,8 @@ def main(argv: list[str] | None = None) -> int:
         handler = mc_cli.cmd_montecarlo if args.command == "montecarlo" else mc_cli.cmd_compare
     elif args.command == "verify":
         from symascent.cli.verify import cmd_verify as handler
+    elif args.command == "sweep":
+        from symascent.cli.sweep import cmd_sweep as handler
     try:
         out = handler(args, sc)
     except ConfigError as exc:        # bad input: one line naming the key or option, status 2

@@ -1,7 +1,7 @@
 """The ``--json`` contract of every command as JSON Schema (design notes §5), shipped with the package.
 
 ``load_schema(kind)`` returns the schema of ``symascent KIND --json`` (``nominal``, ``lincov``,
-``montecarlo``, ``compare``, ``budget``, ``size``; ``common`` holds the shared definitions the others
+``montecarlo``, ``compare``, ``budget``, ``size``, ``sweep``; ``common`` holds the shared definitions the others
 reference).  ``validate(kind, obj)`` checks an object against it with the ``jsonschema`` package (the
 ``test`` extra) and adds the two checks JSON Schema cannot express: every number is finite, and every
 ``[x, y, z, rss]`` array has rss = √(x² + y² + z²).  It raises ``jsonschema.ValidationError``.
@@ -13,7 +13,7 @@ import math
 from functools import lru_cache
 from importlib import resources
 
-KINDS = ("nominal", "lincov", "montecarlo", "compare", "budget", "size")
+KINDS = ("nominal", "lincov", "montecarlo", "compare", "budget", "size", "sweep")
 _ALL = ("common",) + KINDS
 #: keys whose value is an [x, y, z, rss] array of 3σ values
 _QUADS = {"position_m", "velocity_mps", "attitude_deg", "angular_velocity_dps"}

@@ -27,6 +27,19 @@ def _context(sc, B: int):
     return _CACHE[key]
 
 
+def dask_client(scheduler: str, workers: int = 1):
+    """A Dask client of ``scheduler`` (an address; ``"local"`` starts a local cluster of ``workers``
+    single-threaded processes).  Dask is the optional ``distributed`` extra: without it, a ConfigError
+    naming ``--scheduler``.  The caller closes the client."""
+    try:
+        from dask.distributed import Client
+    except ImportError as exc:  # pragma: no cover
+        raise ConfigError("--scheduler: Dask is not installed (pip install 'symascent[distributed]')") from exc
+    if not isinstance(scheduler, str) or scheduler == "local":
+        return Client(processes=True, n_workers=max(workers, 1), threads_per_worker=1)
+    return Client(scheduler)
+
+
 def run_batch(sc, root_seed: int, indices, B: int, force_fail=()) -> dict:
     """Worker entry point: fly samples ``indices`` (≤ B; padded) and return plain arrays."""
     cl, kern, nom = _context(sc, B)
@@ -88,12 +101,8 @@ def run(sc, n: int, seed: int, batch: int = 50, workers: int = 1, scheduler: str
 
     ff = tuple(force_fail)
     if scheduler:
-        try:
-            from dask.distributed import Client, as_completed
-        except ImportError as exc:  # pragma: no cover
-            raise ConfigError("--scheduler: Dask is not installed (pip install 'symascent[distributed]')") from exc
-        client = Client(scheduler) if isinstance(scheduler, str) and scheduler != "local" else Client(
-            processes=True, n_workers=max(workers, 1), threads_per_worker=1)
+        from dask.distributed import as_completed
+        client = dask_client(scheduler, workers)
         try:
             futs = {client.submit(run_batch, sc, seed, chunks[j], B, ff, pure=False): j for j in todo}
             for fut in as_completed(futs):

@@ -172,13 +172,17 @@ def options_cases(tmp: Path):
         (["nominal", "--set", "guidance.cold_start_passes=2.5"], "guidance.cold_start_passes"),
         (["nolincov"], "nolincov"),
         (["report", str(tmp / "no_dir")], "report"),
+        (["sweep", "--set", "errors.scale=1,2", "--out", str(afile)], "--out"),
+        (["sweep", "--set", "vehicle.colour=red,blue"], "vehicle.colour"),
+        (["sweep", "--set", "errors.scale=1,2", "--seed", "-1"], "--seed"),
+        (["sweep"], "--set"),
     ]
 
 
 def test_bad_options_of_every_command(tmp_path, capsys):
     cases = options_cases(tmp_path)
     assert {a[0] for a, _ in cases} >= {"nominal", "lincov", "budget", "montecarlo", "compare", "size", "verify",
-                                       "optimize-nominal", "geometry", "report"}
+                                       "optimize-nominal", "geometry", "report", "sweep"}
     bad = []
     for argv, named in cases:
         rc, err = run(argv, capsys)
