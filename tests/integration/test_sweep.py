@@ -1,7 +1,8 @@
 """symascent sweep (issue 15): a grid point equals a separate ``symascent lincov --set`` of that point, the
 budget's top contributors agree with the LinCov 3σ, the files / figures / report / --json schema, bad axes
-exit 2 naming the key, and (``slow``) Dask gives the serial numbers.  A 2-point sweep of the gyro bias (a value that
-enters no compiled map: no kernel is compiled after the first point); the Monte Carlo variant is ``slow``."""
+exit 2 naming the key, and a local Dask cluster gives the serial numbers (~20 s).  A 2-point sweep of the
+gyro bias (a value that enters no compiled map: no kernel is compiled after the first point); the Monte
+Carlo variant is ``slow``."""
 import csv
 import json
 
@@ -152,7 +153,6 @@ def test_compile_counter_reads_the_compile_announcements():
         log.setLevel(level)
 
 
-@pytest.mark.slow          # ~40 s on 2 shared cores: a local cluster and two LinCov points
 def test_local_dask_cluster_gives_the_serial_numbers(serial):
     pytest.importorskip("dask.distributed", reason="Dask is the optional 'distributed' extra")
     _, d = serial
