@@ -1,8 +1,8 @@
 """symascent sweep (issue 15): a grid point equals a separate ``symascent lincov --set`` of that point, the
 budget's top contributors agree with the LinCov 3σ, the files / figures / report / --json schema, bad axes
-exit 2 naming the key, and a local Dask cluster gives the serial numbers (~20 s).  A 2-point sweep of the
-gyro bias (a value that enters no compiled map: no kernel is compiled after the first point); the Monte
-Carlo variant is ``slow``."""
+exit 2 naming the key, the report renders in headless Chromium.  A 2-point sweep of the gyro bias (a value
+that enters no compiled map: no kernel is compiled after the first point).  ``slow``: a local Dask cluster
+gives the serial numbers; the Monte Carlo variant equals montecarlo --set runs."""
 import csv
 import json
 
@@ -97,6 +97,31 @@ def test_files_figures_report_and_json_schema(serial):
         schemas.validate("sweep", broken)
 
 
+def _chromium():
+    import shutil
+    return shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
+
+
+@pytest.mark.skipif(_chromium() is None, reason="chromium not installed (apt-get install chromium)")
+def test_sweep_report_renders_in_headless_chromium(serial):
+    """Every figure of the sweep's report.html decodes in a real browser, no script error; the screenshot
+    is written beside the report (sweep_report.png)."""
+    import re
+    import subprocess
+    out, _ = serial
+    html = out / "report.html"
+    base = [_chromium(), "--headless", "--disable-gpu", "--no-sandbox", "--window-size=1200,3000",
+            f"--user-data-dir={out / '.chromium'}"]
+    shot = out / "sweep_report.png"
+    subprocess.run(base + [f"--screenshot={shot}", html.resolve().as_uri()], capture_output=True, timeout=180)
+    assert shot.exists() and shot.stat().st_size > 10_000
+    r = subprocess.run(base + ["--dump-dom", html.resolve().as_uri()], capture_output=True, text=True, timeout=180)
+    body = re.search(r"<body([^>]*)>", r.stdout)
+    assert body, r.stderr[-2000:]
+    attrs = dict(re.findall(r'data-([a-z-]+)="([^"]*)"', body.group(1)))
+    assert attrs["images-ok"] == "3/3" and attrs["errors"] == "0"
+
+
 @pytest.mark.parametrize("argv,named", [
     (["--set", "control.no_such_key=1,2"], "control.no_such_key"),
     (["--set", "control.natural_freq_radps=4,fast"], "control.natural_freq_radps"),
@@ -153,6 +178,7 @@ def test_compile_counter_reads_the_compile_announcements():
         log.setLevel(level)
 
 
+@pytest.mark.slow      # 18 s on an idle 2-core machine, ~60 s when shared; dask_client is in the default suite
 def test_local_dask_cluster_gives_the_serial_numbers(serial):
     pytest.importorskip("dask.distributed", reason="Dask is the optional 'distributed' extra")
     _, d = serial
