@@ -10,8 +10,9 @@ Grid point ``{k₁: v₁, k₂: v₂, …}`` is the scenario ``load(case, {k₁:
 are compiled or cached is not this module's business; the compiles a point causes are counted from the
 ``symascent.compile`` logger's announcements.
 
-Points run serially, or one Dask task per point with a scheduler (the client of
-:func:`symascent.montecarlo.runner.dask_client`, as the Monte Carlo uses it); the results are the same.
+Points run serially, as one Dask task each with a scheduler (the client of
+:func:`symascent.montecarlo.runner.dask_client`, as the Monte Carlo uses it), or on local worker processes;
+the results are the same.
 """
 from __future__ import annotations
 
@@ -109,24 +110,26 @@ def grid_points(case, axes: list[tuple[str, list]]) -> tuple[list[tuple[dict, Sc
     any work: a bad key or value is a ConfigError naming the key.  Also the load-time warnings (once each)."""
     caught_all = []
 
-    def build(over: dict, key: str, value) -> Scenario:
+    def build(over: dict) -> Scenario:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             try:
                 sc = load(case, over)
             except ConfigError as exc:
                 msg = str(exc)
-                raise ConfigError(f"--set {msg}" if msg.startswith(key) else f"--set {key}={value!r}: {msg}") from None
+                if len(over) == 1 and msg.startswith(next(iter(over))):
+                    raise ConfigError(f"--set {msg}") from None
+                raise ConfigError(" ".join(f"--set {k}={v!r}" for k, v in over.items()) + f": {msg}") from None
         caught_all.extend(str(w.message) for w in caught)
         return sc
 
     for key, values in axes:                   # each value alone first: the message names its own key
         for v in values:
-            build({key: v}, key, v)
+            build({key: v})
     pts = []
     for combo in itertools.product(*[vals for _, vals in axes]):
         over = {k: v for (k, _), v in zip(axes, combo)}
-        pts.append((over, build(over, axes[0][0], combo[0])))
+        pts.append((over, build(over)))
     return pts, list(dict.fromkeys(caught_all))
 
 
@@ -275,7 +278,8 @@ class SweepResult:
 
 def run(case, axes: list[tuple[str, list]], n_mc: int = 0, seed: int = 1, batch: int = 50, top: int = 3,
         scheduler: str | None = None, workers: int = 1, progress=None) -> SweepResult:
-    """The sweep of ``axes`` about ``case``: serial, or one Dask task per point on ``scheduler``.
+    """The sweep of ``axes`` about ``case``: serial, one Dask task per point on ``scheduler``, or (``workers``
+    > 1 without a scheduler) one task per point on that many local processes; the numbers are the same.
     ``progress(point, done, total)`` is called as points finish."""
     if n_mc == 1:
         raise ConfigError("-n: a Monte Carlo needs at least 2 samples (0: LinCov only)")
@@ -300,6 +304,14 @@ def run(case, axes: list[tuple[str, list]], n_mc: int = 0, seed: int = 1, batch:
                 finish(futs[fut], fut.result())
         finally:
             client.close()
+    elif workers > 1:                          # local processes, as the Monte Carlo runner's --workers
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+        from concurrent.futures import as_completed as as_done
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as ex:
+            futs = {ex.submit(run_point, sc, n_mc, seed, batch, top): i for i, (_, sc) in enumerate(pts)}
+            for fut in as_done(futs):
+                finish(futs[fut], fut.result())
     else:
         for i, (_, sc) in enumerate(pts):
             finish(i, run_point(sc, n_mc, seed, batch, top))

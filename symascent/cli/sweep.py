@@ -35,7 +35,8 @@ def add_sweep_arguments(q) -> None:
     q.add_argument("--top", type=positive_int, default=3, help="error-budget contributors kept per output and point")
     q.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run the points as Dask tasks on this scheduler ('local' starts a local cluster)")
-    q.add_argument("--workers", type=positive_int, default=1, help="workers of --scheduler local")
+    q.add_argument("--workers", type=positive_int, default=1,
+                   help="local worker processes, one point each (with --scheduler local: the cluster's workers)")
     q.set_defaults(sets=[])          # the base case is loaded without overrides; the axes are checked here
 
 

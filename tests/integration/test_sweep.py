@@ -2,7 +2,7 @@
 budget's top contributors agree with the LinCov 3σ, the files / figures / report / --json schema, bad axes
 exit 2 naming the key, the report renders in headless Chromium.  A 2-point sweep of the gyro bias (a value
 that enters no compiled map: no kernel is compiled after the first point).  ``slow``: a local Dask cluster
-gives the serial numbers; the Monte Carlo variant equals montecarlo --set runs."""
+and local processes give the serial numbers; the Monte Carlo variant equals montecarlo --set runs."""
 import csv
 import json
 
@@ -131,6 +131,7 @@ def test_sweep_report_renders_in_headless_chromium(serial):
     (["--set", "control.damping=0.7,0.7"], "control.damping"),
     (["--set", "control.damping=0.7", "--set", "control.damping=0.8"], "control.damping"),
     (["--set", "control.damping"], "control.damping"),
+    (["--set", "vehicle.dry_mass_kg=2000,4000", "--set", "vehicle.wet_mass_kg=3500"], "vehicle.dry_mass_kg"),
 ])
 def test_bad_axes_exit_2_naming_the_key_before_any_work(argv, named, capsys, tmp_path):
     rc, cap = run_cli(capsys, ["sweep", *argv, "--out", str(tmp_path / "o")])
@@ -179,14 +180,15 @@ def test_compile_counter_reads_the_compile_announcements():
 
 
 @pytest.mark.slow      # 18 s on an idle 2-core machine, ~60 s when shared; dask_client is in the default suite
-def test_local_dask_cluster_gives_the_serial_numbers(serial):
+def test_dask_and_local_processes_give_the_serial_numbers(serial):
     pytest.importorskip("dask.distributed", reason="Dask is the optional 'distributed' extra")
     _, d = serial
-    res = sweep.run("baseline", [(KEY, [float(v) for v in VALUES])], scheduler="local", workers=2)
-    assert res.scheduler == "local" and len(res.points) == 2
-    for a, b in zip(d["points"], json.loads(json.dumps(res.to_json()))["points"]):
-        for k in ("values", "insertion_3sigma", "key_points", "top_contributors"):
-            assert a[k] == b[k], k
+    for scheduler in ("local", None):          # a Dask cluster, then local processes (--workers without it)
+        res = sweep.run("baseline", [(KEY, [float(v) for v in VALUES])], scheduler=scheduler, workers=2)
+        assert res.scheduler == scheduler and len(res.points) == 2
+        for a, b in zip(d["points"], json.loads(json.dumps(res.to_json()))["points"]):
+            for k in ("values", "insertion_3sigma", "key_points", "top_contributors"):
+                assert a[k] == b[k], (scheduler, k)
 
 
 @pytest.mark.slow
