@@ -180,39 +180,50 @@ def top_contributors(bt, top: int) -> dict:
 
 
 def run_point(sc: Scenario, n_mc: int = 0, seed: int = 1, batch: int = 50, top: int = 3) -> dict:
-    """LinCov, its exact budget and (``n_mc`` ≥ 2) a Monte Carlo of one scenario; plain data (a Dask task)."""
+    """LinCov, its exact budget and (``n_mc`` ≥ 2) a Monte Carlo of one scenario; plain data (a Dask task).
+    A nominal flight that fails physically (FlightFailed) marks the point failed with its reason (``failed``;
+    the results are then null), as a Monte Carlo marks a failed sample."""
     from symascent import lincov, montecarlo
     from symascent.closedloop.assembly import ClosedLoop
+    from symascent.closedloop.flight import FlightFailed
     from symascent.lincov.budget import variance_contributions
     t0 = time.perf_counter()
+    out = {"insertion_3sigma": None, "key_points": None, "top_contributors": None, "montecarlo": None,
+           "failed": None, "wall_s": {"lincov": 0.0, "budget": 0.0}}
     with count_compiles() as counter:
-        cl = ClosedLoop(sc)
-        res = lincov.run(cl)
-        s = lincov.summary(cl, res)
-        t_lc = time.perf_counter() - t0
-        bt = variance_contributions(cl, res)
-        out = {"insertion_3sigma": s["insertion_3sigma"], "key_points": s["key_points"],
-               "top_contributors": top_contributors(bt, top), "montecarlo": None,
-               "wall_s": {"lincov": t_lc, "budget": time.perf_counter() - t0 - t_lc}}
-        if n_mc:
-            t1 = time.perf_counter()
-            data = montecarlo.run(sc, n_mc, seed, batch=batch)
-            st = montecarlo.statistics(cl, res.nominal, data, seed)
-            out["montecarlo"] = {"n_samples": st.n_samples, "n_failed": st.n_failed, "seed": int(seed),
-                                 "insertion_3sigma": st.insertion_3sigma,
-                                 "key_point_rss": flat_rss(st.key_points)}
-            out["wall_s"]["montecarlo"] = time.perf_counter() - t1
+        try:
+            cl = ClosedLoop(sc)
+            res = lincov.run(cl)
+            s = lincov.summary(cl, res)
+            t_lc = time.perf_counter() - t0
+            bt = variance_contributions(cl, res)
+            out.update(insertion_3sigma=s["insertion_3sigma"], key_points=s["key_points"],
+                       top_contributors=top_contributors(bt, top),
+                       wall_s={"lincov": t_lc, "budget": time.perf_counter() - t0 - t_lc})
+            if n_mc:
+                t1 = time.perf_counter()
+                data = montecarlo.run(sc, n_mc, seed, batch=batch)
+                st = montecarlo.statistics(cl, res.nominal, data, seed)
+                out["montecarlo"] = {"n_samples": st.n_samples, "n_failed": st.n_failed, "seed": int(seed),
+                                     "insertion_3sigma": st.insertion_3sigma,
+                                     "key_point_rss": flat_rss(st.key_points)}
+                out["wall_s"]["montecarlo"] = time.perf_counter() - t1
+        except FlightFailed as exc:
+            out.update(insertion_3sigma=None, key_points=None, top_contributors=None, montecarlo=None,
+                       failed=str(exc))
+            out["wall_s"]["lincov"] = time.perf_counter() - t0
     out["compiled_kernels"] = counter.kernels
     return out
 
 
-def flat_rss(key_points: dict) -> dict:
-    """KP_NAMES → value from a summary's ``key_points`` (RSS of the quads, the scalar mass)."""
+def flat_rss(key_points: dict | None) -> dict:
+    """KP_NAMES → value from a summary's ``key_points`` (RSS of the quads, the scalar mass); NaN for a
+    failed point (``None``)."""
     out = {}
     for kp in KEY_POINTS:
         for g, q in KP_ENTRIES:
-            v = key_points[kp][g][q]
-            out[kp_name(kp, g, q)] = float(v if q == "mass_kg" else v[3])
+            v = key_points[kp][g][q] if key_points else math.nan
+            out[kp_name(kp, g, q)] = float(v if q == "mass_kg" or not key_points else v[3])
     return out
 
 
@@ -233,12 +244,17 @@ class SweepResult:
     warnings: list = field(default_factory=list)
 
     @property
+    def failed(self) -> list:
+        """[{"index", "values", "reason"}] of the points whose nominal flight failed."""
+        return [{"index": p["index"], "values": p["values"], "reason": p["failed"]} for p in self.points if p["failed"]]
+
+    @property
     def compiled_kernels(self) -> int:
         return int(sum(p["compiled_kernels"] for p in self.points))
 
     def insertion_matrix(self, method: str = "lincov") -> np.ndarray:
         """(n_points, 7) insertion 3σ (INSERTION_KEYS order); ``montecarlo`` for the MC's (NaN without)."""
-        get = (lambda p: p["insertion_3sigma"]) if method == "lincov" else \
+        get = (lambda p: p["insertion_3sigma"] or {}) if method == "lincov" else \
             (lambda p: (p["montecarlo"] or {}).get("insertion_3sigma", {}))
         return np.array([[get(p).get(k, math.nan) for k in INSERTION_KEYS] for p in self.points], dtype=float)
 
@@ -270,7 +286,8 @@ class SweepResult:
     def to_json(self) -> dict:
         """The ``symascent sweep --json`` summary (schema ``sweep``)."""
         return {"case": self.case, "method": "lincov" if not self.n_mc else "lincov+montecarlo",
-                "wall_s": self.wall_s, "n_points": len(self.points), "scheduler": self.scheduler,
+                "wall_s": self.wall_s, "n_points": len(self.points), "n_failed": len(self.failed),
+                "scheduler": self.scheduler,
                 "montecarlo_samples": self.n_mc, "seed": self.seed, "compiled_kernels": self.compiled_kernels,
                 "axes": [{"key": k, "values": list(v)} for k, v in self.axes], "warnings": list(self.warnings),
                 "points": self.points}

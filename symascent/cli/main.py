@@ -318,4 +318,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "verify":                                  # 1: a requirement fails, 3: undecided
         from symascent.cli.verify import exit_status
         return exit_status(out)
+    if args.command == "sweep":                                   # 1: every grid point failed
+        from symascent.cli.sweep import exit_status as sweep_status
+        return sweep_status(out)
     return 0

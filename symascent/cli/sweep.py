@@ -63,9 +63,11 @@ def cmd_sweep(args, sc) -> dict:
     def progress(p, done, total):
         vals = ", ".join(f"{k}={_fmt(v)}" for k, v in p["values"].items())
         ins = p["insertion_3sigma"]
+        what = (f"failed: {p['failed']}" if p["failed"] else
+                f"3σ altitude {ins['altitude_m']:.4g} m, speed {ins['speed_mps']:.4g} m/s, "
+                f"burn time {ins['burn_time_s']:.4g} s")
         say(f"  [{done}/{total}] {vals}: {sum(p['wall_s'].values()):.1f} s, {p['compiled_kernels']} kernel(s) "
-            f"compiled; 3σ altitude {ins['altitude_m']:.4g} m, speed {ins['speed_mps']:.4g} m/s, "
-            f"burn time {ins['burn_time_s']:.4g} s")
+            f"compiled; {what}")
 
     res = sweep.run(args.case, axes, n_mc=args.samples, seed=args.seed, batch=args.batch, top=args.top,
                     scheduler=args.scheduler, workers=args.workers, progress=progress)
@@ -73,8 +75,9 @@ def cmd_sweep(args, sc) -> dict:
     say(f"sweep: {len(res.points)} point(s) in {res.wall_s:.1f} s ({res.wall_s / len(res.points):.1f} s per point), "
         f"{res.compiled_kernels} kernel(s) compiled")
     if args.out:
+        warns = res.warnings + [f"point {f['index']} failed: {f['reason']}" for f in res.failed]
         meta = results.metadata(sc, "sweep", summary=out, seed=args.seed, columns=res.columns(), wall_s=res.wall_s,
-                                warnings=res.warnings)
+                                warnings=warns)
         paths = results.save(args.out, "sweep", res.arrays(), meta)
         paths = list(paths) + write_tables(res, args.out)
         say("results: " + " ".join(str(p) for p in paths))
@@ -82,4 +85,15 @@ def cmd_sweep(args, sc) -> dict:
             from symascent.plotting.sweep import sweep_figures
             figs = sweep_figures(res, Path(args.out) / "figures", top=args.top)
             say(f"figures: {len(figs)} in {Path(args.out) / 'figures'}")
+    if res.failed and not args.quiet:
+        f = res.failed[0]
+        what = "failed: every grid point failed" if len(res.failed) == len(res.points) else \
+            f"warning: {len(res.failed)} of {len(res.points)} grid point(s) failed"
+        print(f"symascent: {what}, e.g. point {f['index']}: {f['reason']}", file=sys.stderr)
     return out
+
+
+def exit_status(out: dict) -> int:
+    """0 when at least one grid point flew (failed points are marked, as failed Monte Carlo samples are);
+    1 when every point failed."""
+    return 1 if out["n_failed"] == out["n_points"] else 0

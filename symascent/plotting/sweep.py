@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from symascent.analysis.sweep import INSERTION_KEYS, KP_ENTRIES, SweepResult, flat_rss, kp_name
+from symascent.closedloop.outputs import KEY_POINTS
 
 LINESTYLES = ("-", "--", ":", "-.")
 
@@ -54,13 +55,16 @@ def _safe(key: str) -> str:
 def sweep_figures(res: SweepResult, outdir, top: int = 3) -> list[Path]:
     """Per swept axis with two or more values: ``sweep_insertion_<key>.png`` (LinCov, and MC markers with -n),
     ``sweep_key_points_<key>.png`` (one panel per RSS quantity, one colour per key point) and
-    ``sweep_budget_<key>.png`` (variance share of the groups that are among the top ``top`` anywhere)."""
+    ``sweep_budget_<key>.png`` (variance share of the groups that are among the top ``top`` anywhere).  Failed
+    points are gaps in the curves; with every point failed there is no figure."""
+    if len(res.failed) == len(res.points):        # nothing to plot
+        return []
     d = Path(outdir)
     d.mkdir(parents=True, exist_ok=True)
     ins = res.insertion_matrix()
     mc = res.insertion_matrix("montecarlo") if res.n_mc else None
     rss = [flat_rss(p["key_points"]) for p in res.points]
-    kps = list(res.points[0]["key_points"])
+    kps = list(KEY_POINTS)
     paths = []
     for j, (key, vals) in enumerate(res.axes):
         if len(vals) < 2:
@@ -78,7 +82,8 @@ def sweep_figures(res: SweepResult, outdir, top: int = 3) -> list[Path]:
             ax.set_title(f"insertion 3σ {INSERTION_KEYS[q]}", fontsize=8)
             ax.set_xlabel(key, fontsize=7)
             _xaxis(ax, res, j, x, labels)
-        axs[0].legend(fontsize=6)
+        if axs[0].get_legend_handles_labels()[0]:
+            axs[0].legend(fontsize=6)
         fig.suptitle(f"Sweep ({res.case}): insertion 3σ against {key}", fontsize=10)
         fig.tight_layout()
         paths.append(_save(fig, d / f"sweep_insertion_{_safe(key)}.png"))
@@ -96,12 +101,13 @@ def sweep_figures(res: SweepResult, outdir, top: int = 3) -> list[Path]:
             ax.set_xlabel(key, fontsize=7)
             ax.set_yscale("log")
             _xaxis(ax, res, j, x, labels)
-        axs[0].legend(fontsize=5)
+        if axs[0].get_legend_handles_labels()[0]:
+            axs[0].legend(fontsize=5)
         fig.suptitle(f"Sweep ({res.case}): key-point RSS 3σ against {key}", fontsize=10)
         fig.tight_layout()
         paths.append(_save(fig, d / f"sweep_key_points_{_safe(key)}.png"))
 
-        groups = list(dict.fromkeys(c["group"] for p in res.points for k in INSERTION_KEYS
+        groups = list(dict.fromkeys(c["group"] for p in res.points if p["top_contributors"] for k in INSERTION_KEYS
                                     for c in p["top_contributors"][f"insertion_3sigma.{k}"][:top]))
         fig, axs = _figure(len(INSERTION_KEYS))
         for q, ax in enumerate(axs):
@@ -115,7 +121,8 @@ def sweep_figures(res: SweepResult, outdir, top: int = 3) -> list[Path]:
             ax.set_ylabel("share of 3σ², %", fontsize=7)
             ax.set_ylim(0, 100)
             _xaxis(ax, res, j, x, labels)
-        axs[0].legend(fontsize=5)
+        if axs[0].get_legend_handles_labels()[0]:
+            axs[0].legend(fontsize=5)
         fig.suptitle(f"Sweep ({res.case}): top error sources against {key} (blank: not in that point's top {top})",
                      fontsize=10)
         fig.tight_layout()
@@ -124,8 +131,9 @@ def sweep_figures(res: SweepResult, outdir, top: int = 3) -> list[Path]:
 
 
 def _share(p: dict, output: str, group: str) -> float:
-    """The variance share of ``group`` in ``output`` at point p (NaN when not among its top contributors)."""
-    for c in p["top_contributors"][output]:
+    """The variance share of ``group`` in ``output`` at point p (NaN when not among its top contributors, or
+    the point failed)."""
+    for c in (p["top_contributors"] or {}).get(output, []):
         if c["group"] == group:
             return c["variance_fraction"]
     return float("nan")

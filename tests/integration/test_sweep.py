@@ -97,6 +97,27 @@ def test_files_figures_report_and_json_schema(serial):
         schemas.validate("sweep", broken)
 
 
+def test_a_failed_point_is_marked_and_the_others_fly(tmp_path, capsys, lincov_case):
+    """sim.t_max_s = 50 s ends the nominal before MECO (a physical failure, 1 s): that point is marked failed
+    with its reason, the baseline point (600 s, the case's own value) equals the baseline LinCov; exit 0.
+    Every point failed: exit 1."""
+    rc, cap = run_cli(capsys, ["sweep", "--set", "sim.t_max_s=50,600", "--json", "--out", str(tmp_path)])
+    assert rc == 0, cap.err
+    d = json.loads(cap.out)
+    schemas.validate("sweep", d)
+    bad, ok = d["points"]
+    assert d["n_failed"] == 1 and "sim.t_max_s" in bad["failed"] and bad["insertion_3sigma"] is None
+    assert ok["failed"] is None and ok["insertion_3sigma"] == lincov_case("baseline")[2]["insertion_3sigma"]
+    assert "1 of 2 grid point(s) failed" in cap.err
+    with open(tmp_path / "sweep_table.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert rows[0]["insertion_3sigma.altitude_m"] == "" and "sim.t_max_s" in rows[0]["failed"]
+    assert float(rows[1]["insertion_3sigma.altitude_m"]) > 0 and rows[1]["failed"] == ""
+    assert "point 0 failed" in (tmp_path / "report.html").read_text()
+    rc, cap = run_cli(capsys, ["sweep", "--set", "sim.t_max_s=50,60", "--json"])
+    assert rc == 1 and json.loads(cap.out)["n_failed"] == 2 and "every grid point failed" in cap.err
+
+
 def _chromium():
     import shutil
     return shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
