@@ -1,8 +1,9 @@
 """symascent sweep (issue 15): a grid point equals a separate ``symascent lincov --set`` of that point, the
 budget's top contributors agree with the LinCov 3σ, the files / figures / report / --json schema, bad axes
-exit 2 naming the key, the report renders in headless Chromium.  A 2-point sweep of the gyro bias (a value
-that enters no compiled map: no kernel is compiled after the first point).  ``slow``: a local Dask cluster
-and local processes give the serial numbers; the Monte Carlo variant equals montecarlo --set runs."""
+exit 2 naming the key, failed points are marked, the report renders in headless Chromium.  A 2-point sweep
+of the slosh frequency, a value that enters the compiled maps as their parameter input: no kernel is
+compiled after the first point.  ``slow``: a local Dask cluster and local processes give the serial
+numbers; the Monte Carlo variant equals montecarlo --set runs."""
 import csv
 import json
 
@@ -13,8 +14,8 @@ from symascent.analysis import sweep
 from symascent.cli.main import main
 from symascent.io import schemas
 
-KEY = "errors.gyro.bias_dph"
-VALUES = ("0.03", "0.12")          # 0.5x and 2x the baseline's 0.06
+KEY = "errors.slosh.frequency_radps"
+VALUES = ("1.86", "2.8")           # ±20 % about the baseline's 2.33 rad/s: a value inside the compiled maps
 
 
 def run_cli(capsys, argv):
@@ -214,14 +215,14 @@ def test_dask_and_local_processes_give_the_serial_numbers(serial):
 
 @pytest.mark.slow
 def test_sweep_with_a_small_monte_carlo_equals_montecarlo_runs(tmp_path, capsys):
-    rc, cap = run_cli(capsys, ["sweep", "--set", "errors.scale=1,2", "-n", "4", "--batch", "2", "--seed", "5",
-                               "--json", "--out", str(tmp_path)])
+    rc, cap = run_cli(capsys, ["sweep", "--set", "errors.slosh.frequency_radps=1.86,2.8", "-n", "4", "--batch", "2",
+                               "--seed", "5", "--json", "--out", str(tmp_path)])
     assert rc == 0, cap.err
     d = json.loads(cap.out)
     schemas.validate("sweep", d)
     assert d["method"] == "lincov+montecarlo" and d["montecarlo_samples"] == 4
-    rc, cap = run_cli(capsys, ["montecarlo", "-n", "4", "--batch", "2", "--seed", "5", "--set", "errors.scale=2",
-                               "--json"])
+    rc, cap = run_cli(capsys, ["montecarlo", "-n", "4", "--batch", "2", "--seed", "5", "--set",
+                               "errors.slosh.frequency_radps=2.8", "--json"])
     assert rc == 0, cap.err
     mc = json.loads(cap.out)
     p = d["points"][1]["montecarlo"]
