@@ -310,10 +310,9 @@ def run(case, axes: list[tuple[str, list]], n_mc: int = 0, seed: int = 1, batch:
             progress(results[i], len(results), len(pts))
 
     if scheduler:
-        from dask.distributed import as_completed
-
         from symascent.montecarlo.runner import dask_client
-        client = dask_client(scheduler, workers)
+        client = dask_client(scheduler, workers)      # first: without Dask, a ConfigError naming --scheduler
+        from dask.distributed import as_completed
         try:
             futs = {client.submit(run_point, sc, n_mc, seed, batch, top, pure=False): i
                     for i, (_, sc) in enumerate(pts)}

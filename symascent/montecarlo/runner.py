@@ -101,8 +101,8 @@ def run(sc, n: int, seed: int, batch: int = 50, workers: int = 1, scheduler: str
 
     ff = tuple(force_fail)
     if scheduler:
+        client = dask_client(scheduler, workers)      # first: without Dask, a ConfigError naming --scheduler
         from dask.distributed import as_completed
-        client = dask_client(scheduler, workers)
         try:
             futs = {client.submit(run_batch, sc, seed, chunks[j], B, ff, pure=False): j for j in todo}
             for fut in as_completed(futs):

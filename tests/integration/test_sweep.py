@@ -172,6 +172,14 @@ def test_bad_options_exit_2(capsys):
         assert len(err) == 1 and ("--set" in err[0] or "-n" in err[0]), err
 
 
+def test_scheduler_without_dask_exits_2_before_any_point(monkeypatch, capsys):
+    import sys
+    monkeypatch.setitem(sys.modules, "dask.distributed", None)          # as if the extra were not installed
+    rc, cap = run_cli(capsys, ["sweep", "--set", f"{KEY}=1.86,2.8", "--scheduler", "local", "--quiet"])
+    assert rc == 2 and cap.err.strip().startswith("symascent: error: --scheduler: Dask is not installed"), cap.err
+    assert len(cap.err.strip().splitlines()) == 1
+
+
 def test_axis_parsing():
     assert sweep.parse_axis("a.b=1,2.5,x") == ("a.b", [1, 2.5, "x"])
     assert sweep.parse_axis('a.b=[1,2,3], [4,5,6]') == ("a.b", [[1, 2, 3], [4, 5, 6]])
