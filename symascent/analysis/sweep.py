@@ -28,6 +28,7 @@ import numpy as np
 
 from symascent.closedloop.outputs import KEY_POINTS
 from symascent.config.scenario import ConfigError, Scenario, load, parse_value
+from symascent.montecarlo.runner import DEFAULT_BATCH
 
 #: the key-point RSS entries of the table: (group, quantity) of the LinCov summary; mass is a scalar
 KP_ENTRIES = (("dispersion_3sigma", "position_m"), ("dispersion_3sigma", "velocity_mps"),
@@ -179,7 +180,7 @@ def top_contributors(bt, top: int) -> dict:
     return out
 
 
-def run_point(sc: Scenario, n_mc: int = 0, seed: int = 1, batch: int = 50, top: int = 3) -> dict:
+def run_point(sc: Scenario, n_mc: int = 0, seed: int = 1, batch: int = DEFAULT_BATCH, top: int = 3) -> dict:
     """LinCov, its exact budget and (``n_mc`` ≥ 2) a Monte Carlo of one scenario; plain data (a Dask task).
     A nominal flight that fails physically (FlightFailed) marks the point failed with its reason (``failed``;
     the results are then null), as a Monte Carlo marks a failed sample."""
@@ -293,7 +294,7 @@ class SweepResult:
                 "points": self.points}
 
 
-def run(case, axes: list[tuple[str, list]], n_mc: int = 0, seed: int = 1, batch: int = 50, top: int = 3,
+def run(case, axes: list[tuple[str, list]], n_mc: int = 0, seed: int = 1, batch: int = DEFAULT_BATCH, top: int = 3,
         scheduler: str | None = None, workers: int = 1, progress=None) -> SweepResult:
     """The sweep of ``axes`` about ``case``: serial, one Dask task per point on ``scheduler``, or (``workers``
     > 1 without a scheduler) one task per point on that many local processes; the numbers are the same.

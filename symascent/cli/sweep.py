@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from symascent.cli.argtypes import nonnegative_int, positive_int
+from symascent.montecarlo.runner import DEFAULT_BATCH
 
 
 def mc_size(text: str) -> int:
@@ -31,7 +32,7 @@ def add_sweep_arguments(q) -> None:
     q.add_argument("-n", "--samples", type=mc_size, default=0,
                    help="Monte Carlo samples at every point beside LinCov (0: LinCov only)")
     q.add_argument("--seed", type=nonnegative_int, default=1, help="root seed of the Monte Carlo (same at every point)")
-    q.add_argument("--batch", type=positive_int, default=50, help="Monte Carlo samples stepped together")
+    q.add_argument("--batch", type=positive_int, default=DEFAULT_BATCH, help="Monte Carlo samples stepped together")
     q.add_argument("--top", type=positive_int, default=3, help="error-budget contributors kept per output and point")
     q.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run the points as Dask tasks on this scheduler ('local' starts a local cluster)")
