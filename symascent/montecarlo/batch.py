@@ -11,7 +11,7 @@ from symascent.closedloop.assembly import STATE, ClosedLoop
 from symascent.closedloop.flight import Flight, Walker
 from symascent.closedloop.flightplan import EPS_S, FlightPlan, ascent_plan
 from symascent.closedloop.outputs import KEY_POINTS
-from symascent.io.compile import compile_many, numpy_call
+from symascent.io.compile import compile_many, numpy_call, numpy_views
 from symascent.montecarlo.sampling import NoiseStream
 
 HIST_EVERY_S = 1.0   # history spacing in the quiet middle of the flight (plots); key points are exact
@@ -56,28 +56,38 @@ class BatchKernels:
         compiled = dict(zip(base, compile_many(list(base.values()))))
         self.single = {k: numpy_call(f) for k, f in compiled.items()}
         # a serial map: for kernels this small (1–3 µs per sample-step) CasADi's thread map costs
-        # 4–7x more than it saves; parallelism comes from --workers / Dask instead.  The parameter input
-        # k (the last) is shared by the batch, not repeated
-        self.batch = {k: numpy_call(f.map(f.name() + "_map", "serial", B, [f.n_in() - 1], []))
-                      for k, f in compiled.items()}
+        # 4–7x more than it saves; parallelism comes from --workers / Dask instead.  Inputs the whole batch
+        # shares are not repeated: k (always the last), the design vector d of a step, the trigger
+        # parameters p of a crossing.  Outputs are read from the kernels' own buffers (no copy)
+        self.batch = {}
+        for name, f in compiled.items():
+            shared = {"step": [4, 5], "crossing": [1, 2]}.get(self._kind(name, plan), [f.n_in() - 1])
+            self.batch[name] = numpy_views(f.map(f.name() + "_map", "serial", B, shared, []))
         self.d = cl.design0()
         self.k = cl.k
 
+    @staticmethod
+    def _kind(name: str, plan: FlightPlan) -> str:
+        if name.startswith("step_"):
+            return "step"
+        return "crossing" if any(name == t.crossing for t in plan.transitions) else "map"
+
+    # the batch results are (B, n) views of a kernel's output buffer, valid until its next call (the walk
+    # copies what it keeps at once); CasADi's column-major (n × B) is row-major (B × n)
     def step(self, mode, Z, W, t, H):
         B = Z.shape[0]
         (zn,) = self.batch["step_" + mode](Z.T, W.T, np.full((1, B), t), np.asarray(H, float).reshape(1, B),
-                                           np.tile(self.d[:, None], (1, B)), self.k)
-        return zn.T
+                                           self.d, self.k)
+        return zn.reshape(B, -1)
 
     def map(self, name, Z, t):
         B = Z.shape[0]
         (zn,) = self.batch[name](Z.T, np.broadcast_to(np.asarray(t, float), (B,)).reshape(1, B), self.k)
-        return zn.T
+        return zn.reshape(B, -1)
 
     def crossing(self, name, Z, p):
-        B = Z.shape[0]
-        (tc,) = self.batch[name](Z.T, np.tile(np.asarray(p, float).reshape(-1, 1), (1, B)), self.k)
-        return tc.ravel()
+        (tc,) = self.batch[name](Z.T, np.asarray(p, float), self.k)
+        return tc.copy()
 
     def step1(self, mode, z, w, t, h):
         return self.single["step_" + mode](z, w, t, h, self.d, self.k)[0].ravel()

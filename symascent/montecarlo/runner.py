@@ -18,8 +18,9 @@ _CACHE: dict = {}
 
 
 #: samples stepped together per kernel call: the walk's Python work per step (~0.3 ms) is shared by the
-#: batch, so 250 costs ~17 % less CPU than 50 for 500 samples (measured); results do not depend on it
-DEFAULT_BATCH = 250
+#: batch (500 baseline samples: 10.3 s CPU at 50 per batch, 9.2 s at 250, 8.4 s at 500, measured at load
+#: ~1.3); results do not depend on it, bit for bit
+DEFAULT_BATCH = 500
 
 def _context(sc, B: int):
     key = (json.dumps(sc.to_dict(), sort_keys=True), B)

@@ -53,17 +53,19 @@ class NoiseStream:
         self.buf = self._draw(0)
 
     def _draw(self, k0: int) -> np.ndarray:
+        """The next block, (B, n, nw): each sample's rows drawn in place, contiguous."""
         n = min(self.block, self.K - k0)
-        out = np.empty((n, len(self.rngs), NOISE.n))
+        out = np.empty((len(self.rngs), n, NOISE.n))
         for b, rng in enumerate(self.rngs):
-            out[:, b] = rng.standard_normal((n, NOISE.n)) * self.sq
+            rng.standard_normal(out=out[b])
+            out[b] *= self.sq
         return out
 
     def __call__(self, k: int) -> np.ndarray:
         k = min(k, self.K - 1)
         if k < self.k0:
             raise ValueError(f"NoiseStream: step {k} is before the current block (from {self.k0})")
-        while k >= self.k0 + len(self.buf):
-            self.k0 += len(self.buf)
+        while k >= self.k0 + self.buf.shape[1]:
+            self.k0 += self.buf.shape[1]
             self.buf = self._draw(self.k0)
-        return self.buf[k - self.k0]
+        return self.buf[:, k - self.k0]
