@@ -17,6 +17,10 @@ import casadi as ca
 
 from symascent.closedloop.assembly import MODES, NOISE, SOURCES, STATE, ClosedLoop
 
+#: step-Jacobian graphs by the hash of their step map: values are inputs, so every scenario of one structure
+#: in a process (a sweep, a design loop) builds them once
+_STEP_JACS: dict = {}
+
 
 class Linearization:
     """Jacobian Functions of one closed-loop model.  Construction stores; properties build lazily."""
@@ -48,15 +52,20 @@ class Linearization:
         out = {}
         dw = ca.SX.sym("dw", NOISE.n)
         zref = ca.SX.sym("zref", STATE.n)
+        from symascent.io.compile import function_hash
         for m in MODES:
             F = self.cl.step_function(m)
+            key = function_hash(F)               # the structure: another scenario's values share the graph
+            if key in _STEP_JACS:
+                out[m] = _STEP_JACS[key]
+                continue
             zn = F(z, w, t, h, d, k)
             g = STATE.local(F(STATE.retract(z, dz), w + dw, t, h, d, k), zref)
             at0 = lambda e: ca.substitute(self._zero(self._zero(e, dz), dw), zref, zn)
             A = ca.densify(at0(ca.jacobian(g, dz)))
             B = ca.densify(at0(ca.jacobian(g, dw)))
-            out[m] = ca.Function(f"jac_step_{m}", [z, w, t, h, d, k], [zn, A, B],
-                                 ["z", "w", "t", "h", "d", "k"], ["z_next", "A", "B"])
+            out[m] = _STEP_JACS[key] = ca.Function(f"jac_step_{m}", [z, w, t, h, d, k], [zn, A, B],
+                                                   ["z", "w", "t", "h", "d", "k"], ["z_next", "A", "B"])
         return out
 
     @cached_property

@@ -91,7 +91,17 @@ def compile_many(fs: list[ca.Function], flags: list[str] | None = None, jobs: in
                 t1 = time.perf_counter()
                 _compile_all(todo, d, cc, flags, jobs or os.cpu_count() or 1)
                 log.info("symascent: compiled %d kernel(s) in %.1f s", len(todo), time.perf_counter() - t1)
-    return [ca.external(f.name(), str(so)) if so.exists() else f for f, so in zip(fs, sos)]
+    return [_external(f.name(), so) if so.exists() else f for f, so in zip(fs, sos)]
+
+
+_LOADED: dict = {}
+
+
+def _external(name: str, so: Path) -> ca.Function:
+    """A compiled kernel, loaded once per process."""
+    if so not in _LOADED:
+        _LOADED[so] = ca.external(name, str(so))
+    return _LOADED[so]
 
 
 def _compile_all(todo: dict, d: Path, cc: str, flags: list[str], jobs: int) -> None:
