@@ -68,6 +68,18 @@ class Linearization:
                                                    ["z", "w", "t", "h", "d", "k"], ["z_next", "A", "B"])
         return out
 
+    def compiled_step_jacobians(self) -> dict:
+        """mode → the compiled step-Jacobian kernel.  A warm cache loads it without building its graph: the
+        kernel is keyed by its step map's hash and the source of the code that derives it (this module, the
+        layout's retraction, the quaternions), :func:`symascent.io.compile.compile_derived`."""
+        import sys
+
+        from symascent.io.compile import compile_derived, function_hash, source_hash
+        from symascent.math import layout, quaternion, smath
+        code = source_hash(sys.modules[__name__], layout, quaternion, smath)
+        return {m: compile_derived(f"jac_step_{m}", [function_hash(self.cl.step_function(m)), code],
+                                   lambda m=m: self.step_jacobian(m)) for m in MODES}
+
     @cached_property
     def events(self) -> dict:
         """Jacobians of the seed flight's discrete maps (peg_init, peg_update, fc_event): see :meth:`map_jacobian`."""

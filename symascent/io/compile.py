@@ -222,3 +222,34 @@ def numpy_views(f: ca.Function):
 
     call.keepalive = (f, buf, trigger, ins, outs)
     return call
+
+
+def compile_derived(name: str, key_parts: list[str], build) -> ca.Function:
+    """A compiled kernel derived deterministically from other graphs (e.g. a Jacobian of a step map),
+    loaded without building its graph when a link file of the cache maps ``key_parts`` (the hashes of
+    what it is derived from, and of the code deriving it) to the compiled library; otherwise ``build()``
+    makes the Function, which is compiled as usual (:func:`compile_many`) and linked."""
+    if compiler() is None or os.environ.get("SYMASCENT_NO_COMPILE"):
+        return compile_many([build()])[0]
+    h = hashlib.sha256("\n".join([name, *key_parts, " ".join(CFLAGS), ca.__version__]).encode()).hexdigest()[:20]
+    link = cache_dir() / f"{name}_{h}.link"
+    if link.exists():
+        so = cache_dir() / link.read_text().strip()
+        if so.exists():
+            return _external(name, so)
+    f = build()
+    cf = compile_many([f])[0]
+    so = cache_dir() / f"{f.name()}_{function_hash(f)}.so"
+    if so.exists():
+        tmp = link.with_name(f"{link.name}.{os.getpid()}_{threading.get_ident()}")
+        tmp.write_text(so.name)
+        os.replace(tmp, link)
+    return cf
+
+
+def source_hash(*modules) -> str:
+    """Hash of the source files of some modules (the code a derived kernel's graph comes from)."""
+    h = hashlib.sha256()
+    for m in modules:
+        h.update(Path(m.__file__).read_bytes())
+    return h.hexdigest()[:20]

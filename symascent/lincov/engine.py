@@ -67,10 +67,10 @@ class Propagator:
     @cached_property
     def ops(self) -> list:
         """One :class:`LinOp` per operation of the flight (index-aligned with ``flight.ops``)."""
-        from symascent.io.compile import compile_many, numpy_call
+        from symascent.io.compile import numpy_call
         fl, lin, act = self.fl, self.lin, self.act
         t1 = time.perf_counter()
-        jf = dict(zip(MODES, compile_many([lin.step_jacobian(m) for m in MODES])))
+        jf = lin.compiled_step_jacobians()
         # guidance-call and jump Jacobians stay in the CasADi virtual machine: peg_update is cheap there
         # through the zero-copy buffer (0.12 ms a call) but takes minutes to compile
         maps = {}
