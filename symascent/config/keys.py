@@ -85,6 +85,43 @@ DOC = {
     "errors.slosh.translational_mps2": ("3σ translational slosh amplitudes c1, c2 per axis", "≥ 0"),
     "errors.slosh.rotational_radps2": ("3σ rotational slosh amplitudes d1, d2 per axis", "≥ 0"),
     "errors.thruster.misalignment_tau_s": ("correlation time of the thrust misalignment", "> 0"),
+    "sensors.gate_sigma": ("residual gate of the navigation filter: a measurement with any residual component "
+                           "beyond this many σ of its predicted innovation is rejected (and counted)", "> 0"),
+    "sensors.star_tracker.enabled": ("star tracker on (attitude fixes for the navigation filter)", "true, false"),
+    "sensors.star_tracker.period_s": ("time between star-tracker fixes", "> 0, whole sim.dt_s steps"),
+    "sensors.star_tracker.max_rate_dps": ("no fix while the true body rate exceeds this (star smearing; chosen: the "
+                                          "full-accuracy tracking limit of current trackers is a few deg/s)", "> 0"),
+    "sensors.star_tracker.boresight_b": ("boresight direction in body axes (tracker z); body y is normal to the "
+                                         "pitch plane and stays horizontal through the ascent", "non-zero"),
+    "sensors.star_tracker.noise_cross_arcsec": ("3σ white noise about each cross-boresight axis (1σ 5 arcsec, "
+                                                "issue 12; docs/models.md)", "≥ 0"),
+    "sensors.star_tracker.noise_boresight_arcsec": ("3σ white noise about the boresight (1σ 70 arcsec, issue 12: "
+                                                    "roll about the boresight is the weak axis)", "≥ 0"),
+    "sensors.star_tracker.bias_arcsec": ("3σ slowly varying (thermo-elastic) error per tracker axis (chosen, 1σ "
+                                         "of the order of the cross-boresight noise)", "≥ 0"),
+    "sensors.star_tracker.bias_tau_s": ("correlation time of that error (chosen: a thermal time scale)", "> 0"),
+    "sensors.star_tracker.misalignment_arcsec": ("3σ mounting misalignment to the IMU per body axis (chosen equal to "
+                                                 "the IMU misalignment of Rose 2012 Table 7.1)", "≥ 0"),
+    "sensors.star_tracker.tau_s": ("correlation time of the misalignment (a random constant)", "> 0"),
+    "sensors.beacon.enabled": ("pad beacon on (two-way range and range rate to a transponder at the pad)",
+                               "true, false"),
+    "sensors.beacon.period_s": ("time between beacon measurements", "> 0, whole sim.dt_s steps"),
+    "sensors.beacon.elevation_mask_deg": ("no measurement while the vehicle is below this elevation seen from the "
+                                          "pad (geometry ends the schedule; chosen, a usual ground-station mask)",
+                                          "[0, 90)"),
+    "sensors.beacon.range_noise_m": ("3σ two-way range noise (1σ 1 m, issue 12)", "≥ 0"),
+    "sensors.beacon.range_rate_noise_mps": ("3σ two-way range-rate noise (1σ 1 mm/s, issue 12)", "≥ 0"),
+    "sensors.beacon.range_bias_m": ("3σ range bias (transponder-delay calibration residual; chosen equal to the "
+                                    "noise)", "≥ 0"),
+    "sensors.beacon.range_rate_bias_mps": ("3σ range-rate bias (reference-oscillator offset; chosen equal to the "
+                                           "noise)", "≥ 0"),
+    "sensors.beacon.tau_s": ("correlation time of the beacon biases (random constants)", "> 0"),
+    "sensors.altimeter.enabled": ("laser altimeter on (height above the reference sphere)", "true, false"),
+    "sensors.altimeter.period_s": ("time between altimeter measurements", "> 0, whole sim.dt_s steps"),
+    "sensors.altimeter.max_range_m": ("no return above this height (chosen, landing-lidar class)", "> 0"),
+    "sensors.altimeter.noise_m": ("3σ range noise (chosen, 1σ 0.5 m)", "≥ 0"),
+    "sensors.altimeter.scale_factor_ppm": ("3σ scale-factor error (chosen, 1σ 0.1 %)", "≥ 0"),
+    "sensors.altimeter.tau_s": ("correlation time of the scale factor (a random constant)", "> 0"),
 }
 
 #: meanings shared by the sensor/actuator groups (errors.gyro, .accelerometer, .thruster, .acs; Table 7.1)
@@ -122,7 +159,7 @@ def rows() -> list[dict]:
             if dataclasses.is_dataclass(t):
                 walk(t, key + ".", val)
                 continue
-            tname = "3 numbers" if t == Vec3 else t.__name__
+            tname = "3 numbers" if t == Vec3 else ("true or false" if t is bool else t.__name__)
             if key in GEOMETRY_OPTIONS:
                 tname += f' or "{GEOMETRY_OPTIONS[key]}"'
             if key in DOC:
@@ -151,7 +188,7 @@ def render() -> str:
              "| key | type | unit | default | meaning | valid range |", "|---|---|---|---|---|---|"]
     for r in rows():
         d = r["default"]
-        d = f'"{d}"' if isinstance(d, str) else str(d)
+        d = f'"{d}"' if isinstance(d, str) else (str(d).lower() if isinstance(d, bool) else str(d))
         lines.append(f"| `{r['key']}` | {r['type']} | {r['unit']} | {d} | {r['meaning']} | {r['range']} |")
     return "\n".join(lines) + "\n"
 

@@ -17,7 +17,10 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, get_type_hints
 
-BUILTIN = ("baseline", "high_cost", "low_cost")
+from symascent.config.sensors import Sensors, first_problem
+
+BUILTIN = ("baseline", "high_cost", "low_cost")          # the seed's cases (Rose 2012 Chapter 7)
+SHIPPED = BUILTIN + ("baseline_aided",)                  # every built-in closed-loop case name
 
 #: float keys that also accept a word, resolved to a number by :func:`build` (symascent.config.geometry)
 GEOMETRY_OPTIONS = {"site.rotation_angle_deg": "first_opportunity", "profile.azimuth_deg": "in_plane"}
@@ -200,6 +203,7 @@ class Scenario:
     control: Control = Control()
     sim: Sim = Sim()
     errors: Errors = Errors()
+    sensors: Sensors = Sensors()          # aiding sensors (issue 12), all off by default
 
     def get(self, dotted: str):
         """The value at a dotted key, e.g. ``sc.get("control.damping")``."""
@@ -280,6 +284,10 @@ def _coerce(cls, data: dict, prefix: str):
             if not math.isfinite(v):
                 raise ConfigError(f"{key}: must be finite, got {v!r}")
             kwargs[f.name] = float(v)
+        elif t is bool:
+            if not isinstance(v, bool):
+                raise ConfigError(f"{key}: expected true or false, got {v!r}")
+            kwargs[f.name] = v
         elif t is int:
             if isinstance(v, bool) or not (isinstance(v, int) or (isinstance(v, float) and v.is_integer())):
                 raise ConfigError(f"{key}: expected an integer, got {v!r}")
@@ -380,6 +388,9 @@ def _check(sc: Scenario) -> None:
                 pos(key, val, strict=False)
 
     walk(e, "errors.")
+    problem = first_problem(sc.sensors, sc.sim.dt_s)
+    if problem:
+        raise ConfigError(problem)
 
 
 def _take_options(data: dict) -> tuple[dict, dict]:
@@ -415,7 +426,7 @@ def _read(source: str | Path, depth: int = 0) -> dict:
     if depth > 8:
         raise ConfigError("extends: chain too deep")
     p = Path(str(source))
-    if str(source) in BUILTIN:
+    if str(source) in SHIPPED:
         text = resources.files("symascent").joinpath(f"scenarios/{source}.toml").read_text()
         where = f"built-in case '{source}'"
     elif p.suffix == ".toml" and p.is_file():
@@ -425,7 +436,7 @@ def _read(source: str | Path, depth: int = 0) -> dict:
             raise ConfigError(f"case: cannot read {p}: {exc}") from None
         where = str(p)
     else:
-        raise ConfigError(f"case: '{source}' is neither a built-in case ({', '.join(BUILTIN)}) "
+        raise ConfigError(f"case: '{source}' is neither a built-in case ({', '.join(SHIPPED)}) "
                           f"nor an existing .toml file")
     try:
         data = tomllib.loads(text)
@@ -435,12 +446,12 @@ def _read(source: str | Path, depth: int = 0) -> dict:
     if parent is not None:
         if not isinstance(parent, str):
             raise ConfigError(f"extends: expected a case name or path, got {parent!r}")
-        if parent not in BUILTIN and not Path(parent).is_absolute() and p.exists():
+        if parent not in SHIPPED and not Path(parent).is_absolute() and p.exists():
             parent = str(p.parent / parent)
     named = isinstance(data.get("meta"), dict) and "name" in data["meta"]
     if parent is not None:
         data = merge(_read(parent, depth + 1), {k: v for k, v in data.items() if k != "extends"})
-    if str(source) not in BUILTIN and not named and isinstance(data.get("meta", {}), dict):
+    if str(source) not in SHIPPED and not named and isinstance(data.get("meta", {}), dict):
         data.setdefault("meta", {})["name"] = p.stem          # a file's own name, not its parent's
     return data
 

@@ -1,18 +1,25 @@
-"""Onboard filter covariance P̂ (seed Eqs. 3.87–3.94) from the AD Jacobian of the filter model.
+"""Onboard filter covariance P̂ (seed Eqs. 3.87–3.94) from the AD Jacobian of the filter model, and the
+filter's measurement update (issue 12) with its measurement Jacobian H by AD.
 
 Filter error state δê = (δr, δv, δθ, δp̂) with δθ the body-side rotation error of q = qexp(δθ) ⊗ q̂;
-P̂⁺ = Φ̂ P̂ Φ̂ᵀ + Γ Ŝ/dt Γᵀ with Φ̂, Γ the Jacobians of one filter-model step (held measurements)."""
+P̂⁺ = Φ̂ P̂ Φ̂ᵀ + Γ Ŝ/dt Γᵀ with Φ̂, Γ the Jacobians of one filter-model step (held measurements).
+At a measurement: ŷ, H = ∂[ŷ(x̂ ⊕ δx) ⊖ ŷ(x̂)]/∂δx at 0, then the gated Joseph update of
+:func:`symascent.fsw.ekf.update`, x̂⁺ = x̂ ⊕ K r."""
 from __future__ import annotations
 
 import casadi as ca
 
-from symascent.fsw.errormodel import NAV_MODELED
+from symascent.fsw import ekf
+from symascent.fsw.aiding import MEASUREMENTS, AidingParams, noise_covariance, predict, residual
+from symascent.fsw.errormodel import AIDING_MODELED, AIDING_MODELED_SIZES, NAV_MODELED
 from symascent.fsw.errormodel import NAV_MODELED_SIZES as ERROR_SIZES
 from symascent.fsw.navigation import filter_step
 from symascent.math.layout import Block, Layout
 
 FILTER = Layout([Block("r_i", 3), Block("v_i", 3), Block("q_ib", 4, "quat")] +
                 [Block(n, ERROR_SIZES[n]) for n in NAV_MODELED])
+#: the filter state with the aiding sensors' modelled errors (issue 12)
+AIDED_FILTER = Layout(list(FILTER.blocks) + [Block(n, AIDING_MODELED_SIZES[n]) for n in AIDING_MODELED])
 FILTER_NOISE = Layout([Block("eta_acc", 3), Block("eta_gyro", 3)] +
                       [Block("xi_" + n, ERROR_SIZES[n]) for n in NAV_MODELED])
 
@@ -41,3 +48,29 @@ def filter_covariance_function(mu, taus: dict, dt, k: ca.SX | None = None) -> ca
     return ca.Function("filter_cov_jac", [x, acc, gyr, h, *ks],
                        [xn, zero(ca.jacobian(g, dx)), zero(ca.jacobian(g, w))],
                        ["x", "acc", "gyr", "h", *(["k"] if ks else [])], ["x_next", "Phi", "Gamma"])
+
+
+def measurement_function(sensor: str, ap: AidingParams) -> ca.Function:
+    """(x̂, t) → (ŷ, H): the predicted measurement of a sensor and its Jacobian in the filter's tangent
+    coordinates (AD, the residual's own ⊖)."""
+    x, dx, t = ca.SX.sym("x", AIDED_FILTER.n), ca.SX.sym("dx", AIDED_FILTER.nt), ca.SX.sym("t")
+    y = predict(sensor, AIDED_FILTER.unpack(x), t, ap)
+    yp = predict(sensor, AIDED_FILTER.unpack(AIDED_FILTER.retract(x, dx)), t, ap)
+    H = ca.densify(ca.substitute(ca.jacobian(residual(sensor, yp, y), dx), dx, ca.DM.zeros(AIDED_FILTER.nt)))
+    return ca.Function(f"meas_{sensor}", [x, t], [y, H], ["x", "t"], ["y_pred", "H"])
+
+
+def update_function(sensor: str, ap: AidingParams) -> ca.Function:
+    """The filter's measurement update of one sensor: (x̂⁻, P̂⁻, ỹ, valid, t) → (x̂⁺, P̂⁺, accepted, r, S).
+
+    ``valid`` is the sensor's own data-valid flag (1/0); a measurement beyond the residual gate
+    (``sensors.gate_sigma``) is rejected (accepted = 0: x̂ and P̂ unchanged)."""
+    n, nt, ny = AIDED_FILTER.n, AIDED_FILTER.nt, MEASUREMENTS[sensor][1]
+    x, P, t = ca.SX.sym("x", n), ca.SX.sym("P", nt, nt), ca.SX.sym("t")
+    y, valid = ca.SX.sym("y", ny), ca.SX.sym("valid")
+    y_pred, H = measurement_function(sensor, ap)(x, t)
+    res = residual(sensor, y, y_pred)
+    dx, P_plus, acc, S = ekf.update(P, H, ca.DM(noise_covariance(sensor, ap)), res, valid, ap.gate_sigma)
+    return ca.Function(f"update_{sensor}", [x, P, y, valid, t],
+                       [AIDED_FILTER.retract(x, dx), P_plus, acc, res, S],
+                       ["x", "P", "y", "valid", "t"], ["x_plus", "P_plus", "accepted", "residual", "S"])

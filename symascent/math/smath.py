@@ -124,6 +124,13 @@ def diag(a):
     return np.diag(np.asarray(a, dtype=float))
 
 
+def inv(a):
+    """Inverse of a small square matrix (innovation covariances: 1×1 to 3×3)."""
+    if is_casadi(a):
+        return ca.inv(a)
+    return np.linalg.inv(np.asarray(a, dtype=float))
+
+
 def eye(n):
     return np.eye(n)
 

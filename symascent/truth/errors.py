@@ -84,3 +84,56 @@ def white_noises(sc: Scenario) -> list[WhiteNoise]:
 
 
 NOISE_SIZES = {"eta_gyro": 3, "eta_acc": 3, "w_thr": 3, "w_acs": 3}
+
+
+# -- aiding sensors (issue 12) ---------------------------------------------------------------------
+
+#: sizes of the aiding sensors' Gauss–Markov error blocks (the truth's; the filter models each)
+SENSOR_ERROR_SIZES = {"st_bias": 3, "st_misalign": 3, "bcn_range_bias": 1, "bcn_rate_bias": 1, "alt_sf": 1}
+
+#: sizes of the white noise of one measurement of each sensor
+MEASUREMENT_NOISE_SIZES = {"nu_st": 3, "nu_bcn": 2, "nu_alt": 1}
+
+
+@dataclass(frozen=True)
+class MeasurementNoise:
+    """White noise of one measurement: ν ~ N(0, diag(σ²)), one draw per measurement (not per step)."""
+    name: str
+    group: str
+    sigma: np.ndarray     # 1σ per component, SI
+
+
+def sensor_error_states(sc: Scenario) -> list[ErrorState]:
+    """The aiding sensors' error parameters (1σ SI from the 3σ keys of ``[sensors]``), in
+    :data:`SENSOR_ERROR_SIZES` order.  A sensor switched off has zero 1σ: its errors are then no
+    uncertainty source of any analysis."""
+    s = sc.sensors
+    st, bc, al = s.star_tracker, s.beacon, s.altimeter
+    on = {n: float(getattr(s, n).enabled) for n in ("star_tracker", "beacon", "altimeter")}
+    k = 1.0 / 3.0
+    one = np.ones(3)
+    return [
+        ErrorState("st_bias", "star_tracker.bias", on["star_tracker"] * k * st.bias_arcsec * ARCSEC * one,
+                   st.bias_tau_s),
+        ErrorState("st_misalign", "star_tracker.misalignment",
+                   on["star_tracker"] * k * st.misalignment_arcsec * ARCSEC * one, st.tau_s),
+        ErrorState("bcn_range_bias", "beacon.range_bias", on["beacon"] * k * np.array([bc.range_bias_m]), bc.tau_s),
+        ErrorState("bcn_rate_bias", "beacon.range_rate_bias", on["beacon"] * k * np.array([bc.range_rate_bias_mps]),
+                   bc.tau_s),
+        ErrorState("alt_sf", "altimeter.scale_factor", on["altimeter"] * k * np.array([al.scale_factor_ppm * PPM]),
+                   al.tau_s),
+    ]
+
+
+def measurement_noises(sc: Scenario) -> list[MeasurementNoise]:
+    """The white noise of one measurement of each aiding sensor (1σ SI), in
+    :data:`MEASUREMENT_NOISE_SIZES` order; tracker noise in tracker axes (boresight = z)."""
+    s = sc.sensors
+    st, bc, al = s.star_tracker, s.beacon, s.altimeter
+    k = 1.0 / 3.0
+    return [
+        MeasurementNoise("nu_st", "star_tracker.noise",
+                         k * ARCSEC * np.array([st.noise_cross_arcsec, st.noise_cross_arcsec, st.noise_boresight_arcsec])),
+        MeasurementNoise("nu_bcn", "beacon.noise", k * np.array([bc.range_noise_m, bc.range_rate_noise_mps])),
+        MeasurementNoise("nu_alt", "altimeter.noise", k * np.array([al.noise_m])),
+    ]

@@ -1,0 +1,51 @@
+"""The navigation filter's measurement update as small pure functions (filterpy style; floats, numpy or
+CasADi through ``smath``): innovation covariance, gain, Joseph-form covariance update and a residual
+gate.  The Monte Carlo's update operation and LinCov's update map are both built from :func:`update`
+(through :func:`symascent.fsw.filtercov.update_function`), so they are one computation.
+
+Conventions: the filter error state δx̂ is x ⊖ x̂ in the filter's tangent coordinates; a residual
+r = ỹ ⊖ ŷ(x̂) ≈ H δx̂ + ν with ν ~ N(0, R); the correction is x̂⁺ = x̂ ⊕ K r.
+"""
+from __future__ import annotations
+
+from symascent.math import smath as sm
+
+
+def innovation_covariance(P, H, R):
+    """S = H P Hᵀ + R."""
+    return sm.mtimes(H, P, sm.T(H)) + R
+
+
+def gain(P, H, S):
+    """K = P Hᵀ S⁻¹."""
+    return sm.mtimes(P, sm.T(H), sm.inv(S))
+
+
+def joseph(P, K, H, R):
+    """P⁺ = (I − K H) P (I − K H)ᵀ + K R Kᵀ: symmetric and positive semi-definite for any gain, and
+    equal to (I − K H) P for the optimal one."""
+    IKH = sm.eye(P.shape[0]) - sm.mtimes(K, H)
+    return sm.mtimes(IKH, P, sm.T(IKH)) + sm.mtimes(K, R, sm.T(K))
+
+
+def gate(res, S, n_sigma: float):
+    """1.0 if every residual component is within ``n_sigma`` of its predicted standard deviation
+    (|r_i| ≤ n √S_ii), else 0.0 (the measurement is rejected)."""
+    lim = n_sigma ** 2 * sm.diag(S)
+    out = 1.0
+    for i in range(S.shape[0]):
+        out = out * sm.if_else(res[i] ** 2 <= lim[i], 1.0, 0.0)
+    return out
+
+
+def update(P, H, R, res, valid, n_sigma: float):
+    """One gated measurement update: (δx̂ correction K r, P̂⁺, accepted flag, S).
+
+    ``valid`` (1.0/0.0) says whether the sensor reported; a measurement is used when it reported and
+    passed the gate, otherwise the correction is zero and P̂ is unchanged."""
+    S = innovation_covariance(P, H, R)
+    K = gain(P, H, S)
+    accepted = valid * gate(res, S, n_sigma)
+    dx = accepted * sm.mtimes(K, res)
+    P_plus = sm.if_else(accepted > 0.5, joseph(P, K, H, R), P)
+    return dx, P_plus, accepted, S
