@@ -31,16 +31,28 @@ import numpy as np
 from symascent.closedloop.parameters import Bundles, param_layout, param_values, symbolic_bundle
 from symascent.config.geometry import geometry
 from symascent.config.scenario import Scenario
+from symascent.config.sensors import tracker_T_b2s
 from symascent.fsw import control, guidance, navigation, peg
-from symascent.fsw.errormodel import NAV_MODELED
+from symascent.fsw.aiding import aiding_params
+from symascent.fsw.errormodel import AIDING_MODELED, AIDING_MODELED_SIZES, NAV_MODELED
+from symascent.fsw.filtercov import AIDED_FILTER, update_function
 from symascent.fsw.params import fsw_params
 from symascent.math import quaternion as qt
 from symascent.math import smath as sm
 from symascent.math.layout import Block, Layout
 from symascent.truth import models as plant
-from symascent.truth.errors import ERROR_SIZES, NOISE_SIZES, error_states
+from symascent.truth import sensors as sensor_models
+from symascent.truth.errors import (
+    ERROR_SIZES,
+    MEASUREMENT_NOISE_SIZES,
+    NOISE_SIZES,
+    SENSOR_ERROR_SIZES,
+    error_states,
+    sensor_error_states,
+)
 
 MODES = ("vr", "po", "peg", "fc")
+SENSORS = ("star_tracker", "beacon", "altimeter")
 DESIGN = ("omega_acs_radps", "zeta_acs")
 
 TRUTH_BLOCKS = [Block("r_i", 3, doc="inertial position, m"), Block("v_i", 3, doc="inertial velocity, m/s"),
@@ -65,14 +77,29 @@ MEM_BLOCKS = [Block("dv_i", 3, doc="sensed thrust Δv since the last PEG call, i
               Block("tgo_call", 1, doc="t_go computed at the last PEG call, s"),
               Block("qhold_ib", 4, "quat", "attitude command held in fine count")]
 
-STATE = Layout(TRUTH_BLOCKS + NAV_BLOCKS + MEM_BLOCKS)
-NOISE = Layout([Block(n, s) for n, s in NOISE_SIZES.items()] + [Block("xi_" + n, s) for n, s in ERROR_SIZES.items()])
+# the aiding sensors (issue 12), last so that every other block keeps its index: their truth error
+# parameters, then the filter's estimates of them (identically zero while no sensor is installed)
+AID_BLOCKS = [Block(n, s, doc="aiding-sensor error (Gauss-Markov)") for n, s in SENSOR_ERROR_SIZES.items()] + [
+              Block("h_" + n, AIDING_MODELED_SIZES[n], doc="filter estimate of " + n) for n in AIDING_MODELED]
+
+STATE = Layout(TRUTH_BLOCKS + NAV_BLOCKS + MEM_BLOCKS + AID_BLOCKS)
+NOISE = Layout([Block(n, s) for n, s in NOISE_SIZES.items()] + [Block("xi_" + n, s) for n, s in ERROR_SIZES.items()] +
+               [Block(n, s) for n, s in MEASUREMENT_NOISE_SIZES.items()] +
+               [Block("xi_" + n, s) for n, s in SENSOR_ERROR_SIZES.items()])
 TRUTH = [b.name for b in TRUTH_BLOCKS]
 NAV = [b.name for b in NAV_BLOCKS]
 MEM = [b.name for b in MEM_BLOCKS]
-#: initial-uncertainty sources (design note §3), in order
+AID = [b.name for b in AID_BLOCKS]
+#: each aiding sensor's truth error blocks (its filter estimates are ``h_`` + these)
+SENSOR_BLOCKS = {"star_tracker": ("st_bias", "st_misalign"), "beacon": ("bcn_range_bias", "bcn_rate_bias"),
+                 "altimeter": ("alt_sf",)}
+#: initial-uncertainty sources (design note §3), in order (the aiding sensors' last)
 SOURCES = Layout([Block("dr_ned", 3), Block("er_ned", 3), Block("dth_b", 3), Block("eth_b", 3),
-                  Block("dm", 1)] + [Block("p_" + n, s) for n, s in ERROR_SIZES.items()])
+                  Block("dm", 1)] + [Block("p_" + n, s) for n, s in ERROR_SIZES.items()] +
+                 [Block("p_" + n, s) for n, s in SENSOR_ERROR_SIZES.items()])
+#: the noise and source blocks of the aiding sensors (the Monte Carlo draws them after the others)
+AID_NOISE = [n for n in NOISE.names if n in MEASUREMENT_NOISE_SIZES or n[3:] in SENSOR_ERROR_SIZES]
+AID_SOURCES = ["p_" + n for n in SENSOR_ERROR_SIZES]
 
 _ODE = Layout([Block("r_i", 3), Block("v_i", 3), Block("q_ib", 4), Block("omega_b", 3), Block("m", 1),
                Block("rh_i", 3), Block("vh_i", 3), Block("qh_ib", 4), Block("dv_i", 3)])
@@ -93,7 +120,13 @@ class ClosedLoop:
 
     @cached_property
     def taus(self) -> dict:
-        return {e.name: np.full(e.size, e.tau_s) for e in error_states(self.scenario)}
+        sc = self.scenario
+        return {e.name: np.full(e.size, e.tau_s) for e in error_states(sc) + sensor_error_states(sc)}
+
+    @cached_property
+    def ap(self):
+        """The flight software's aiding-sensor data (:func:`symascent.fsw.aiding.aiding_params`)."""
+        return aiding_params(self.scenario)
 
     @property
     def dt(self) -> float:
@@ -193,7 +226,48 @@ class ClosedLoop:
             out[n] = plant.gauss_markov_step(z[n], wn["xi_" + n], h, self.sym.dt, self.sym.taus[n])
         for n in NAV_MODELED:
             out["h_" + n] = sm.exp(-h / self.sym.taus[n]) * z["h_" + n]
+        for n in SENSOR_ERROR_SIZES:
+            out[n] = plant.gauss_markov_step(z[n], wn["xi_" + n], h, self.sym.dt, self.sym.taus[n])
+        for n in AIDING_MODELED:        # the filter's τ of the aiding errors: the same keys as the truth's
+            out["h_" + n] = sm.exp(-h / self.sym.taus[n]) * z["h_" + n]
         return STATE.pack(out)
+
+    def measurement(self, z: dict, wn: dict, t, sensor: str):
+        """What an aiding sensor reports at t (truth side): the measurement ỹ and its data-valid flag."""
+        sc, radius = self.scenario.sensors, self.scenario.planet.radius_m
+        if sensor == "star_tracker":
+            q_bs = qt.dcm_to_q(tracker_T_b2s(sc.star_tracker.boresight_b))
+            y = sensor_models.star_tracker_measure(z["q_ib"], q_bs, z["st_bias"], z["st_misalign"], wn["nu_st"])
+            return y, sensor_models.star_tracker_available(z["omega_b"], np.radians(sc.star_tracker.max_rate_dps))
+        if sensor == "beacon":
+            g = self.sym.geom
+            r_pad, v_pad = sensor_models.pad_state_i(g.r0_i, g.omega_p_i, t)
+            y = sensor_models.beacon_measure(z["r_i"], z["v_i"], r_pad, v_pad, z["bcn_range_bias"],
+                                             z["bcn_rate_bias"], wn["nu_bcn"])
+            return y, sensor_models.beacon_available(z["r_i"], r_pad, np.radians(sc.beacon.elevation_mask_deg))
+        if sensor == "altimeter":
+            y = sensor_models.altimeter_measure(z["r_i"], radius, z["alt_sf"], wn["nu_alt"])
+            return y, sensor_models.altimeter_available(z["r_i"], radius, sc.altimeter.max_range_m)
+        raise ValueError(f"sensors: unknown sensor '{sensor}' (known: {', '.join(SENSORS)})")
+
+    def update_expr(self, zv, wv, t, P, sensor: str):
+        """A measurement update of the navigation state (issue 12): the truth's sensor reading, then the
+        flight software's gated EKF update (:func:`symascent.fsw.filtercov.update_function`) with the filter
+        covariance P̂⁻ given (an input: the nominal's for LinCov and the Monte Carlo).  Returns
+        (z⁺, accepted, P̂⁺, valid); the truth and the memory are unchanged."""
+        z = STATE.unpack(zv)
+        y, valid = self.measurement(z, NOISE.unpack(wv), t, sensor)
+        est = NAV_MODELED + AIDING_MODELED
+        x = AIDED_FILTER.pack({"r_i": z["rh_i"], "v_i": z["vh_i"], "q_ib": z["qh_ib"]} | {n: z["h_" + n] for n in est})
+        x_plus, P_plus, accepted, _, _ = self._updates_fsw[sensor](x, P, y, valid, t)
+        xp = AIDED_FILTER.unpack(x_plus)
+        z = dict(z)
+        z.update(rh_i=xp["r_i"], vh_i=xp["v_i"], qh_ib=xp["q_ib"], **{"h_" + n: xp[n] for n in est})
+        return STATE.pack(z), accepted, ca.densify(P_plus), valid
+
+    @cached_property
+    def _updates_fsw(self) -> dict:
+        return {s: update_function(s, self.ap) for s in SENSORS}
 
     def _peg_outputs(self, z: dict, mem: peg.PegMemory, out, t):
         lam, ldot, K, T = out
@@ -252,6 +326,10 @@ class ClosedLoop:
             z[n] = S["p_" + n]
         for n in NAV_MODELED:
             z["h_" + n] = 0 * S["p_" + n]
+        for n in SENSOR_ERROR_SIZES:
+            z[n] = S["p_" + n]
+        for n in AIDING_MODELED:
+            z["h_" + n] = 0 * S["p_" + n]
         zero3 = 0 * S["dr_ned"]
         z.update(dv_i=zero3, vgo_i=zero3, rd_i=zero3, rbias_i=zero3, rgrav_i=zero3, tgo_prev=1 + 0 * S["dm"],
                  lam_i=zero3, lamdot_i=zero3, t_lam=0 * S["dm"], t_call=0 * S["dm"], tgo_call=0 * S["dm"],
@@ -298,6 +376,28 @@ class ClosedLoop:
             "crossing_fc": ca.Function("crossing_fc", [z, p, k], [self.crossing_fc_expr(z, p)], ["z", "p", "k"],
                                        ["t_cross"]),
         }
+
+    def update_function(self, sensor: str) -> ca.Function:
+        """``update_<sensor>``: (z, w, t, P, k) → (z_next, accepted, valid), the measurement-update operation
+        (see :meth:`update_expr`); the Monte Carlo applies it, LinCov its AD Jacobian."""
+        return self._update_maps[sensor][0]
+
+    def filter_update_function(self, sensor: str) -> ca.Function:
+        """``filter_update_<sensor>``: (z, w, t, P, k) → P_plus, the filter covariance after the same update
+        (the same expressions, a separate Function so that the operation does not carry the Joseph form)."""
+        return self._update_maps[sensor][1]
+
+    @cached_property
+    def _update_maps(self) -> dict:
+        S = self._sym
+        P = ca.SX.sym("P", AIDED_FILTER.nt, AIDED_FILTER.nt)
+        out = {}
+        for s in SENSORS:
+            zn, acc, Pp, valid = self.update_expr(S["z"], S["w"], S["t"], P, s)
+            ins, names = [S["z"], S["w"], S["t"], P, S["k"]], ["z", "w", "t", "P", "k"]
+            out[s] = (ca.Function(f"update_{s}", ins, [zn, acc, valid], names, ["z_next", "accepted", "valid"]),
+                      ca.Function(f"filter_update_{s}", ins, [Pp], names, ["P_plus"]))
+        return out
 
     @cached_property
     def initial(self) -> ca.Function:

@@ -19,7 +19,7 @@ import numpy as np
 
 from symascent.closedloop.assembly import MEM_BLOCKS, NOISE, STATE, ClosedLoop
 from symascent.closedloop.flightplan import EPS_S, FlightPlan, ascent_plan
-from symascent.closedloop.kernels import SingleKernels, wrap
+from symascent.closedloop.kernels import SingleKernels, wrap, wrap_all
 from symascent.closedloop.oplist import Flight, FlightFailed, Op
 from symascent.math import orbit
 
@@ -46,6 +46,7 @@ class WalkState:
     done: np.ndarray
     reason: list
     marks: dict = field(default_factory=dict)   # transition name -> (B, n) state right after it
+    measured: dict = field(default_factory=dict)   # sensor -> (B, 3) counts: scheduled, delivered, accepted
 
 
 def _time_of(plan: FlightPlan, tr, ws: WalkState, b: int) -> float | None:
@@ -61,12 +62,17 @@ class Walker:
     """One forward walk of a flight plan over a batch of states (see the module docstring)."""
 
     def __init__(self, plan: FlightPlan, kern, noise, record: bool = False, observer=None,
-                 max_steps: int | None = None):
+                 max_steps: int | None = None, covariances=None, ekf=None):
         """``kern``: how maps are evaluated (:class:`SingleKernels` or a batch); ``noise(k)`` → (B, nw);
         ``observer``: an object with ``before(k, t, Z, act, ws)`` and ``after(k, t, t_end, Z, Znew, act, ws)``
-        called around every step (Monte Carlo histories)."""
+        called around every step (Monte Carlo histories); ``covariances(sensor, k)``: the filter covariance
+        P̂⁻ of the measurement update of step k (default: zero, a gain of zero: the nominal, whose residuals
+        are zero, is the same for any gain); ``ekf``: instead, every sample carries its own filter covariance
+        (a :class:`~symascent.closedloop.aiding.FilterCovariances` of the nominal: P̂(t0) and the transitions
+        between updates), updated by its own measurements."""
         self.plan, self.kern, self.noise, self.record, self.observer = plan, kern, noise, record, observer
         self.max_steps = max_steps
+        self.covariances, self.ekf = covariances, ekf
         self.ops, self.zs = [], []
 
     # recording (nominal only: a batch of one)
@@ -82,6 +88,8 @@ class Walker:
         ws = WalkState(np.zeros(B, int), np.zeros(B, int), {t.name: np.full(B, np.nan) for t in plan.transitions},
                        np.zeros(B, bool), [""] * B)
         ws.marks = {t.name: np.full((B, Z.shape[1]), np.nan) for t in plan.transitions}
+        ws.measured = {me.name: np.zeros((B, 3), int) for me in plan.measurements}
+        self.P = None if self.ekf is None else np.repeat(self.ekf.P0[None], B, axis=0)   # per-sample P̂
         self.ws = ws
         self.stale = np.ones(B, bool)          # closed-form crossing times to evaluate again
         self.guided = np.array([ph.call is not None for ph in plan.phases])   # phases with PEG calls
@@ -122,6 +130,7 @@ class Walker:
             self.observer.before(k, t, Z, act, ws)
         self._start_maps = []                  # (map name, samples) applied at this step start
         self._grid_transitions(k, t, Z, act)
+        self._measurements(k, t, Z, Wk, act)
         self._calls(k, t, Z, act)
         t_cross = self._crossings(t, t_end, Z, act)
         Znew = Z.copy()
@@ -272,6 +281,30 @@ class Walker:
         ws.k_entry[sel] = k
         ws.times[tr.name][sel] = t
         ws.marks[tr.name][sel] = Z[sel]
+
+    def _measurements(self, k, t, Z, W, act):
+        """The measurement updates due at this step start (every sensor's period from lift-off)."""
+        plan, ws = self.plan, self.ws
+        for me in plan.measurements:
+            if k == 0 or k % plan.measurement_steps(me):
+                continue
+            if self.record:
+                self._rec(Op(me.map, t, k=k, role="update", sensor=me.name), Z[0])
+            if self.ekf is not None:                 # the sample's own P̂: propagate it to now, update it
+                tr = self.ekf.transition.get((me.name, k))
+                if tr is not None:
+                    self.P[act] = tr[0] @ self.P[act] @ tr[0].T + tr[1]
+                Zu, acc, valid, Pn = self.kern.update_own(me.map, Z, W, t, self.P)
+                self.P[act] = Pn[act]
+            else:
+                P = self.covariances(me.name, k) if self.covariances is not None else None
+                Zu, acc, valid = self.kern.update(me.map, Z, W, t, P)
+            Z[act] = Zu[act]
+            ws.measured[me.name][act] += np.stack([np.ones(len(Z), int), valid > 0.5, acc > 0.5], axis=1)[act]
+            if self.record:
+                self.ops[-1].valid = bool(valid[0] > 0.5)
+            self._start_maps.append((f"{me.map} (measurement)", act))
+            self.stale |= act
 
     def _calls(self, k, t, Z, act):
         plan, ws = self.plan, self.ws
@@ -430,19 +463,23 @@ class Walker:
 # the nominal (a batch of one)
 
 def fly(cl: ClosedLoop, z0: np.ndarray, noise=None, funcs=None, design=None, record=True,
-        plan: FlightPlan | None = None) -> Flight:
-    """Fly one trajectory.  ``noise(k)`` gives the noise sample of step k (default: none).
+        plan: FlightPlan | None = None, covariances=None, ekf=None) -> Flight:
+    """Fly one trajectory.  ``noise(k)`` gives the noise sample of step k (default: none); ``covariances``
+    the filter covariances of the measurement updates (:class:`Walker`; an aided Monte Carlo sample flies
+    with its nominal's, ``nominal.filter_cov.at``).
 
     ``funcs`` maps map names ('step_vr', ..., 'peg_init', 'peg_update', 'fc_event', ...) to numeric
     callables returning numpy; by default the plan's CasADi Functions are used."""
     t_wall = time.perf_counter()
     plan = plan or ascent_plan(cl)
     funcs = dict(funcs or {})
+    funcs.update({m: wrap_all(plan.maps[m]) for me in plan.measurements for m in (me.map, "filter_" + me.map)
+                  if m not in funcs})
     funcs.update({k: wrap(f) for k, f in plan.maps.items() if k not in funcs})
     d = cl.design0() if design is None else np.asarray(design, float)
     w0 = np.zeros((1, NOISE.n))
     nz = (lambda k: w0) if noise is None else (lambda k: np.asarray(noise(k), float).reshape(1, -1))
-    wk = Walker(plan, SingleKernels(funcs, d, cl.k), nz, record=record)
+    wk = Walker(plan, SingleKernels(funcs, d, cl.k), nz, record=record, covariances=covariances, ekf=ekf)
     Z = wk.run(np.asarray(z0, float).reshape(1, -1))
     ws = wk.ws
     if ws.reason[0]:
@@ -452,7 +489,11 @@ def fly(cl: ClosedLoop, z0: np.ndarray, noise=None, funcs=None, design=None, rec
     marks = {}
     if record:
         marks = _marks(wk.ops, plan)
-    return Flight(wk.ops, np.array(zs) if record else Z, times, marks, wk.n_steps, plan, time.perf_counter() - t_wall)
+    fl = Flight(wk.ops, np.array(zs) if record else Z, times, marks, wk.n_steps, plan, time.perf_counter() - t_wall)
+    if record and plan.measurements and covariances is None and ekf is None:
+        from symascent.closedloop.aiding import nominal_filter_covariances
+        fl.filter_cov = nominal_filter_covariances(cl, fl)
+    return fl
 
 
 def _marks(ops: list, plan: FlightPlan) -> dict:
@@ -478,7 +519,8 @@ def numeric_functions(plan_or_cl, compiled: bool = False) -> dict:
     if compiled:
         fs = {k: (maybe_compile(f) if k.startswith("step_") or k in ("peg_init", "peg_update", "fc_event") else f)
               for k, f in fs.items()}
-    return {k: wrap(f) for k, f in fs.items()}
+    multi = {m for me in plan.measurements for m in (me.map, "filter_" + me.map)}
+    return {k: (wrap_all(f) if k in multi else wrap(f)) for k, f in fs.items()}
 
 
 def nominal(cl: ClosedLoop, compiled: bool = False, plan: FlightPlan | None = None) -> Flight:

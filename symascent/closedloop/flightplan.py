@@ -25,6 +25,14 @@ an event of LinCov (it never fires on a flight that succeeds).  A trigger that i
 component minus a level (``state_index``: Ψ = z[state_index] − params[0]) is checked on the numpy state
 after every step, with no map call; the seed's burnout (Ψ = m − m_dry) is one.
 
+A **measurement** (issue 12) is a periodic update of the navigation state by an aiding sensor: its map
+``update_<sensor>(z, w, t, P)`` → (z⁺, accepted, P̂⁺) reads the sensor (truth side, with the noise of the
+step's sample and the sensor's own data-valid flag: geometry, e.g. the beacon's elevation mask, decides
+whether there is a measurement) and applies the flight software's gated EKF update with the filter
+covariance P̂⁻ given.  It is applied at the step starts every ``period_s`` (after the time-triggered
+transitions, before the guidance call, which then sees the updated estimate) from lift-off to the end of
+the flight, in every phase; each is an operation of the flight (role "update").
+
 Fine count and MECO are two declarations of :func:`ascent_plan`; adding an event is declaring one
 more transition (see :meth:`FlightPlan.with_transition`).  All maps are CasADi Functions held by name
 in :attr:`FlightPlan.maps`; every analysis (nominal, Monte Carlo, LinCov, budget, design
@@ -76,6 +84,14 @@ class Transition:
 
 
 @dataclass(frozen=True)
+class Measurement:
+    """A periodic measurement update by one aiding sensor."""
+    name: str                          # the sensor, e.g. "star_tracker"
+    map: str                           # update map (z, w, t, P) -> (z_next, accepted, P_plus)
+    period_s: float                    # a whole number of steps; the first one period after lift-off
+
+
+@dataclass(frozen=True)
 class FlightPlan:
     """Phases, transitions and the named maps they use.  Constructing stores; :mod:`flight` walks it."""
     phases: tuple
@@ -86,6 +102,7 @@ class FlightPlan:
     t_max_s: float = 600.0
     max_body_rate_dps: float = 60.0            # attitude diverged beyond this true body rate (|ω_b|)
     closed_loop: bool = False                  # the closed-loop state layout: the Walker's failure monitor applies
+    measurements: tuple = ()                   # Measurement declarations (aided navigation)
 
     def __post_init__(self):
         names = {p.name for p in self.phases}
@@ -119,6 +136,13 @@ class FlightPlan:
                 if m is not None and m not in self.maps:
                     raise ConfigError(f"flight plan: transition '{tr.name}' uses unknown map '{m}'")
         self._check_arity()
+        for me in self.measurements:
+            if me.map not in self.maps:
+                raise ConfigError(f"flight plan: measurement '{me.name}' uses unknown map '{me.map}'")
+            n = me.period_s / self.dt_s
+            if not me.period_s > 0 or abs(n - round(n)) > 1e-9:
+                raise ConfigError(f"flight plan: measurement '{me.name}' period {me.period_s} s is not a whole "
+                                  f"number of {self.dt_s} s steps")
         for ph in self.phases:
             if "step_" + ph.mode not in self.maps:
                 raise ConfigError(f"flight plan: phase '{ph.name}' has no step map 'step_{ph.mode}'")
@@ -182,6 +206,9 @@ class FlightPlan:
     def call_steps(self, phase: Phase) -> int:
         return int(round(phase.call_period_s / self.dt_s))
 
+    def measurement_steps(self, me: Measurement) -> int:
+        return int(round(me.period_s / self.dt_s))
+
     def replace_transition(self, name: str, **changes) -> "FlightPlan":
         """The same plan with fields of one transition changed (values only: the maps stay)."""
         trans = tuple(dataclasses.replace(t, **changes) if t.name == name else t for t in self.transitions)
@@ -224,8 +251,11 @@ def ascent_plan(cl) -> FlightPlan:
     maps["psi_depleted"] = trigger_function("psi_depleted", ca.SX.sym("z", STATE.n), ca.SX.sym("t"),
                                             lambda z, t, p_: z[im] - p_[0], cl.k_sym)
     kp = (("t0", "start"), ("t_po", "pitch_over"), ("t_peg", "peg_engage"), ("t_fc", "fine_count"), ("t_meco", "meco"))
+    meas = tuple(Measurement(s, "update_" + s, getattr(sc.sensors, s).period_s) for s in sc.sensors.enabled)
+    maps.update({me.map: cl.update_function(me.name) for me in meas})
+    maps.update({"filter_" + me.map: cl.filter_update_function(me.name) for me in meas})   # P̂⁺ (per-sample EKF)
     return FlightPlan(phases, trans, maps, kp, sc.sim.dt_s, sc.sim.t_max_s, sc.sim.max_body_rate_dps,
-                      closed_loop=True)
+                      closed_loop=True, measurements=meas)
 
 
 def trigger_function(name: str, z: ca.SX, t: ca.SX, expr, k: ca.SX, n_params: int = 1) -> ca.Function:

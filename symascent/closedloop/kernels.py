@@ -37,8 +37,34 @@ class SingleKernels:
     def crossing1(self, name, z, p) -> float:
         return float(self.f[name](z, p, self.k)[0])
 
+    def update(self, name, Z, W, t, P):
+        """A measurement update (z, w, t, P) → (z⁺, accepted, valid): (Z⁺, accepted (1,), valid (1,)).
+        P None: a zero filter covariance."""
+        P = np.zeros(self.f[name].P_shape) if P is None else P
+        zn, acc, valid = self.f[name](Z[0], W[0], t, P, self.k)
+        return zn[None, :], acc, valid
+
+    def update_own(self, name, Z, W, t, P):
+        """The same update with the sample's own filter covariance P (1, n, n): also returns its P̂⁺."""
+        zn, acc, valid = self.f[name](Z[0], W[0], t, P[0], self.k)
+        (Pp,) = self.f["filter_" + name](Z[0], W[0], t, P[0], self.k)
+        return zn[None, :], acc, valid, Pp.reshape(P.shape[1:], order="F")[None]
+
 
 _WRAPPED: dict = {}
+
+
+def wrap_all(f):
+    """Like :func:`wrap`, for a map with several outputs: numpy in, every output flat (a measurement update's
+    (z⁺, accepted, valid); ``.P_shape`` is the shape of its covariance input, the fourth)."""
+    from symascent.io.compile import numpy_call
+    ins = [f.sx_in(i) if f.is_a("SXFunction") else f.mx_in(i) for i in range(f.n_in())]
+    call1 = numpy_call(ca.Function(f.name(), ins, [ca.densify(o) for o in f.call(ins)]))
+
+    def call(*args):
+        return tuple(o.ravel(order="F") for o in call1(*args))
+    call.P_shape = f.size_in(3)
+    return call
 
 
 def wrap(f):

@@ -11,15 +11,17 @@ from symascent.closedloop.flightplan import FlightPlan
 @dataclass
 class Op:
     """One operation of a flight: a (partial) step of a mode, or a discrete map."""
-    kind: str           # "step", or the name of the map applied ("peg_init", "peg_update", "fc_event", …)
+    kind: str           # "step", or the name of the map applied ("peg_init", "peg_update", "update_beacon", …)
     t: float            # start time
     h: float = 0.0      # step length (steps only)
     mode: str = ""      # guidance mode of a step
     k: int = 0          # index of the noise sample (the full step this op belongs to)
-    role: str = "step"  # step | call (periodic guidance call) | jump (time-triggered) | event (state-triggered)
+    role: str = "step"  # step | call (guidance) | jump (time-triggered) | event (state-triggered) | update
     transition: str = ""   # the transition of a jump/event op
     t_ref: str = ""     # a step starting at a transition time: that transition's name ("" = the step grid)
     end_ref: str = ""   # a step ending at a transition time: that transition's name
+    sensor: str = ""    # an update op (role "update"): the aiding sensor
+    valid: bool = True  # ... and whether it delivered a measurement on this flight
 
 
 @dataclass
@@ -32,6 +34,7 @@ class Flight:
     n_steps: int
     plan: FlightPlan | None = None
     wall_s: float = 0.0
+    filter_cov: dict | None = None   # op index of each update → the nominal filter covariance P̂⁻ (aided)
 
     @property
     def t_end(self) -> float:

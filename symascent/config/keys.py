@@ -87,6 +87,10 @@ DOC = {
     "errors.thruster.misalignment_tau_s": ("correlation time of the thrust misalignment", "> 0"),
     "sensors.gate_sigma": ("residual gate of the navigation filter: a measurement with any residual component "
                            "beyond this many σ of its predicted innovation is rejected (and counted)", "> 0"),
+    "sensors.monte_carlo_filter": ("the Monte Carlo's navigation filter gains: \"own\", each sample's filter "
+                                   "covariance P̂ (updated by its own measurements and gate; propagated between "
+                                   "updates with the nominal's transition matrices), or \"nominal\", the nominal's "
+                                   "P̂ for every sample (LinCov's assumption)", "own, nominal"),
     "sensors.star_tracker.enabled": ("star tracker on (attitude fixes for the navigation filter)", "true, false"),
     "sensors.star_tracker.period_s": ("time between star-tracker fixes", "> 0, whole sim.dt_s steps"),
     "sensors.star_tracker.max_rate_dps": ("no fix while the true body rate exceeds this (star smearing; chosen: the "

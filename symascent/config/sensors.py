@@ -63,6 +63,7 @@ class Sensors:
     beacon: Beacon = Beacon()
     altimeter: Altimeter = Altimeter()
     gate_sigma: float = 3.0                # residual gate: reject a measurement beyond this many σ of its prediction
+    monte_carlo_filter: str = "own"        # Monte Carlo gains: "own" (each sample's P̂) or "nominal" (LinCov's)
 
     @property
     def enabled(self) -> tuple:
@@ -74,11 +75,13 @@ def first_problem(s: Sensors, dt_s: float) -> str | None:
     """The first invalid value of the section, as a one-line message naming its key (None: valid)."""
     if not s.gate_sigma > 0:
         return f"sensors.gate_sigma: must be positive, got {s.gate_sigma!r}"
+    if s.monte_carlo_filter not in ("own", "nominal"):
+        return f"sensors.monte_carlo_filter: expected \"own\" or \"nominal\", got {s.monte_carlo_filter!r}"
     for name in ("star_tracker", "beacon", "altimeter"):
         sub = getattr(s, name)
         for f in fields(sub):
             key, v = f"sensors.{name}.{f.name}", getattr(sub, f.name)
-            if isinstance(v, bool) or isinstance(v, tuple):
+            if isinstance(v, (bool, tuple, str)):
                 continue
             strict = f.name.endswith("period_s") or f.name.endswith("tau_s") or f.name.startswith("max_")
             if not math.isfinite(v) or (v <= 0 if strict else v < 0):

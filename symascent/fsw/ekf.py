@@ -1,6 +1,7 @@
 """The navigation filter's measurement update as small pure functions (filterpy style; floats, numpy or
 CasADi through ``smath``): innovation covariance, gain, Joseph-form covariance update and a residual
-gate.  The Monte Carlo's update operation and LinCov's update map are both built from :func:`update`
+gate (per component, sequential scalar updates).  The Monte Carlo's update operation and LinCov's update
+map are both built from :func:`update`
 (through :func:`symascent.fsw.filtercov.update_function`), so they are one computation.
 
 Conventions: the filter error state δx̂ is x ⊖ x̂ in the filter's tangent coordinates; a residual
@@ -39,13 +40,25 @@ def gate(res, S, n_sigma: float):
 
 
 def update(P, H, R, res, valid, n_sigma: float):
-    """One gated measurement update: (δx̂ correction K r, P̂⁺, accepted flag, S).
+    """One gated measurement update: (δx̂ correction, P̂⁺, accepted flag, S = H P̂ Hᵀ + R).
 
-    ``valid`` (1.0/0.0) says whether the sensor reported; a measurement is used when it reported and
-    passed the gate, otherwise the correction is zero and P̂ is unchanged."""
+    The components of the measurement (R diagonal: independent noises) are processed one after the other
+    as scalar updates, each with its own gate: a component whose residual — after the earlier components'
+    corrections, r_i − H_i δx̂ — lies beyond ``n_sigma`` √s_i of its predicted innovation variance
+    s_i = H_i P̂ H_iᵀ + R_ii is dropped and the others are used (a beacon range stays usable when its range
+    rate is off).  With every component accepted this is the batch update K = P̂ Hᵀ S⁻¹ exactly (to
+    round-off).  ``valid`` (1.0/0.0) says whether the sensor reported at all.  ``accepted`` is 1.0 when
+    every component was used, else 0.0; the correction is zero and P̂ unchanged for dropped components."""
     S = innovation_covariance(P, H, R)
-    K = gain(P, H, S)
-    accepted = valid * gate(res, S, n_sigma)
-    dx = accepted * sm.mtimes(K, res)
-    P_plus = sm.if_else(accepted > 0.5, joseph(P, K, H, R), P)
-    return dx, P_plus, accepted, S
+    dx = 0 * sm.mtimes(P, sm.T(H[0:1, :]))
+    accepted = 1.0
+    for i in range(H.shape[0]):
+        h = H[i:i + 1, :]
+        r = res[i] - sm.mtimes(h, dx)[0, 0]
+        s = sm.mtimes(h, P, sm.T(h))[0, 0] + R[i, i]
+        k = sm.mtimes(P, sm.T(h)) / s
+        a = valid * sm.if_else(r * r <= n_sigma ** 2 * s, 1.0, 0.0)
+        dx = dx + a * r * k
+        P = sm.if_else(a > 0.5, joseph(P, k, h, R[i:i + 1, i:i + 1]), P)
+        accepted = accepted * a
+    return dx, P, accepted, S

@@ -74,3 +74,35 @@ def update_function(sensor: str, ap: AidingParams) -> ca.Function:
     return ca.Function(f"update_{sensor}", [x, P, y, valid, t],
                        [AIDED_FILTER.retract(x, dx), P_plus, acc, res, S],
                        ["x", "P", "y", "valid", "t"], ["x_plus", "P_plus", "accepted", "residual", "S"])
+
+
+#: the process noise of the aided filter: the IMU noises, then one driver per modelled error parameter
+AIDED_FILTER_NOISE = Layout(list(FILTER_NOISE.blocks) +
+                            [Block("xi_" + n, AIDING_MODELED_SIZES[n]) for n in AIDING_MODELED])
+
+
+def aided_filter_covariance_function(mu, taus: dict, dt, k: ca.SX | None = None) -> ca.Function:
+    """:func:`filter_covariance_function` over the aided filter state (the aiding sensors' modelled errors
+    decay as e^{−h/τ}, each driven by its Gauss–Markov noise): (x, acc, gyr, h[, k]) → (x⁺, Φ̂, Γ)."""
+    x = ca.SX.sym("x", AIDED_FILTER.n)
+    dx = ca.SX.sym("dx", AIDED_FILTER.nt)
+    w = ca.SX.sym("w", AIDED_FILTER_NOISE.n)
+    acc, gyr, h = ca.SX.sym("acc", 3), ca.SX.sym("gyr", 3), ca.SX.sym("h")
+    est = NAV_MODELED + AIDING_MODELED
+
+    def prop(xv, wv):
+        xd = AIDED_FILTER.unpack(xv)
+        wd = AIDED_FILTER_NOISE.unpack(wv)
+        out = filter_step(xd, acc, gyr, wd["eta_acc"], wd["eta_gyro"], h, mu, {n: taus[n] for n in est})
+        for n in est:
+            out[n] = out[n] + (h / dt) * wd["xi_" + n]
+        return AIDED_FILTER.pack(out)
+
+    xn = prop(x, ca.DM.zeros(AIDED_FILTER_NOISE.n))
+    g = AIDED_FILTER.local(prop(AIDED_FILTER.retract(x, dx), w), xn)
+    zero = lambda e: ca.densify(ca.substitute(ca.substitute(e, dx, ca.DM.zeros(AIDED_FILTER.nt)),
+                                              w, ca.DM.zeros(AIDED_FILTER_NOISE.n)))
+    ks = [] if k is None else [k]
+    return ca.Function("aided_filter_cov_jac", [x, acc, gyr, h, *ks],
+                       [xn, zero(ca.jacobian(g, dx)), zero(ca.jacobian(g, w))],
+                       ["x", "acc", "gyr", "h", *(["k"] if ks else [])], ["x_next", "Phi", "Gamma"])

@@ -21,7 +21,7 @@ from symascent.closedloop.outputs import KEY_POINTS, nav_error_matrix
 from symascent.config.units import DEG
 from symascent.lincov.propagate import LinCovResult
 from symascent.lincov.propagate import run as run_lincov
-from symascent.truth.errors import error_states, white_noises
+from symascent.truth.errors import error_states, measurement_noises, sensor_error_states, white_noises
 
 R2D2 = (1 / DEG) ** 2
 
@@ -34,7 +34,7 @@ def source_groups(sc) -> list[str]:
     for b, name in named.items():
         for i in range(SOURCES.slice(b).start, SOURCES.slice(b).stop):
             g[i] = name
-    for es in error_states(sc):
+    for es in error_states(sc) + sensor_error_states(sc):
         for i in range(SOURCES.slice("p_" + es.name).start, SOURCES.slice("p_" + es.name).stop):
             g[i] = es.group
     return g
@@ -45,9 +45,12 @@ def noise_groups(sc) -> list[str]:
     for wn in white_noises(sc):
         for i in range(NOISE.slice(wn.name).start, NOISE.slice(wn.name).stop):
             g[i] = wn.group
-    for es in error_states(sc):
+    for es in error_states(sc) + sensor_error_states(sc):
         for i in range(NOISE.slice("xi_" + es.name).start, NOISE.slice("xi_" + es.name).stop):
             g[i] = es.group
+    for mn in measurement_noises(sc):                     # the aiding sensors' measurement noise
+        for i in range(NOISE.slice(mn.name).start, NOISE.slice(mn.name).stop):
+            g[i] = mn.group
     return g
 
 

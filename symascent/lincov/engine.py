@@ -20,16 +20,19 @@ from functools import cached_property
 
 import numpy as np
 
-from symascent.closedloop.assembly import MODES, NOISE, STATE, ClosedLoop
+from symascent.closedloop.assembly import AID, MODES, NOISE, SENSOR_BLOCKS, STATE, ClosedLoop
 from symascent.closedloop.linearize import Linearization
 from symascent.fsw.errormodel import NAV_MODELED
 
 
-def active_coordinates() -> np.ndarray:
-    """Tangent coordinates LinCov propagates.  The filter's error-parameter estimates p̂ start at zero,
-    are driven by no noise and decay only through themselves, so their dispersions are identically
-    zero in every flight: dropping them is exact (and ~2.5x cheaper)."""
-    pruned = set(STATE.tindex(["h_" + n for n in NAV_MODELED]).tolist())
+def active_coordinates(sensors: tuple = ()) -> np.ndarray:
+    """Tangent coordinates LinCov propagates.  Without measurement updates the filter's error-parameter
+    estimates p̂ start at zero, are driven by no noise and decay only through themselves, so their
+    dispersions are identically zero in every flight: dropping them is exact (and ~2.5x cheaper).  So
+    are the error states of an aiding sensor not flown and the filter's estimates of them.  ``sensors``:
+    the aiding sensors of the flight (its plan's measurements)."""
+    off = [b for b in AID if not any(b in SENSOR_BLOCKS[s] or b[2:] in SENSOR_BLOCKS[s] for s in sensors)]
+    pruned = set(STATE.tindex((["h_" + n for n in NAV_MODELED] if not sensors else []) + off).tolist())
     return np.array([i for i in range(STATE.nt) if i not in pruned])
 
 
@@ -59,7 +62,7 @@ class Propagator:
         self.cl, self.fl = cl, flight
         self.lin = lin or Linearization(cl)
         self.plan = flight.plan
-        self.act = active_coordinates()
+        self.act = active_coordinates(tuple(me.name for me in self.plan.measurements))
         self.d = cl.design0() if d is None else np.asarray(d, float)
         self.k = cl.k
         self.timing = {}
@@ -83,6 +86,11 @@ class Propagator:
         for j, op in enumerate(fl.ops):
             if op.role == "step":
                 _, A, B = steps[op.mode](fl.z[j], w0, op.t, op.h, self.d, self.k)
+                out.append(LinOp(A[ix], B[act]))
+            elif op.role == "update":           # a measurement: its gain from the nominal P̂⁻ (zero residual)
+                if op.kind not in maps:
+                    maps[op.kind] = numpy_call(lin.update_jacobian(op.kind, self.plan.maps[op.kind]))
+                _, A, B = maps[op.kind](fl.z[j], w0, op.t, fl.filter_cov.before[j], self.k)
                 out.append(LinOp(A[ix], B[act]))
             elif op.role in ("call", "jump"):
                 if op.kind not in maps:

@@ -15,7 +15,11 @@ from symascent.io.compile import maybe_compile, numpy_call
 
 
 def filter_covariance_history(cl: ClosedLoop, fl: Flight, C0: np.ndarray) -> dict:
-    """Onboard filter covariance P̂ along the nominal (seed §3.2.1), initialised P̂(t0) = P(t0)."""
+    """Onboard filter covariance P̂ along the nominal (seed §3.2.1), initialised P̂(t0) = P(t0).  An aided
+    flight carries its own (with the measurement updates, :mod:`symascent.closedloop.aiding`)."""
+    if fl.filter_cov is not None:
+        H = fl.filter_cov.sigma
+        return {"r": H[:, 0:3], "v": H[:, 3:6], "theta": H[:, 6:9], "P_meco": fl.filter_cov.P_end}
     sc = cl.scenario
     sym = cl.sym         # the parameters enter symbolically: the kernel is compiled once per structure
     f = filter_covariance_function(sym.fp.mu_m3ps2, sym.taus, sym.dt, cl.k_sym)

@@ -52,14 +52,21 @@ class BatchKernels:
         base = {k: f for k, f in plan.maps.items() if k.startswith("step_") or
                 any(k in (t.jump, t.crossing, t.trigger if t.state_index is None else None)
                     for t in plan.transitions) or
-                any(k == ph.call for ph in plan.phases)}
+                any(k == ph.call for ph in plan.phases) or
+                any(k in (me.map, "filter_" + me.map) for me in plan.measurements)}
         compiled = dict(zip(base, compile_many(list(base.values()))))
         self.single = {k: numpy_call(f) for k, f in compiled.items()}
         # a serial map: for kernels this small (1–3 µs per sample-step) CasADi's thread map costs
         # 4–7x more than it saves; parallelism comes from --workers / Dask instead.  The parameter input
-        # k (the last) is shared by the batch, not repeated
-        self.batch = {k: numpy_call(f.map(f.name() + "_map", "serial", B, [f.n_in() - 1], []))
+        # k (the last) is shared by the batch, not repeated; so is a measurement update's filter covariance
+        # (input 3, the nominal's P̂⁻) with the nominal gains
+        upd = {me.map for me in plan.measurements}
+        self.batch = {k: numpy_call(f.map(f.name() + "_map", "serial", B, [3, 4] if k in upd else [f.n_in() - 1], []))
                       for k, f in compiled.items()}
+        self.P_shape = {k: f.size_in(3) for k, f in compiled.items() if k in upd}
+        # the per-sample filter (own covariance): the update and its P̂⁺ with P mapped over the batch
+        self.batch_own = {k: numpy_call(f.map(f.name() + "_own", "serial", B, [4], [])) for k, f in compiled.items()
+                          if k in upd or k in {"filter_" + m for m in upd}}
         self.d = cl.design0()
         self.k = cl.k
 
@@ -78,6 +85,22 @@ class BatchKernels:
         B = Z.shape[0]
         (tc,) = self.batch[name](Z.T, np.tile(np.asarray(p, float).reshape(-1, 1), (1, B)), self.k)
         return tc.ravel()
+
+    def update(self, name, Z, W, t, P):
+        """A measurement update of the batch: (Z⁺, accepted (B,), valid (B,)); P None: zero."""
+        B = Z.shape[0]
+        P = np.zeros(self.P_shape[name]) if P is None else P
+        zn, acc, valid = self.batch[name](Z.T, W.T, np.full((1, B), t), P, self.k)
+        return zn.T, acc.ravel(), valid.ravel()
+
+    def update_own(self, name, Z, W, t, P):
+        """The update with every sample's own filter covariance P (B, n, n): (Z⁺, accepted, valid, P̂⁺)."""
+        B, n = P.shape[0], P.shape[1]
+        Pm = P.transpose(1, 0, 2).reshape(n, B * n)            # [P_1 P_2 … P_B], CasADi's mapped layout
+        tt = np.full((1, B), t)
+        zn, acc, valid = self.batch_own[name](Z.T, W.T, tt, Pm, self.k)
+        (Pp,) = self.batch_own["filter_" + name](Z.T, W.T, tt, Pm, self.k)
+        return zn.T, acc.ravel(), valid.ravel(), Pp.reshape(n, B, n).transpose(1, 0, 2)
 
     def step1(self, mode, z, w, t, h):
         return self.single["step_" + mode](z, w, t, h, self.d, self.k)[0].ravel()
@@ -102,6 +125,7 @@ class BatchResult:
     t_meco: np.ndarray           # (B,) end time
     z_key: np.ndarray            # (B, 5, n) states at the key points (right after their transitions)
     z_hist: np.ndarray           # (B, H, len(HIST_COLS)) HIST_BLOCKS at history_times (aligned after the event)
+    measured: dict | None = None   # sensor → (B, 3) counts of measurements: scheduled, delivered, accepted
 
 
 class HistoryObserver:
@@ -141,8 +165,10 @@ class HistoryObserver:
 
 
 def fly_batch(cl: ClosedLoop, kern: BatchKernels, nominal: Flight, root_seed: int, indices, force_fail=(),
-              plan: FlightPlan | None = None) -> BatchResult:
-    """Fly a batch of samples; the batch size must equal ``kern.B`` (pad with repeats)."""
+              plan: FlightPlan | None = None, own_filter: bool | None = None) -> BatchResult:
+    """Fly a batch of samples; the batch size must equal ``kern.B`` (pad with repeats).  Aided: every sample
+    runs its own filter covariance (``own_filter``, default ``sensors.monte_carlo_filter == "own"``) or the
+    nominal's gains."""
     sc = cl.scenario
     plan = plan or nominal.plan
     B = kern.B
@@ -156,7 +182,11 @@ def fly_batch(cl: ClosedLoop, kern: BatchKernels, nominal: Flight, root_seed: in
             Z[b, STATE.slice("m")] = np.nan                 # a sample forced to fail (tests)
     obs = HistoryObserver(plan, nominal, B)
     Z0 = Z.copy()
-    wk = Walker(plan, kern, lambda k: W[min(k, K - 1)], observer=obs)
+    fc = nominal.filter_cov
+    own = (sc.sensors.monte_carlo_filter == "own") if own_filter is None else own_filter
+    cov = fc.at if fc is not None and not own else None           # the nominal gains
+    ekf = fc if fc is not None and own else None                   # or each sample's own P̂
+    wk = Walker(plan, kern, lambda k: W[min(k, K - 1)], observer=obs, covariances=cov, ekf=ekf)
     wk.run(Z)
     ws = wk.ws
     z_key = np.full((B, len(KEY_POINTS), STATE.n), np.nan)
@@ -168,4 +198,4 @@ def fly_batch(cl: ClosedLoop, kern: BatchKernels, nominal: Flight, root_seed: in
         reason[b] = reason[b] or "incomplete"
     end = plan.end.name
     return BatchResult(indices, ok, reason, np.array([d_.sources for d_ in draws]), ws.times[plan.aligned_event.name],
-                       ws.times[end], z_key, obs.z_hist)
+                       ws.times[end], z_key, obs.z_hist, ws.measured)

@@ -36,7 +36,9 @@ def run_batch(sc, root_seed: int, indices, B: int, force_fail=()) -> dict:
     n = len(idx)
     return {"indices": np.asarray(idx), "ok": r.ok[:n], "reason": np.array(r.reason[:n], dtype="U200"),
             "sources": r.sources[:n], "t_fc": r.t_fc[:n], "t_meco": r.t_meco[:n],
-            "z_key": r.z_key[:n], "z_hist": r.z_hist[:n]}
+            "z_key": r.z_key[:n], "z_hist": r.z_hist[:n],
+            # aided navigation: measurements scheduled, delivered, accepted (the gate's rejections) per sample
+            **{f"measured_{name}": c[:n] for name, c in (r.measured or {}).items()}}
 
 
 def run(sc, n: int, seed: int, batch: int = 50, workers: int = 1, scheduler: str | None = None,

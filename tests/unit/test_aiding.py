@@ -198,27 +198,38 @@ def test_measurement_jacobian_matches_central_differences(sc, ap):
 # -- residual gate ---------------------------------------------------------------------------------
 
 def test_residual_gate_rejects_an_injected_outlier(sc, ap):
-    """A beacon range 10σ off its prediction is rejected (flag 0, x̂ and P̂ unchanged); a 1σ one and a
-    measurement at 2.9σ pass and shrink P̂; a sensor without data is not used."""
+    """The gate acts per component: a beacon range 10σ off its prediction is dropped (flag 0) while its
+    range rate is still used — the result is exactly the range-rate-only update; both components off:
+    x̂ and P̂ unchanged; 1σ and 2.9σ pass, 3.1σ does not; a sensor without data is not used."""
     rng = np.random.default_rng(6)
     f = update_function("beacon", ap)
     x0 = flight_like_state(sc, rng)
     P = covariance(rng, AIDED_FILTER.nt, filter_scales())
-    y_pred = np.asarray(f(x0, P, np.zeros(2), 0.0, 10.0)[3]).ravel() * -1.0     # residual of ỹ = 0 is −ŷ
-    _, _, _, _, S = f(x0, P, y_pred, 1.0, 10.0)
-    sd = np.sqrt(np.diag(np.asarray(S)))
-    for k_sigma, expect in ((10.0, 0.0), (1.0, 1.0), (2.9, 1.0), (3.1, 0.0)):
-        y = y_pred + np.array([k_sigma * sd[0], 0.0])
-        xp, Pp, acc, r, _ = f(x0, P, y, 1.0, 10.0)
+    y_pred, H = (np.asarray(v) for v in measurement_function("beacon", ap)(x0, 10.0))
+    y_pred = y_pred.ravel()
+    R = noise_covariance("beacon", ap)
+    sd = np.sqrt(np.diag(H @ P @ H.T + R))
+    h1 = H[1:2]
+    k1 = P @ h1.T / ((h1 @ P @ h1.T)[0, 0] + R[1, 1])
+    for k_sigma, expect in ((10.0, 0.0), (3.1, 0.0), (2.9, 1.0), (1.0, 1.0)):
+        res = np.array([k_sigma * sd[0], 0.5 * sd[1]])
+        xp, Pp, acc, r, _ = f(x0, P, y_pred + res, 1.0, 10.0)
         assert float(acc) == expect, k_sigma
-        np.testing.assert_allclose(np.asarray(r).ravel(), [k_sigma * sd[0], 0.0], rtol=1e-9, atol=1e-12)
-        if expect == 0.0:
-            np.testing.assert_array_equal(np.asarray(xp).ravel(), x0)
-            np.testing.assert_array_equal(np.asarray(Pp), P)
+        np.testing.assert_allclose(np.asarray(r).ravel(), res, rtol=1e-9, atol=1e-12)
+        if expect == 0.0:                        # the range dropped, the range rate used alone
+            x_rr = np.asarray(AIDED_FILTER.retract(x0, (k1 * res[1]).ravel()), float)
+            np.testing.assert_allclose(np.asarray(xp).ravel(), x_rr, rtol=1e-12, atol=1e-9)
+            np.testing.assert_allclose(np.asarray(Pp), ekf.joseph(P, k1, h1, R[1:2, 1:2]), rtol=1e-10,
+                                       atol=1e-12 * np.max(np.abs(P)))
         else:
-            assert np.trace(np.asarray(Pp)) < np.trace(P)
-    xp, Pp, acc, _, _ = f(x0, P, y_pred, 0.0, 10.0)
+            assert np.trace(np.asarray(Pp)) < np.trace(ekf.joseph(P, k1, h1, R[1:2, 1:2]))
+    xp, Pp, acc, _, _ = f(x0, P, y_pred + np.array([10 * sd[0], -10 * sd[1]]), 1.0, 10.0)
     assert float(acc) == 0.0
+    np.testing.assert_array_equal(np.asarray(xp).ravel(), x0)
+    np.testing.assert_array_equal(np.asarray(Pp), P)
+    xp, Pp, acc, _, _ = f(x0, P, y_pred + 0.1 * sd, 0.0, 10.0)
+    assert float(acc) == 0.0
+    np.testing.assert_array_equal(np.asarray(xp).ravel(), x0)
     np.testing.assert_array_equal(np.asarray(Pp), P)
 
 
@@ -360,6 +371,7 @@ def test_each_sensor_switchable_from_the_command_line():
     ("sensors.beacon.elevation_mask_deg", 95.0),
     ("sensors.altimeter.foo", 1.0),
     ("sensors.gate_sigma", 0.0),
+    ("sensors.monte_carlo_filter", "both"),
 ])
 def test_bad_sensor_input_names_the_key(key, value):
     with pytest.raises(ConfigError, match=re.escape(key)):

@@ -1,0 +1,135 @@
+"""The onboard filter covariance P̂ of an aided flight along its nominal (issue 12).
+
+The gain of every measurement update comes from P̂⁻, the filter's own covariance just before it.  On the
+nominal the residuals are zero, so the nominal trajectory does not depend on the gains: it is flown first
+(with zero gains), then P̂ is carried through its operation list — P̂⁺ = Φ̂ P̂ Φ̂ᵀ + Γ Q̂ Γᵀ over each step
+(the filter's design model, :func:`symascent.fsw.filtercov.aided_filter_covariance_function`, fed by the
+IMU measurements the flight computer sees), and at each update the P̂⁺ output of the update map itself
+(the Joseph form of :func:`symascent.fsw.ekf.update`, the very map the Monte Carlo applies).  LinCov
+linearises each update with its P̂⁻ (the nominal-gain assumption: exact to first order because the gain
+multiplies a zero residual), and the Monte Carlo applies the same gains.
+
+P̂(t0): the navigation and IMU/ACS blocks from the initial covariance of the true navigation errors
+(as :mod:`symascent.lincov.filter` does for the unaided filter), the aiding sensors' errors from the
+filter's design priors (``[sensors]``), uncorrelated.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from symascent.closedloop.assembly import NOISE, STATE, ClosedLoop, imu_measurements
+from symascent.closedloop.linearize import Linearization
+from symascent.closedloop.sources import noise_variances, source_variances
+from symascent.fsw.errormodel import AIDING_MODELED, NAV_MODELED
+from symascent.fsw.filtercov import AIDED_FILTER, AIDED_FILTER_NOISE, aided_filter_covariance_function
+from symascent.io.compile import maybe_compile, numpy_call
+
+
+@dataclass
+class FilterCovariances:
+    """P̂ of an aided nominal: before each update op, and its navigation 1σ at every step start."""
+    before: dict              # op index of an update → P̂⁻ (AIDED_FILTER tangent)
+    by_step: dict             # (sensor, step k) → P̂⁻ (what the Monte Carlo's walk asks for)
+    sigma: np.ndarray         # (n_steps + 1, 9) 1σ of (r, v, θ) at each step start and at the end
+    P_end: np.ndarray
+    P0: np.ndarray | None = None      # P̂(t0)
+    transition: dict | None = None    # (sensor, k) → (Φ, Q): P̂ from the previous update (or t0) to this one
+
+    def at(self, sensor: str, k: int):
+        """P̂⁻ of the update of step k (a sample flying past the nominal's end: the nominal's last)."""
+        P = self.by_step.get((sensor, k))
+        if P is None:
+            last = max((kk for s, kk in self.by_step if s == sensor), default=None)
+            P = None if last is None or k < last else self.by_step[(sensor, last)]
+        return P
+
+
+def aided_nav_error_matrix() -> np.ndarray:
+    """δz (tangent) → the filter's error state δe = x ⊖ x̂ over AIDED_FILTER (truth minus estimate)."""
+    pairs = [("r_i", "rh_i"), ("v_i", "vh_i"), ("q_ib", "qh_ib")] + [
+        (n, "h_" + n) for n in NAV_MODELED + AIDING_MODELED]
+    E = np.zeros((AIDED_FILTER.nt, STATE.nt))
+    r = 0
+    for a, b in pairs:
+        ta, tb = STATE.tslice(a), STATE.tslice(b)
+        k = ta.stop - ta.start
+        E[r:r + k, ta] = np.eye(k)
+        E[r:r + k, tb] = -np.eye(k)
+        r += k
+    return E
+
+
+def initial_filter_covariance(cl: ClosedLoop) -> np.ndarray:
+    G0 = np.asarray(Linearization(cl).initial(cl.k)[1])
+    E = aided_nav_error_matrix()
+    P = E @ (G0 * source_variances(cl.scenario)) @ G0.T @ E.T
+    for n in AIDING_MODELED:
+        sl = AIDED_FILTER.tslice(n)
+        P[sl, :] = 0.0
+        P[:, sl] = 0.0
+        P[sl, sl] = np.diag(cl.ap.error_sigma[n] ** 2)
+    return 0.5 * (P + P.T)
+
+
+def filter_process_noise(cl: ClosedLoop) -> np.ndarray:
+    """The filter's assumed noise variances per step (AIDED_FILTER_NOISE): the truth's IMU noises and
+    Gauss–Markov drivers (as for the unaided filter), the aiding errors' drivers from the design priors."""
+    q_all = noise_variances(cl.scenario)
+    dt = cl.dt
+    q = np.zeros(AIDED_FILTER_NOISE.n)
+    for b in AIDED_FILTER_NOISE.blocks:
+        n = b.name[3:] if b.name.startswith("xi_") else b.name
+        if n in AIDING_MODELED:
+            decay = 1 - np.exp(-2 * dt / cl.ap.error_tau_s[n])
+            q[AIDED_FILTER_NOISE.slice(b.name)] = cl.ap.error_sigma[n] ** 2 * decay
+        else:
+            q[AIDED_FILTER_NOISE.slice(b.name)] = q_all[NOISE.slice(b.name)]
+    return q
+
+
+def _step_function(cl: ClosedLoop):
+    """(z, t, h) → (Φ̂, Γ): the parameters enter symbolically (one compiled kernel per structure); the
+    filter's τ of the aiding errors are the truth's (the same keys)."""
+    sym = cl.sym
+    f = aided_filter_covariance_function(sym.fp.mu_m3ps2, sym.taus, sym.dt, cl.k_sym)
+    zs, ts, hs = ca.SX.sym("z", STATE.n), ca.SX.sym("t"), ca.SX.sym("h")
+    acc, gyr = imu_measurements(cl, zs, ca.DM.zeros(NOISE.n), ts, "peg", cl.design0())
+    u = STATE.unpack(zs)
+    x = ca.vertcat(u["rh_i"], u["vh_i"], u["qh_ib"], *[u["h_" + n] for n in NAV_MODELED + AIDING_MODELED])
+    _, Phi, Gam = f(x, acc, gyr, hs, cl.k_sym)
+    call = numpy_call(maybe_compile(ca.Function("aided_filter_cov_step", [zs, ts, hs, cl.k_sym], [Phi, Gam])))
+    return lambda z, t, h: call(z, t, h, cl.k)
+
+
+def nominal_filter_covariances(cl: ClosedLoop, fl) -> FilterCovariances:
+    """P̂ along a recorded aided nominal ``fl`` (the update's P̂⁺ from
+    :meth:`~symascent.closedloop.assembly.ClosedLoop.filter_update_function`: the same update expressions)."""
+    step = _step_function(cl)
+    q = filter_process_noise(cl)
+    P = initial_filter_covariance(cl)
+    w0 = np.zeros(NOISE.n)
+    P0 = P
+    before, by_step, sig, joseph, trans = {}, {}, [], {}, {}
+    Phi_i, Q_i = np.eye(len(P)), np.zeros_like(P)     # the transition since the last update
+    for j, op in enumerate(fl.ops):
+        if op.kind == "step":
+            sig.append(np.sqrt(np.maximum(np.diag(P)[:9], 0)))
+            Phi, Gam = step(fl.z[j], op.t, op.h)
+            Qk = (Gam * q) @ Gam.T
+            P = Phi @ P @ Phi.T + Qk
+            P = 0.5 * (P + P.T)
+            Phi_i, Q_i = Phi @ Phi_i, Phi @ Q_i @ Phi.T + Qk
+        elif op.role == "update":
+            before[j] = P
+            by_step[(op.sensor, op.k)] = P
+            trans[(op.sensor, op.k)] = (Phi_i, 0.5 * (Q_i + Q_i.T))
+            Phi_i, Q_i = np.eye(len(P)), np.zeros_like(P)
+            if op.sensor not in joseph:
+                joseph[op.sensor] = numpy_call(cl.filter_update_function(op.sensor))
+            P = joseph[op.sensor](fl.z[j], w0, op.t, P, cl.k)[0]
+            P = 0.5 * (P + P.T)
+    sig.append(np.sqrt(np.maximum(np.diag(P)[:9], 0)))
+    return FilterCovariances(before, by_step, np.array(sig), P, P0, trans)
