@@ -1,6 +1,6 @@
 """The navigation filter's measurement update as small pure functions (filterpy style; floats, numpy or
 CasADi through ``smath``): innovation covariance, gain, Joseph-form covariance update and a residual
-gate (per component, sequential scalar updates).  The Monte Carlo's update operation and LinCov's update
+gate (per component).  The Monte Carlo's update operation and LinCov's update
 map are both built from :func:`update`
 (through :func:`symascent.fsw.filtercov.update_function`), so they are one computation.
 
@@ -40,25 +40,20 @@ def gate(res, S, n_sigma: float):
 
 
 def update(P, H, R, res, valid, n_sigma: float):
-    """One gated measurement update: (δx̂ correction, P̂⁺, accepted flag, S = H P̂ Hᵀ + R).
+    """One gated measurement update: (δx̂ correction K r, P̂⁺, accepted flag, S = H P̂ Hᵀ + R).
 
-    The components of the measurement (R diagonal: independent noises) are processed one after the other
-    as scalar updates, each with its own gate: a component whose residual — after the earlier components'
-    corrections, r_i − H_i δx̂ — lies beyond ``n_sigma`` √s_i of its predicted innovation variance
-    s_i = H_i P̂ H_iᵀ + R_ii is dropped and the others are used (a beacon range stays usable when its range
-    rate is off).  With every component accepted this is the batch update K = P̂ Hᵀ S⁻¹ exactly (to
-    round-off).  ``valid`` (1.0/0.0) says whether the sensor reported at all.  ``accepted`` is 1.0 when
-    every component was used, else 0.0; the correction is zero and P̂ unchanged for dropped components."""
+    The gate acts per component: component i is used when |r_i| ≤ ``n_sigma`` √S_ii, and the update
+    is the one of the used components alone (R diagonal: independent noises; with the mask M = diag(m),
+    K = P̂ Hᵀ M (M S M + I − M)⁻¹ M, i.e. P̂ H_aᵀ S_aa⁻¹ on the accepted block and zero columns for the
+    others), so a beacon range stays usable when its range rate is off.  With every component used this
+    is the usual K = P̂ Hᵀ S⁻¹; with none, K = 0 and P̂⁺ = P̂ exactly.  ``valid`` (1.0/0.0) says whether
+    the sensor reported at all.  ``accepted`` is 1.0 when every component was used, else 0.0."""
     S = innovation_covariance(P, H, R)
-    dx = 0 * sm.mtimes(P, sm.T(H[0:1, :]))
+    m = [valid * sm.if_else(res[i] * res[i] <= n_sigma ** 2 * S[i, i], 1.0, 0.0) for i in range(H.shape[0])]
+    mv = sm.vec(*m)
+    M = sm.diag(mv)
+    K = sm.mtimes(P, sm.T(H), M, sm.inv(sm.mtimes(M, S, M) + sm.diag(1 - mv)), M)
     accepted = 1.0
-    for i in range(H.shape[0]):
-        h = H[i:i + 1, :]
-        r = res[i] - sm.mtimes(h, dx)[0, 0]
-        s = sm.mtimes(h, P, sm.T(h))[0, 0] + R[i, i]
-        k = sm.mtimes(P, sm.T(h)) / s
-        a = valid * sm.if_else(r * r <= n_sigma ** 2 * s, 1.0, 0.0)
-        dx = dx + a * r * k
-        P = sm.if_else(a > 0.5, joseph(P, k, h, R[i:i + 1, i:i + 1]), P)
-        accepted = accepted * a
-    return dx, P, accepted, S
+    for mi in m:
+        accepted = accepted * mi
+    return sm.mtimes(K, res), joseph(P, K, H, R), accepted, S
