@@ -82,12 +82,18 @@ def _mc(args, sc):
     wall = time.perf_counter() - t0
     st.wall_s = wall
     st.extra["n_resumed"] = int(resumed)          # loaded from --out by --resume, not computed now
+    # aided navigation: the measurements of every sample, summed (the gate's rejections = delivered − accepted)
+    meas = {k[len("measured_"):]: data[k].sum(axis=0) for k in data if k.startswith("measured_")}
+    if meas:
+        st.extra["measurements"] = {n: {"scheduled": int(c[0]), "delivered": int(c[1]), "accepted": int(c[2]),
+                                        "rejected": int(c[1] - c[2])} for n, c in meas.items()}
     st.samples_per_s = (len(data["ok"]) - resumed) / wall      # over the samples computed in this run
     failed = [{"index": int(i), "reason": str(r)}
               for i, r, ok in zip(data["indices"], data["reason"], data["ok"]) if not ok]
     st.failed = failed
     if args.out:
-        keep = ("indices", "ok", "sources", "t_fc", "t_meco", "z_key")
+        keep = ("indices", "ok", "sources", "t_fc", "t_meco", "z_key") + tuple(
+            k for k in data if k.startswith("measured_"))
         results.save(args.out, "montecarlo", {k: data[k] for k in keep},
                      results.metadata(sc, "montecarlo", summary=st.to_json(), seed=args.seed,
                                       failed=failed))
