@@ -17,8 +17,10 @@ from pathlib import Path
 from symascent.cli.argtypes import nonnegative_int, positive_int
 from symascent.cli.verify import add_until_ci_arguments, add_verify_arguments
 from symascent.closedloop.flight import FlightFailed
+from symascent.config.environment import CLOSED_LOOP_KIND, require_closed_loop
 from symascent.config.scenario import ConfigError, InfeasibleGeometry, load, parse_value
 from symascent.design.ipopt import OptimizationFailed
+from symascent.montecarlo.runner import DEFAULT_BATCH
 
 COMMANDS = ("nominal", "lincov", "montecarlo", "compare")
 
@@ -47,7 +49,8 @@ def close_progress_line() -> None:
 
 
 def _common(p, out=True, plots=True):
-    p.add_argument("--case", default="baseline", help="built-in case (baseline, high_cost, low_cost) or a TOML path")
+    p.add_argument("--case", default="baseline", help="built-in case (baseline, high_cost, low_cost, "
+                   "nesc_two_stage) or a TOML path")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="override any scenario key, e.g. --set control.damping=0.8 (repeatable)")
     if out:
@@ -81,6 +84,9 @@ COMMAND_HELP = {
                  "--set site.rotation_angle_deg=first_opportunity --set profile.azimuth_deg=in_plane"),
     "report": ("self-contained HTML report of one or more output folders",
                "symascent report out/baseline"),
+    "sweep": ("LinCov (and optionally a small Monte Carlo) over a grid of scenario values, with the top error sources",
+              "symascent sweep --set errors.slosh.frequency_radps=1.86,2.33,2.8 "
+              "--set errors.gyro.bias_dph=0.03,0.06 --out out/sweep"),
 }
 
 
@@ -111,7 +117,8 @@ def parser() -> argparse.ArgumentParser:
         q.add_argument("-n", "--samples", type=positive_int, default=500, help="number of samples")
         q.add_argument("--seed", type=nonnegative_int, default=1,
                        help="root seed (sample i uses SeedSequence(seed).spawn index i)")
-        q.add_argument("--batch", type=positive_int, default=50, help="samples stepped together per kernel call")
+        q.add_argument("--batch", type=positive_int, default=DEFAULT_BATCH,
+                       help="samples stepped together per kernel call")
         q.add_argument("--workers", type=positive_int, default=1, help="local worker processes")
         q.add_argument("--scheduler", default=None, help="Dask scheduler address ('local' starts a local cluster)")
         q.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
@@ -122,6 +129,8 @@ def parser() -> argparse.ArgumentParser:
     q = _sub(sub, "verify")
     _common(q)
     add_verify_arguments(q)
+    from symascent.cli.sweep import add_sweep_arguments
+    add_sweep_arguments(_sub(sub, "sweep"))
     _common(_sub(sub, "geometry"), out=False, plots=False)
     q = _sub(sub, "report")
     q.add_argument("dirs", nargs="+", metavar="DIR", help="output folders written with --out")
@@ -160,6 +169,9 @@ def _say(args, msg):
 
 
 def cmd_nominal(args, sc) -> dict:
+    if sc.vehicle.kind != CLOSED_LOOP_KIND:          # an open-loop vehicle (NESC case 17)
+        from symascent.cli.open_loop import cmd_nominal_open_loop
+        return cmd_nominal_open_loop(args, sc)
     from symascent.closedloop import flight as simulate
     from symascent.closedloop.assembly import STATE, ClosedLoop
     from symascent.io import results
@@ -276,6 +288,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         sc = _load(args)
+        if args.command != "nominal":             # the other commands fly the closed loop
+            require_closed_loop(sc, args.command)
         if getattr(args, "out", None):            # before any work: a bad --out must not cost a run
             check_out(args.out)
     except ConfigError as exc:
@@ -294,6 +308,8 @@ def main(argv: list[str] | None = None) -> int:
         handler = mc_cli.cmd_montecarlo if args.command == "montecarlo" else mc_cli.cmd_compare
     elif args.command == "verify":
         from symascent.cli.verify import cmd_verify as handler
+    elif args.command == "sweep":
+        from symascent.cli.sweep import cmd_sweep as handler
     try:
         out = handler(args, sc)
     except ConfigError as exc:        # bad input: one line naming the key or option, status 2
@@ -308,4 +324,10 @@ def main(argv: list[str] | None = None) -> int:
         write_report(args.out)
     if args.json:
         print(json.dumps(out))
+    if args.command == "verify":                                  # 1: a requirement fails, 3: undecided
+        from symascent.cli.verify import exit_status
+        return exit_status(out)
+    if args.command == "sweep":                                   # 1: every grid point failed
+        from symascent.cli.sweep import exit_status as sweep_status
+        return sweep_status(out)
     return 0

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from symascent.cli.argtypes import nonnegative_int, positive_float, positive_int
+from symascent.montecarlo.runner import DEFAULT_BATCH
 
 
 def add_until_ci_arguments(q) -> None:
@@ -23,13 +24,31 @@ def add_verify_arguments(q) -> None:
                    help="initial samples (default: the largest zero-failure sample size of the requirements)")
     q.add_argument("--seed", type=nonnegative_int, default=1,
                    help="root seed (sample i uses SeedSequence(seed) spawn i)")
-    q.add_argument("--batch", type=positive_int, default=50, help="samples stepped together per kernel call")
+    q.add_argument("--batch", type=positive_int, default=DEFAULT_BATCH, help="samples stepped together per kernel call")
     q.add_argument("--workers", type=positive_int, default=1, help="local worker processes")
     q.add_argument("--no-extend", dest="extend", action="store_false",
                    help="do not run more samples when N is too small for a verdict")
     q.add_argument("--max-n", type=positive_int, default=20000, metavar="N", help="sample cap when extending")
     q.add_argument("--sized", action="store_true",
                    help="verify at the grades 'symascent size' chooses for these requirements (else the case as given)")
+    q.epilog = (q.epilog or "") + "\n" + EXIT_HELP
+
+
+#: exit status of ``symascent verify`` by overall verdict (2 stays bad input, as for every command)
+EXIT_STATUS = {"pass": 0, "fail": 1, "not-enough-samples": 3}
+EXIT_HELP = """
+exit status:
+  0  every requirement passes
+  1  at least one requirement fails (or, as for every command, the nominal flight
+     fails physically: then stderr says 'symascent: failed: ...')
+  2  bad input (one line on stderr naming the key or option)
+  3  no requirement fails, but at least one has not enough samples for a verdict
+     (run more: a larger -n or --max-n, or drop --no-extend)"""
+
+
+def exit_status(out: dict) -> int:
+    """0 pass, 1 fail, 3 not-enough-samples (the overall verdict: fail wins over undecided)."""
+    return EXIT_STATUS[out["verdict"]]
 
 
 HEAD = ("requirement", "limit", "p/c", "N", "fail", "N0", "verdict", "LC 3σ", "LC P(meet)", "margin σ")

@@ -17,6 +17,10 @@ from symascent.montecarlo.batch import BatchKernels, fly_batch
 _CACHE: dict = {}
 
 
+#: samples stepped together per kernel call: the walk's Python work per step (~0.3 ms) is shared by the
+#: batch, so 250 costs ~17 % less CPU than 50 for 500 samples (measured); results do not depend on it
+DEFAULT_BATCH = 250
+
 def _context(sc, B: int):
     key = (json.dumps(sc.to_dict(), sort_keys=True), B)
     if key not in _CACHE:
@@ -25,6 +29,19 @@ def _context(sc, B: int):
         nom = simulate.nominal(cl)                  # a failing nominal is named before any compile
         _CACHE[key] = (cl, BatchKernels(cl, B), nom)
     return _CACHE[key]
+
+
+def dask_client(scheduler: str, workers: int = 1):
+    """A Dask client of ``scheduler`` (an address; ``"local"`` starts a local cluster of ``workers``
+    single-threaded processes).  Dask is the optional ``distributed`` extra: without it, a ConfigError
+    naming ``--scheduler``.  The caller closes the client."""
+    try:
+        from dask.distributed import Client
+    except ImportError as exc:  # pragma: no cover
+        raise ConfigError("--scheduler: Dask is not installed (pip install 'symascent[distributed]')") from exc
+    if not isinstance(scheduler, str) or scheduler == "local":
+        return Client(processes=True, n_workers=max(workers, 1), threads_per_worker=1)
+    return Client(scheduler)
 
 
 def run_batch(sc, root_seed: int, indices, B: int, force_fail=()) -> dict:
@@ -41,7 +58,7 @@ def run_batch(sc, root_seed: int, indices, B: int, force_fail=()) -> dict:
             **{f"measured_{name}": c[:n] for name, c in (r.measured or {}).items()}}
 
 
-def run(sc, n: int, seed: int, batch: int = 50, workers: int = 1, scheduler: str | None = None,
+def run(sc, n: int, seed: int, batch: int = DEFAULT_BATCH, workers: int = 1, scheduler: str | None = None,
         out: str | Path | None = None, resume: bool = False, progress=None, force_fail=(),
         keep_batches: bool = True) -> dict:
     """Run n samples; returns the merged per-sample arrays.  With ``out``, every finished batch is
@@ -49,7 +66,7 @@ def run(sc, n: int, seed: int, batch: int = 50, workers: int = 1, scheduler: str
     ``out/mc_batches/`` and ``resume`` skips batches already there; ``keep_batches=False`` removes the
     folder once the run is complete (the CLI's default; ``--keep-batches`` keeps it).  ``progress(done,
     total, t0)`` is called as samples finish (the CLI's progress bar)."""
-    B = min(batch, n)
+    B = min(batch, n, -(-n // max(workers, 1)))     # at least one batch per local worker
     chunks = [list(range(i, min(i + B, n))) for i in range(0, n, B)]
     bdir = Path(out) / "mc_batches" if out else None
     if bdir:
@@ -90,12 +107,8 @@ def run(sc, n: int, seed: int, batch: int = 50, workers: int = 1, scheduler: str
 
     ff = tuple(force_fail)
     if scheduler:
-        try:
-            from dask.distributed import Client, as_completed
-        except ImportError as exc:  # pragma: no cover
-            raise ConfigError("--scheduler: Dask is not installed (pip install 'symascent[distributed]')") from exc
-        client = Client(scheduler) if isinstance(scheduler, str) and scheduler != "local" else Client(
-            processes=True, n_workers=max(workers, 1), threads_per_worker=1)
+        client = dask_client(scheduler, workers)      # first: without Dask, a ConfigError naming --scheduler
+        from dask.distributed import as_completed
         try:
             futs = {client.submit(run_batch, sc, seed, chunks[j], B, ff, pure=False): j for j in todo}
             for fut in as_completed(futs):

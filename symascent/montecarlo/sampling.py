@@ -24,24 +24,80 @@ def _columns(layout, names) -> np.ndarray:
     return np.concatenate([np.arange(layout.slice(n).start, layout.slice(n).stop) for n in names])
 
 
+#: the aiding sensors' source and noise columns, and the others (the seed's, drawn as they always were)
 _AID_S = _columns(SOURCES, AID_SOURCES)
 _AID_W = _columns(NOISE, AID_NOISE)
 _BASE_S = np.setdiff1d(np.arange(SOURCES.n), _AID_S)
 _BASE_W = np.setdiff1d(np.arange(NOISE.n), _AID_W)
 
 
-def draw(sc, root_seed: int, index: int, n_steps: int) -> SampleDraw:
-    """The draws of one sample: the seed's sources and noises first, in the order they always had, then the
-    aiding sensors' (issue 12), so that a case without aiding draws exactly what it drew before them."""
-    rng = np.random.default_rng(np.random.SeedSequence(root_seed, spawn_key=(index,)))
-    s, w = np.zeros(SOURCES.n), np.zeros((n_steps, NOISE.n))
+def _streams(root_seed: int, index: int):
+    """The sample's stream, and its second stream for the aiding sensors' draws (issue 12): a case without
+    aiding draws exactly what it drew before they existed."""
+    return (np.random.default_rng(np.random.SeedSequence(root_seed, spawn_key=(index,))),
+            np.random.default_rng(np.random.SeedSequence(root_seed, spawn_key=(index, 1))))
+
+
+def _sources(sc, rng, rng_aid) -> np.ndarray:
+    s = np.zeros(SOURCES.n)
     s[_BASE_S] = rng.standard_normal(len(_BASE_S))
-    w[:, _BASE_W] = rng.standard_normal((n_steps, len(_BASE_W)))
     if sc.sensors.enabled:
-        s[_AID_S] = rng.standard_normal(len(_AID_S))
-        w[:, _AID_W] = rng.standard_normal((n_steps, len(_AID_W)))
-    return SampleDraw(index, s * np.sqrt(source_variances(sc)), w * np.sqrt(noise_variances(sc)))
+        s[_AID_S] = rng_aid.standard_normal(len(_AID_S))
+    return s * np.sqrt(source_variances(sc))
+
+
+def _noise(sc, rng, rng_aid, n: int) -> np.ndarray:
+    """n steps of unit normals in the NOISE layout (scale by √Q after)."""
+    w = np.zeros((n, NOISE.n))
+    w[:, _BASE_W] = rng.standard_normal((n, len(_BASE_W)))
+    if sc.sensors.enabled:
+        w[:, _AID_W] = rng_aid.standard_normal((n, len(_AID_W)))
+    return w
+
+
+def draw(sc, root_seed: int, index: int, n_steps: int) -> SampleDraw:
+    rng, rng_aid = _streams(root_seed, index)
+    s = _sources(sc, rng, rng_aid)
+    return SampleDraw(index, s, _noise(sc, rng, rng_aid, n_steps) * np.sqrt(noise_variances(sc)))
 
 
 def max_steps(sc) -> int:
     return int(np.ceil(sc.sim.t_max_s / sc.sim.dt_s)) + 2
+
+
+class NoiseStream:
+    """The noise of a batch of samples, drawn lazily in blocks of steps: row k is exactly row k of
+    :func:`draw`'s ``noise`` for each sample (NumPy's Generator fills normals sequentially, so drawing a
+    prefix of the stream block by block gives the same numbers), but only the steps a flight reaches are
+    drawn and no (K, B, nw) array is built.  ``stream(k)`` → (B, NOISE.n); k must not decrease below the
+    current block (the walk only moves forward)."""
+
+    def __init__(self, sc, root_seed: int, indices, block: int = 256):
+        self.K = max_steps(sc)
+        self.block = block
+        self.sq = np.sqrt(noise_variances(sc))
+        self.sc = sc
+        self.rngs, src = [], []
+        for i in indices:
+            rng, rng_aid = _streams(root_seed, int(i))
+            src.append(_sources(sc, rng, rng_aid))
+            self.rngs.append((rng, rng_aid))
+        self.sources = np.array(src).reshape(len(self.rngs), SOURCES.n)
+        self.k0 = 0
+        self.buf = self._draw(0)
+
+    def _draw(self, k0: int) -> np.ndarray:
+        n = min(self.block, self.K - k0)
+        out = np.empty((n, len(self.rngs), NOISE.n))
+        for b, (rng, rng_aid) in enumerate(self.rngs):
+            out[:, b] = _noise(self.sc, rng, rng_aid, n) * self.sq
+        return out
+
+    def __call__(self, k: int) -> np.ndarray:
+        k = min(k, self.K - 1)
+        if k < self.k0:
+            raise ValueError(f"NoiseStream: step {k} is before the current block (from {self.k0})")
+        while k >= self.k0 + len(self.buf):
+            self.k0 += len(self.buf)
+            self.buf = self._draw(self.k0)
+        return self.buf[k - self.k0]
