@@ -98,7 +98,7 @@ SENSOR_BLOCKS = {"star_tracker": ("st_bias", "st_misalign"), "beacon": ("bcn_ran
 SOURCES = Layout([Block("dr_ned", 3), Block("er_ned", 3), Block("dth_b", 3), Block("eth_b", 3),
                   Block("dm", 1)] + [Block("p_" + n, s) for n, s in ERROR_SIZES.items()] +
                  [Block("p_" + n, s) for n, s in SENSOR_ERROR_SIZES.items()])
-#: the noise and source blocks of the aiding sensors (the Monte Carlo draws them after the others)
+#: the noise and source blocks of the aiding sensors (the Monte Carlo draws them from a second stream per sample)
 AID_NOISE = [n for n in NOISE.names if n in MEASUREMENT_NOISE_SIZES or n[3:] in SENSOR_ERROR_SIZES]
 AID_SOURCES = ["p_" + n for n in SENSOR_ERROR_SIZES]
 

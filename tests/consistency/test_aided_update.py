@@ -189,8 +189,8 @@ def test_monte_carlo_batch_equals_single_flights_and_counts_measurements(aided, 
 
     Known limitation (measured, not asserted; docs/models.md §3.6): the 1 mm/s beacon range rate is
     strongly nonlinear in the 100 m 3σ initial position knowledge near the pad, so the gate drops it
-    often: both components accepted in 13, 87, 18 of ~225 measurements of these samples with the
-    nominal gains, 2, 32, 30 with their own covariances."""
+    often: both components accepted in 13, 224, 18 of ~225 measurements of these samples with the
+    nominal gains, 2, 3, 3 with their own covariances."""
     from symascent.montecarlo.batch import BatchKernels, fly_batch
     from symascent.montecarlo.sampling import draw, max_steps
     cl, fl, _ = aided
