@@ -48,10 +48,15 @@ def _sources(sc, rng, rng_aid) -> np.ndarray:
 
 def _noise(sc, rng, rng_aid, n: int) -> np.ndarray:
     """n steps of unit normals in the NOISE layout (scale by √Q after)."""
-    w = np.zeros((n, NOISE.n))
+    return _noise_into(sc, rng, rng_aid, np.empty((n, NOISE.n)))
+
+
+def _noise_into(sc, rng, rng_aid, w: np.ndarray) -> np.ndarray:
+    """:func:`_noise` into ``w`` (n, NOISE.n): the seed's columns from the sample's stream, the aiding
+    sensors' from its second stream (zero while they are off)."""
+    n = len(w)
     w[:, _BASE_W] = rng.standard_normal((n, len(_BASE_W)))
-    if sc.sensors.enabled:
-        w[:, _AID_W] = rng_aid.standard_normal((n, len(_AID_W)))
+    w[:, _AID_W] = rng_aid.standard_normal((n, len(_AID_W))) if sc.sensors.enabled else 0.0
     return w
 
 
@@ -87,17 +92,19 @@ class NoiseStream:
         self.buf = self._draw(0)
 
     def _draw(self, k0: int) -> np.ndarray:
+        """The next block, (B, n, nw): each sample's rows drawn in place, contiguous."""
         n = min(self.block, self.K - k0)
-        out = np.empty((n, len(self.rngs), NOISE.n))
+        out = np.empty((len(self.rngs), n, NOISE.n))
         for b, (rng, rng_aid) in enumerate(self.rngs):
-            out[:, b] = _noise(self.sc, rng, rng_aid, n) * self.sq
+            _noise_into(self.sc, rng, rng_aid, out[b])
+            out[b] *= self.sq
         return out
 
     def __call__(self, k: int) -> np.ndarray:
         k = min(k, self.K - 1)
         if k < self.k0:
             raise ValueError(f"NoiseStream: step {k} is before the current block (from {self.k0})")
-        while k >= self.k0 + len(self.buf):
-            self.k0 += len(self.buf)
+        while k >= self.k0 + self.buf.shape[1]:
+            self.k0 += self.buf.shape[1]
             self.buf = self._draw(self.k0)
-        return self.buf[k - self.k0]
+        return self.buf[:, k - self.k0]

@@ -181,7 +181,9 @@ def test_aided_lincov_beats_unaided(aided, lincov_case):
     assert s_aid["insertion_3sigma"]["altitude_m"] < 0.5 * s_un["insertion_3sigma"]["altitude_m"]
 
 
-@pytest.mark.parametrize("own", [False, True], ids=["nominal_gains", "own_covariance"])
+# own P̂: the batch kernels of the per-sample Joseph P̂⁺ take minutes to compile once per structure (slow)
+@pytest.mark.parametrize("own", [pytest.param(False, id="nominal_gains"),
+                                 pytest.param(True, id="own_covariance", marks=pytest.mark.slow)])
 def test_monte_carlo_batch_equals_single_flights_and_counts_measurements(aided, own):
     """The Monte Carlo's batch walk of the aided plan (its batch kernels; the nominal's gains, or every
     sample's own filter covariance) equals single flights of the same draws through the one Walker; every
@@ -195,7 +197,11 @@ def test_monte_carlo_batch_equals_single_flights_and_counts_measurements(aided, 
     from symascent.montecarlo.sampling import draw, max_steps
     cl, fl, _ = aided
     idx = [0, 1, 2]
-    r = fly_batch(cl, BatchKernels(cl, len(idx)), fl, 7, idx, own_filter=own)
+    kern = BatchKernels(cl, len(idx), own=own)
+    assert set(kern.batch_own) == ({"update_star_tracker", "filter_update_star_tracker", "update_beacon",
+                                    "filter_update_beacon"} if own else set())
+    assert any(k.startswith("filter_") for k in kern.single) == own     # nominal gains: no Joseph kernels compiled
+    r = fly_batch(cl, kern, fl, 7, idx)
     assert r.ok.all()
     K = max_steps(cl.scenario)
     gains = {"ekf": fl.filter_cov} if own else {"covariances": fl.filter_cov.at}
