@@ -46,23 +46,37 @@ def history_states(z_hist_i: np.ndarray) -> np.ndarray:
 class BatchKernels:
     """Compiled maps of a flight plan mapped over a batch of B samples (numpy in/out, zero-copy)."""
 
-    def __init__(self, cl: ClosedLoop, B: int, plan: FlightPlan | None = None):
+    def __init__(self, cl: ClosedLoop, B: int, plan: FlightPlan | None = None, own: bool | None = None):
+        """``own``: also the per-sample filter's kernels (each sample's own P̂; default
+        ``sensors.monte_carlo_filter == "own"``): the Joseph P̂⁺ maps, minutes of compilation per structure,
+        are compiled only then."""
         self.B = B
         plan = plan or ascent_plan(cl)
+        self.own = (cl.scenario.sensors.monte_carlo_filter == "own") if own is None else bool(own)
+        upd = {me.map for me in plan.measurements}
         base = {k: f for k, f in plan.maps.items() if k.startswith("step_") or
                 any(k in (t.jump, t.crossing, t.trigger if t.state_index is None else None)
                     for t in plan.transitions) or
-                any(k == ph.call for ph in plan.phases)}
+                any(k == ph.call for ph in plan.phases) or
+                k in upd or (self.own and k in {"filter_" + m for m in upd})}
         compiled = dict(zip(base, compile_many(list(base.values()))))
         self.single = {k: numpy_call(f) for k, f in compiled.items()}
         # a serial map: for kernels this small (1–3 µs per sample-step) CasADi's thread map costs
         # 4–7x more than it saves; parallelism comes from --workers / Dask instead.  Inputs the whole batch
         # shares are not repeated: k (always the last), the design vector d of a step, the trigger
-        # parameters p of a crossing.  Outputs are read from the kernels' own buffers (no copy)
+        # parameters p of a crossing, a measurement update's filter covariance (input 3, the nominal's
+        # P̂⁻) with the nominal gains.  Outputs are read from the kernels' own buffers (no copy)
         self.batch = {}
         for name, f in compiled.items():
-            shared = {"step": [4, 5], "crossing": [1, 2]}.get(self._kind(name, plan), [f.n_in() - 1])
+            if name.startswith("filter_"):
+                continue
+            kind = "update" if name in upd else self._kind(name, plan)
+            shared = {"step": [4, 5], "crossing": [1, 2], "update": [3, 4]}.get(kind, [f.n_in() - 1])
             self.batch[name] = numpy_views(f.map(f.name() + "_map", "serial", B, shared, []))
+        self.P_shape = {k: f.size_in(3) for k, f in compiled.items() if k in upd}
+        # the per-sample filter (own covariance): the update and its P̂⁺ with P mapped over the batch
+        self.batch_own = {k: numpy_views(f.map(f.name() + "_own", "serial", B, [4], []))
+                          for k, f in compiled.items() if self.own and (k in upd or k.startswith("filter_"))}
         self.d = cl.design0()
         self.k = cl.k
 
@@ -89,6 +103,25 @@ class BatchKernels:
         (tc,) = self.batch[name](Z.T, np.asarray(p, float), self.k)
         return tc.copy()
 
+    def update(self, name, Z, W, t, P):
+        """A measurement update of the batch: (Z⁺, accepted (B,), valid (B,)); P None: zero."""
+        B = Z.shape[0]
+        P = np.zeros(self.P_shape[name]) if P is None else P
+        zn, acc, valid = self.batch[name](Z.T, W.T, np.full((1, B), t), P, self.k)
+        return zn.reshape(B, -1), acc, valid
+
+    def update_own(self, name, Z, W, t, P):
+        """The update with every sample's own filter covariance P (B, n, n): (Z⁺, accepted, valid, P̂⁺)."""
+        B, n = P.shape[0], P.shape[1]
+        Pm = P.transpose(1, 0, 2).reshape(n, B * n)            # [P_1 P_2 … P_B], CasADi's mapped layout
+        tt = np.full((1, B), t)
+        if not self.own:
+            raise ValueError("BatchKernels: built without the per-sample filter's kernels (own=False)")
+        zn, acc, valid = self.batch_own[name](Z.T, W.T, tt, Pm, self.k)
+        (Pp,) = self.batch_own["filter_" + name](Z.T, W.T, tt, Pm, self.k)
+        # column-major n × (B n) flat: P_b[i, j] at (b n + j) n + i
+        return zn.reshape(B, -1), acc, valid, Pp.reshape(B, n, n).transpose(0, 2, 1)
+
     def step1(self, mode, z, w, t, h):
         return self.single["step_" + mode](z, w, t, h, self.d, self.k)[0].ravel()
 
@@ -112,6 +145,7 @@ class BatchResult:
     t_meco: np.ndarray           # (B,) end time
     z_key: np.ndarray            # (B, 5, n) states at the key points (right after their transitions)
     z_hist: np.ndarray           # (B, H, len(HIST_COLS)) HIST_BLOCKS at history_times (aligned after the event)
+    measured: dict | None = None   # sensor → (B, 3) counts of measurements: scheduled, delivered, accepted
 
 
 class HistoryObserver:
@@ -151,8 +185,10 @@ class HistoryObserver:
 
 
 def fly_batch(cl: ClosedLoop, kern: BatchKernels, nominal: Flight, root_seed: int, indices, force_fail=(),
-              plan: FlightPlan | None = None) -> BatchResult:
-    """Fly a batch of samples; the batch size must equal ``kern.B`` (pad with repeats)."""
+              plan: FlightPlan | None = None, own_filter: bool | None = None) -> BatchResult:
+    """Fly a batch of samples; the batch size must equal ``kern.B`` (pad with repeats).  Aided: every sample
+    runs its own filter covariance (``own_filter``, default the kernels' ``own``: ``sensors.monte_carlo_filter
+    == "own"``) or the nominal's gains."""
     sc = cl.scenario
     plan = plan or nominal.plan
     B = kern.B
@@ -164,7 +200,11 @@ def fly_batch(cl: ClosedLoop, kern: BatchKernels, nominal: Flight, root_seed: in
             Z[b, STATE.slice("m")] = np.nan                 # a sample forced to fail (tests)
     obs = HistoryObserver(plan, nominal, B)
     Z0 = Z.copy()
-    wk = Walker(plan, kern, noise, observer=obs)
+    fc = nominal.filter_cov
+    own = kern.own if own_filter is None else own_filter
+    cov = fc.at if fc is not None and not own else None           # the nominal gains
+    ekf = fc if fc is not None and own else None                   # or each sample's own P̂
+    wk = Walker(plan, kern, noise, observer=obs, covariances=cov, ekf=ekf)
     wk.run(Z)
     ws = wk.ws
     z_key = np.full((B, len(KEY_POINTS), STATE.n), np.nan)
@@ -176,4 +216,4 @@ def fly_batch(cl: ClosedLoop, kern: BatchKernels, nominal: Flight, root_seed: in
         reason[b] = reason[b] or "incomplete"
     end = plan.end.name
     return BatchResult(indices, ok, reason, noise.sources, ws.times[plan.aligned_event.name],
-                       ws.times[end], z_key, obs.z_hist)
+                       ws.times[end], z_key, obs.z_hist, ws.measured)

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from symascent.closedloop.assembly import NOISE, SOURCES
+from symascent.closedloop.assembly import AID_NOISE, AID_SOURCES, NOISE, SOURCES
 from symascent.closedloop.sources import noise_variances, source_variances
 
 
@@ -20,11 +20,50 @@ class SampleDraw:
     noise: np.ndarray         # (K, NOISE.n) noise inputs per step
 
 
+def _columns(layout, names) -> np.ndarray:
+    return np.concatenate([np.arange(layout.slice(n).start, layout.slice(n).stop) for n in names])
+
+
+#: the aiding sensors' source and noise columns, and the others (the seed's, drawn as they always were)
+_AID_S = _columns(SOURCES, AID_SOURCES)
+_AID_W = _columns(NOISE, AID_NOISE)
+_BASE_S = np.setdiff1d(np.arange(SOURCES.n), _AID_S)
+_BASE_W = np.setdiff1d(np.arange(NOISE.n), _AID_W)
+
+
+def _streams(root_seed: int, index: int):
+    """The sample's stream, and its second stream for the aiding sensors' draws (issue 12): a case without
+    aiding draws exactly what it drew before they existed."""
+    return (np.random.default_rng(np.random.SeedSequence(root_seed, spawn_key=(index,))),
+            np.random.default_rng(np.random.SeedSequence(root_seed, spawn_key=(index, 1))))
+
+
+def _sources(sc, rng, rng_aid) -> np.ndarray:
+    s = np.zeros(SOURCES.n)
+    s[_BASE_S] = rng.standard_normal(len(_BASE_S))
+    if sc.sensors.enabled:
+        s[_AID_S] = rng_aid.standard_normal(len(_AID_S))
+    return s * np.sqrt(source_variances(sc))
+
+
+def _noise(sc, rng, rng_aid, n: int) -> np.ndarray:
+    """n steps of unit normals in the NOISE layout (scale by √Q after)."""
+    return _noise_into(sc, rng, rng_aid, np.empty((n, NOISE.n)))
+
+
+def _noise_into(sc, rng, rng_aid, w: np.ndarray) -> np.ndarray:
+    """:func:`_noise` into ``w`` (n, NOISE.n): the seed's columns from the sample's stream, the aiding
+    sensors' from its second stream (zero while they are off)."""
+    n = len(w)
+    w[:, _BASE_W] = rng.standard_normal((n, len(_BASE_W)))
+    w[:, _AID_W] = rng_aid.standard_normal((n, len(_AID_W))) if sc.sensors.enabled else 0.0
+    return w
+
+
 def draw(sc, root_seed: int, index: int, n_steps: int) -> SampleDraw:
-    rng = np.random.default_rng(np.random.SeedSequence(root_seed, spawn_key=(index,)))
-    s = rng.standard_normal(SOURCES.n) * np.sqrt(source_variances(sc))
-    w = rng.standard_normal((n_steps, NOISE.n)) * np.sqrt(noise_variances(sc))
-    return SampleDraw(index, s, w)
+    rng, rng_aid = _streams(root_seed, index)
+    s = _sources(sc, rng, rng_aid)
+    return SampleDraw(index, s, _noise(sc, rng, rng_aid, n_steps) * np.sqrt(noise_variances(sc)))
 
 
 def max_steps(sc) -> int:
@@ -42,12 +81,12 @@ class NoiseStream:
         self.K = max_steps(sc)
         self.block = block
         self.sq = np.sqrt(noise_variances(sc))
+        self.sc = sc
         self.rngs, src = [], []
-        sq_s = np.sqrt(source_variances(sc))
         for i in indices:
-            rng = np.random.default_rng(np.random.SeedSequence(root_seed, spawn_key=(int(i),)))
-            src.append(rng.standard_normal(SOURCES.n) * sq_s)
-            self.rngs.append(rng)
+            rng, rng_aid = _streams(root_seed, int(i))
+            src.append(_sources(sc, rng, rng_aid))
+            self.rngs.append((rng, rng_aid))
         self.sources = np.array(src).reshape(len(self.rngs), SOURCES.n)
         self.k0 = 0
         self.buf = self._draw(0)
@@ -56,8 +95,8 @@ class NoiseStream:
         """The next block, (B, n, nw): each sample's rows drawn in place, contiguous."""
         n = min(self.block, self.K - k0)
         out = np.empty((len(self.rngs), n, NOISE.n))
-        for b, rng in enumerate(self.rngs):
-            rng.standard_normal(out=out[b])
+        for b, (rng, rng_aid) in enumerate(self.rngs):
+            _noise_into(self.sc, rng, rng_aid, out[b])
             out[b] *= self.sq
         return out
 
