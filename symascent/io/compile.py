@@ -169,43 +169,27 @@ def numpy_call(f: ca.Function):
     """Fast numeric evaluation of a Function with dense outputs through CasADi's zero-copy buffer.
 
     Returns ``call(*args) -> tuple of numpy arrays`` (outputs in CasADi's column-major layout,
-    reshaped to their (rows, cols)); avoids the slow DM → numpy conversion."""
-    shapes_in = [f.size_in(i) for i in range(f.n_in())]
+    reshaped to their (rows, cols), copied); avoids the slow DM → numpy conversion."""
+    views = numpy_views(f)
     shapes_out = [f.size_out(i) for i in range(f.n_out())]
-    for i in range(f.n_out()):
-        if f.nnz_out(i) != shapes_out[i][0] * shapes_out[i][1]:
-            raise ValueError(f"numpy_call: output {i} of {f.name()} is not dense")
-    buf, trigger = f.buffer()
-    ins = [np.zeros(r * c) for r, c in shapes_in]
-    outs = [np.zeros(r * c) for r, c in shapes_out]
-    for i, a in enumerate(ins):
-        buf.set_arg(i, memoryview(a))
-    for i, a in enumerate(outs):
-        buf.set_res(i, memoryview(a))
-
-    n_in = len(ins)
 
     def call(*args):
-        if len(args) != n_in:
-            raise TypeError(f"{f.name()}: {len(args)} arguments given, {n_in} expected")
-        for a, x, (r, c) in zip(ins, args, shapes_in):
-            a[:] = np.asarray(x, dtype=float).ravel(order="F")   # CasADi is column-major
-        trigger()
-        return tuple(o.reshape(c, r).T.copy() for o, (r, c) in zip(outs, shapes_out))
+        return tuple(o.reshape(c, r).T.copy() for o, (r, c) in zip(views(*args), shapes_out))
 
-    call.keepalive = (f, buf, trigger, ins, outs)   # the buffer points into these
+    call.keepalive = views.keepalive
     return call
 
 
 def numpy_views(f: ca.Function):
     """Like :func:`numpy_call`, but ``call(*args)`` returns the flat output buffers themselves (column-major,
-    no copy): valid until the next call.  For loops that take a few entries of large outputs."""
-    buf, trigger = f.buffer()
-    ins = [np.zeros(f.nnz_in(i)) for i in range(f.n_in())]
-    outs = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
+    no copy): valid until the next call.  For loops that take a few entries of large outputs.  A wrong
+    number of arguments is refused (a missing input would otherwise keep its last value)."""
     for i in range(f.n_out()):
         if f.nnz_out(i) != f.numel_out(i):
-            raise ValueError(f"numpy_views: output {i} of {f.name()} is not dense")
+            raise ValueError(f"numpy_call: output {i} of {f.name()} is not dense")
+    buf, trigger = f.buffer()
+    ins = [np.zeros(f.numel_in(i)) for i in range(f.n_in())]
+    outs = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
     for i, a in enumerate(ins):
         buf.set_arg(i, memoryview(a))
     for i, a in enumerate(outs):
@@ -216,11 +200,11 @@ def numpy_views(f: ca.Function):
         if len(args) != n_in:
             raise TypeError(f"{f.name()}: {len(args)} arguments given, {n_in} expected")
         for a, x in zip(ins, args):
-            a[:] = np.asarray(x, dtype=float).ravel(order="F")
+            a[:] = np.asarray(x, dtype=float).ravel(order="F")   # CasADi is column-major
         trigger()
         return outs
 
-    call.keepalive = (f, buf, trigger, ins, outs)
+    call.keepalive = (f, buf, trigger, ins, outs)   # the buffer points into these
     return call
 
 
