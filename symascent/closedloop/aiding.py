@@ -90,18 +90,25 @@ def filter_process_noise(cl: ClosedLoop) -> np.ndarray:
     return q
 
 
-def _step_function(cl: ClosedLoop):
-    """(z, t, h) → (Φ̂, Γ): the parameters enter symbolically (one compiled kernel per structure); the
-    filter's τ of the aiding errors are the truth's (the same keys)."""
+def filter_step_kernel(cl: ClosedLoop, cov_function, modeled: list, name: str):
+    """(z, t, h) → (Φ̂, Γ) of one step of a filter design model (``cov_function``, estimating the blocks
+    ``modeled``), fed by the measurements the flight computer sees at the step start.  The parameters
+    enter symbolically: one compiled kernel per structure.  Used by the unaided and the aided P̂."""
     sym = cl.sym
-    f = aided_filter_covariance_function(sym.fp.mu_m3ps2, sym.taus, sym.dt, cl.k_sym)
+    f = cov_function(sym.fp.mu_m3ps2, sym.taus, sym.dt, cl.k_sym)
     zs, ts, hs = ca.SX.sym("z", STATE.n), ca.SX.sym("t"), ca.SX.sym("h")
     acc, gyr = imu_measurements(cl, zs, ca.DM.zeros(NOISE.n), ts, "peg", cl.design0())
     u = STATE.unpack(zs)
-    x = ca.vertcat(u["rh_i"], u["vh_i"], u["qh_ib"], *[u["h_" + n] for n in NAV_MODELED + AIDING_MODELED])
+    x = ca.vertcat(u["rh_i"], u["vh_i"], u["qh_ib"], *[u["h_" + n] for n in modeled])
     _, Phi, Gam = f(x, acc, gyr, hs, cl.k_sym)
-    call = numpy_call(maybe_compile(ca.Function("aided_filter_cov_step", [zs, ts, hs, cl.k_sym], [Phi, Gam])))
+    call = numpy_call(maybe_compile(ca.Function(name, [zs, ts, hs, cl.k_sym], [Phi, Gam])))
     return lambda z, t, h: call(z, t, h, cl.k)
+
+
+def _step_function(cl: ClosedLoop):
+    """The aided filter's step (the filter's τ of the aiding errors are the truth's: the same keys)."""
+    return filter_step_kernel(cl, aided_filter_covariance_function, NAV_MODELED + AIDING_MODELED,
+                              "aided_filter_cov_step")
 
 
 def nominal_filter_covariances(cl: ClosedLoop, fl) -> FilterCovariances:

@@ -46,14 +46,9 @@ def _sources(sc, rng, rng_aid) -> np.ndarray:
     return s * np.sqrt(source_variances(sc))
 
 
-def _noise(sc, rng, rng_aid, n: int) -> np.ndarray:
-    """n steps of unit normals in the NOISE layout (scale by √Q after)."""
-    return _noise_into(sc, rng, rng_aid, np.empty((n, NOISE.n)))
-
-
 def _noise_into(sc, rng, rng_aid, w: np.ndarray) -> np.ndarray:
-    """:func:`_noise` into ``w`` (n, NOISE.n): the seed's columns from the sample's stream, the aiding
-    sensors' from its second stream (zero while they are off)."""
+    """Unit normals into ``w`` (n steps, NOISE.n; scale by √Q after): the seed's columns from the sample's
+    stream, the aiding sensors' from its second stream (zero while they are off)."""
     n = len(w)
     w[:, _BASE_W] = rng.standard_normal((n, len(_BASE_W)))
     w[:, _AID_W] = rng_aid.standard_normal((n, len(_AID_W))) if sc.sensors.enabled else 0.0
@@ -63,7 +58,8 @@ def _noise_into(sc, rng, rng_aid, w: np.ndarray) -> np.ndarray:
 def draw(sc, root_seed: int, index: int, n_steps: int) -> SampleDraw:
     rng, rng_aid = _streams(root_seed, index)
     s = _sources(sc, rng, rng_aid)
-    return SampleDraw(index, s, _noise(sc, rng, rng_aid, n_steps) * np.sqrt(noise_variances(sc)))
+    w = _noise_into(sc, rng, rng_aid, np.empty((n_steps, NOISE.n)))
+    return SampleDraw(index, s, w * np.sqrt(noise_variances(sc)))
 
 
 def max_steps(sc) -> int:
