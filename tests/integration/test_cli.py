@@ -42,6 +42,23 @@ def test_readme_main_job_runs(tmp_path, capsys):
     assert len(list((out / "figures").glob("*.png"))) >= 15
 
 
+def test_console_script_entry_point_is_the_cli_main(tmp_path):
+    """The Quickstart runs the installed ``symascent`` script: pyproject's entry point must name a callable
+    (``symascent.cli`` is a package, so ``symascent.cli:main`` would import the submodule, not the function),
+    and the script it generates must run."""
+    import importlib
+    import tomllib
+    target = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]["symascent"]
+    module, func = target.split(":")
+    entry = getattr(importlib.import_module(module), func)
+    assert callable(entry) and entry is main
+    script = tmp_path / "symascent_script.py"      # what pip writes for a console script
+    script.write_text(f"import sys\nfrom {module} import {func}\nsys.exit({func}())\n")
+    run = subprocess.run([sys.executable, str(script), "--version"], capture_output=True, text=True, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    assert "symascent" in run.stdout + run.stderr
+
+
 def test_nominal_json_shape(capsys):
     assert main(["nominal", "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
