@@ -16,9 +16,11 @@ NAV_PAIRS = {"position_m": ("r_i", "rh_i"), "velocity_mps": ("v_i", "vh_i"), "at
 OUTPUTS = ("altitude_m", "speed_mps", "fpa_deg", "inclination_deg", "raan_deg", "rel_speed_mps", "rel_fpa_deg")
 
 
-def nav_error_matrix() -> np.ndarray:
-    """[M, −I]: maps δz (tangent) to the true navigation errors δe = δx − δx̂ of (r, v, θ, p̂-modelled)."""
-    pairs = [("r_i", "rh_i"), ("v_i", "vh_i"), ("q_ib", "qh_ib")] + [(n, "h_" + n) for n in NAV_MODELED]
+def nav_error_matrix(parameters: bool = True) -> np.ndarray:
+    """[M, −I]: maps δz (tangent) to the true navigation errors δe = δx − δx̂ of (r, v, θ) and, with
+    ``parameters``, of the error parameters the filter models (p̂)."""
+    pairs = [("r_i", "rh_i"), ("v_i", "vh_i"), ("q_ib", "qh_ib")] + \
+        ([(n, "h_" + n) for n in NAV_MODELED] if parameters else [])
     rows = sum(STATE.block(a).tsize for a, _ in pairs)
     E = np.zeros((rows, STATE.nt))
     r = 0

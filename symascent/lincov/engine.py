@@ -43,12 +43,38 @@ def row_variances(M: np.ndarray) -> np.ndarray:
 
 @dataclass
 class LinOp:
-    """The tangent map of one operation on the active coordinates."""
+    """The tangent map of one operation on the active coordinates.
+
+    Most rows of A are diagonal: every error parameter (a Gauss–Markov state, or a random constant, τ =
+    10⁸ s) maps only onto itself, and a guidance call changes only the flight-software memory.  ``rows``
+    are the rows of A with an off-diagonal entry and ``lam`` the diagonal; :meth:`apply` and
+    :meth:`pullback` use them, so a map costs |rows|/na of a dense product, with the same result (a
+    diagonal row's product is λ·x exactly, its zeros add nothing)."""
     A: np.ndarray                      # (na, na): the map, or an event's shaping matrix
     B: np.ndarray | None = None        # (na, nw): noise input of a step
     event: str = ""                    # transition name of a state-triggered event
     dpsi: np.ndarray | None = None     # its ∂Ψ/∂δz⁻ (active coordinates)
     psidot: float = 0.0                # and Ψ̇
+
+    def __post_init__(self):
+        A = self.A
+        self.lam = A.diagonal().copy()
+        self.rows = np.flatnonzero(np.count_nonzero(A, axis=1) > (self.lam != 0))
+        self.AR = A[self.rows]
+        self.unit = bool(np.all(self.lam == 1.0))
+        self.lam_off = self.lam.copy()                  # the diagonal of the rows outside ``rows``
+        self.lam_off[self.rows] = 0.0
+
+    def apply(self, L: np.ndarray) -> np.ndarray:
+        """A L (a new array)."""
+        T = self.AR @ L
+        out = L.copy() if self.unit else L * self.lam[:, None]
+        out[self.rows] = T
+        return out
+
+    def pullback(self, Lam: np.ndarray) -> np.ndarray:
+        """Λ A for row vectors Λ (m, na) (a new array)."""
+        return Lam * self.lam_off + Lam[:, self.rows] @ self.AR
 
     def time_row(self) -> np.ndarray:
         """ρ with σ²(t_e) = ρ C⁻ ρᵀ (sign dropped: δt_e = −ρ δz⁻ sgn Ψ̇)."""
@@ -70,53 +96,44 @@ class Propagator:
     @cached_property
     def ops(self) -> list:
         """One :class:`LinOp` per operation of the flight (index-aligned with ``flight.ops``)."""
-        from symascent.io.compile import numpy_call
+        from symascent.io.compile import numpy_views
         fl, lin, act = self.fl, self.lin, self.act
         t1 = time.perf_counter()
         jf = lin.compiled_step_jacobians()
         # guidance-call and jump Jacobians stay in the CasADi virtual machine: peg_update is cheap there
-        # through the zero-copy buffer (0.12 ms a call) but takes minutes to compile
+        # through the zero-copy buffer (0.07 ms a call) but takes minutes to compile
         maps = {}
         self.timing["compile_s"] = time.perf_counter() - t1
         t1 = time.perf_counter()
         out: list = [None] * len(fl.ops)
-        ix = np.ix_(act, act)
-        for j, A, B in self._step_jacobians(jf):
-            out[j] = LinOp(A, B)
+        na, nt = len(act), STATE.nt
+        # column-major buffers: entry (r, c) of an (nt × m) output is at c·nt + r; the active entries are
+        # gathered by one precomputed flat index (13 µs a step instead of 48 µs for copy-out and fancy indexing)
+        ia = (act[None, :] * nt + act[:, None]).ravel()
+        ib = (np.arange(NOISE.n)[None, :] * nt + act[:, None]).ravel()
+        w0 = np.zeros(NOISE.n)
         for j, op in enumerate(fl.ops):
+            if op.role == "step":
+                continue
             if op.role == "update":           # a measurement: its gain from the nominal P̂⁻ (zero residual)
                 if op.kind not in maps:
-                    maps[op.kind] = numpy_call(lin.update_jacobian(op.kind, self.plan.maps[op.kind]))
-                _, A, B = maps[op.kind](fl.z[j], np.zeros(NOISE.n), op.t, fl.filter_cov.before[j], self.k)
-                out[j] = LinOp(A[ix], B[act])
+                    maps[op.kind] = numpy_views(lin.update_jacobian(op.kind, self.plan.maps[op.kind]))
+                _, A, B = maps[op.kind](fl.z[j], w0, op.t, fl.filter_cov.before[j], self.k)
+                out[j] = LinOp(A.take(ia).reshape(na, na), B.take(ib).reshape(na, NOISE.n))
             elif op.role in ("call", "jump"):
                 if op.kind not in maps:
-                    maps[op.kind] = numpy_call(lin.map_jacobian(op.kind, self.plan.maps[op.kind]))
+                    maps[op.kind] = numpy_views(lin.map_jacobian(op.kind, self.plan.maps[op.kind]))
                 _, A, _ = maps[op.kind](fl.z[j], op.t, self.k)
-                out[j] = LinOp(A[ix])
-            elif op.role != "step":
+                out[j] = LinOp(A.take(ia).reshape(na, na))
+            else:
                 out[j] = self._event(j, op)
-        self.timing["jacobians_s"] = time.perf_counter() - t1
-        return out
-
-    def _step_jacobians(self, jf: dict):
-        """Yields (op index, A, B) of every step on the active coordinates: the compiled Jacobian kernel
-        evaluated into its own buffers, the active entries gathered by one precomputed flat index each
-        (13 µs a step instead of 48 µs for copy-out and fancy indexing)."""
-        from symascent.io.compile import numpy_views
-        fl, act = self.fl, self.act
-        w0 = np.zeros(NOISE.n)
-        f0 = jf[MODES[0]]
-        nt, nw = f0.size1_out(1), f0.size2_out(2)
-        # column-major buffers: entry (r, c) of an (nt × m) output is at c·nt + r
-        ia = (act[None, :] * nt + act[:, None]).ravel()
-        ib = (np.arange(nw)[None, :] * nt + act[:, None]).ravel()
-        na = len(act)
         calls = {m: numpy_views(f) for m, f in jf.items()}
         for j, op in enumerate(fl.ops):
             if op.role == "step":
                 _, A, B = calls[op.mode](fl.z[j], w0, op.t, op.h, self.d, self.k)
-                yield j, A.take(ia).reshape(na, na), B.take(ib).reshape(na, nw)
+                out[j] = LinOp(A.take(ia).reshape(na, na), B.take(ib).reshape(na, NOISE.n))
+        self.timing["jacobians_s"] = time.perf_counter() - t1
+        return out
 
     def _event(self, j: int, op) -> LinOp:
         """The shaping of a state-triggered event at the nominal crossing (see the module docstring)."""
@@ -155,9 +172,9 @@ class Propagator:
             if visit is not None:
                 visit(j, L, lop)
             if lop.B is not None:
-                L = compress(np.hstack([lop.A @ L, lop.B[:, nzq] * sqQ[nzq]]), len(nzq))
+                L = compress(np.hstack([lop.apply(L), lop.B[:, nzq] * sqQ[nzq]]), len(nzq))
             else:
-                L = lop.A @ L
+                L = lop.apply(L)
         if visit is not None:
             visit(len(self.ops), L, None)
         return L
@@ -198,8 +215,8 @@ class Propagator:
                     dnwc[p] += 2 * b * db * Q
                 nwc += b ** 2 * Q
             for p in range(nd):
-                dLam[p] = dLam[p] @ lop.A if tans[p] is None else dLam[p] @ lop.A + Lam @ tans[p][0]
-            Lam = Lam @ lop.A
+                dLam[p] = lop.pullback(dLam[p]) if tans[p] is None else lop.pullback(dLam[p]) + Lam @ tans[p][0]
+            Lam = lop.pullback(Lam)
         if tangent is None and nd == 0:
             return Lam, nwc
         return Lam, nwc, dLam, dnwc

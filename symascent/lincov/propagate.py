@@ -25,7 +25,7 @@ import numpy as np
 from symascent.closedloop import flight as simulate
 from symascent.closedloop.assembly import STATE, ClosedLoop
 from symascent.closedloop.linearize import Linearization
-from symascent.closedloop.outputs import OUTPUTS, nav_error_matrix, output_function
+from symascent.closedloop.outputs import nav_error_matrix, output_function
 from symascent.closedloop.sources import noise_variances, source_variances
 from symascent.lincov.engine import Propagator, row_variances
 from symascent.lincov.filter import filter_covariance_history
@@ -91,11 +91,16 @@ class LinCovResult:
         return summary(self.closed_loop, self)
 
 
-def _batched(f: ca.Function, args: list[np.ndarray]):
-    """Evaluate f over many argument columns in one mapped call (zero-copy buffers); returns the outputs."""
-    from symascent.io.compile import numpy_call
-    N = args[0].shape[0]
-    return list(numpy_call(f.map(N))(*[a.T for a in args]))
+def output_jacobians(yfun: ca.Function, Z: np.ndarray) -> np.ndarray:
+    """H (K, n_out, nt) of the output function at the states Z (K, n): one zero-copy call a state (building
+    a K-fold map of the function costs ~7x more than these calls)."""
+    from symascent.io.compile import numpy_views
+    ins = [yfun.sx_in(i) for i in range(yfun.n_in())]
+    call = numpy_views(ca.Function(yfun.name() + "_dense", ins, [ca.densify(o) for o in yfun.call(ins)]))
+    H = np.empty((Z.shape[0],) + yfun.size_out(1))
+    for n, z in enumerate(Z):
+        H[n] = call(z)[1].reshape(yfun.size_out(1), order="F")
+    return H
 
 
 def run(cl: ClosedLoop, flight: simulate.Flight | None = None, lin: Linearization | None = None) -> LinCovResult:
@@ -115,7 +120,6 @@ def _run(cl, flight, lin) -> LinCovResult:
     lin = lin or Linearization(cl)
     fl = flight or simulate.nominal(cl, compiled=True)    # compiled kernels: bit-identical to the VM, faster
     timing["nominal_s"] = time.perf_counter() - t_wall
-    nt = STATE.nt
     Q = noise_variances(sc)
     eng = Propagator(cl, fl, lin)
     act = eng.act
@@ -130,7 +134,7 @@ def _run(cl, flight, lin) -> LinCovResult:
     S0 = source_variances(sc)
     L = G0[act] * np.sqrt(S0)
     L = L[:, np.any(L != 0, axis=0)]
-    E = nav_error_matrix()[:, act]
+    E = nav_error_matrix(parameters=False)[:, act]     # the recorded histories: r, v and θ
     yfun = output_function(cl)
 
     t2 = time.perf_counter()
@@ -138,8 +142,7 @@ def _run(cl, flight, lin) -> LinCovResult:
     timing["build_s"] = time.perf_counter() - t2
     t2 = time.perf_counter()
     steps = fl.step_index()
-    Y = _batched(yfun, [fl.z[steps]])
-    H_all = Y[1].reshape(len(OUTPUTS), len(steps), nt).transpose(1, 0, 2)[:, :, act]
+    H_all = output_jacobians(yfun, fl.z[steps])[:, :, act]
     rec = _Recorder(fl, E, H_all, act, steps)
     L = eng.forward(L, Q, rec.visit)
     sig_filter = filter_covariance_history(cl, fl, (G0 * S0) @ G0.T)
