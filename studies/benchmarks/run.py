@@ -13,6 +13,11 @@ Measured, warm (every case is run once untimed first, so kernels come from the c
   MC), and the sizing with the ACS ω/ζ as design variables (``requirements_design.toml``);
 * the speed-up over the seed's published times (Rose 2012 §7.3: LinCov 357 s, one MC run 740 s);
 * the machine's load average at the start and the end.
+
+``--first-compile`` instead measures the first-ever compile on this machine: with an empty temporary
+compile cache, in fresh processes, the commands a user's first session runs on the baseline structure
+(``lincov``, ``montecarlo``, ``budget``, and the sizing with ACS design variables unless
+``--skip-design``), each command's wall and every compile the cache announces (kernel names, seconds).
 """
 from __future__ import annotations
 
@@ -75,11 +80,47 @@ def _lincov_split() -> dict:
     return {"wall_s": res.wall_s, **{k: v for k, v in res.timing.items()}}
 
 
+def first_compile(skip_design: bool) -> dict:
+    """Cold-cache walls and compiles of a first session's commands (fresh processes, empty cache)."""
+    import re
+    import subprocess
+    import tempfile
+    req = ROOT / "studies" / "sizing"
+    cmds = {"lincov": ["lincov", "--case", "baseline", "--json"],
+            "montecarlo": ["montecarlo", "--case", "baseline", "-n", "20", "--json"],
+            "budget": ["budget", "--case", "baseline", "--json"]}
+    if not skip_design:
+        cmds["sizing_design"] = ["size", "--no-montecarlo", "--no-plots", "--json",
+                                 "--requirements", str(req / "requirements_design.toml")]
+    out = {"machine": {"cpus": os.cpu_count(), "load_avg_start": os.getloadavg()}, "commands": {}}
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "SYMASCENT_CACHE_DIR": cache, "PYTHONPATH": str(ROOT)}
+        total = 0.0
+        for name, argv in cmds.items():
+            t0 = time.perf_counter()
+            run = subprocess.run([sys.executable, "-m", "symascent", *argv], env=env, capture_output=True, text=True)
+            wall = time.perf_counter() - t0
+            total += wall
+            names = re.findall(r"compiling \d+ kernel\(s\) to C \(([^)]*)\)", run.stderr)
+            secs = [float(x) for x in re.findall(r"compiled \d+ kernel\(s\) in ([0-9.]+) s", run.stderr)]
+            out["commands"][name] = {"wall_s": wall, "exit": run.returncode, "compile_s": sum(secs),
+                                     "compiles": [{"kernels": n, "s": t} for n, t in zip(names, secs)]}
+        out["total_wall_s"] = total
+    out["machine"]["load_avg_end"] = os.getloadavg()
+    return out
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mc-samples", type=int, default=500)
     ap.add_argument("--skip-design", action="store_true", help="skip the sizing with ACS design variables")
+    ap.add_argument("--first-compile", action="store_true",
+                    help="measure the first-ever compile (empty temporary cache) instead")
     a = ap.parse_args(argv)
+    if a.first_compile:
+        table = first_compile(a.skip_design)
+        print(json.dumps(table, indent=1))
+        return table
     counter = _Compiles()
     logging.getLogger("symascent.compile").addHandler(counter)
     logging.getLogger("symascent.compile").setLevel(logging.INFO)

@@ -513,12 +513,12 @@ def _marks(ops: list, plan: FlightPlan) -> dict:
 
 def numeric_functions(plan_or_cl, compiled: bool = False) -> dict:
     """Numeric callables (numpy in, numpy out) of a plan's maps, for :func:`fly`."""
-    from symascent.io.compile import maybe_compile
+    from symascent.io.compile import compile_many
     plan = plan_or_cl if isinstance(plan_or_cl, FlightPlan) else ascent_plan(plan_or_cl)
     fs = dict(plan.maps)
-    if compiled:
-        fs = {k: (maybe_compile(f) if k.startswith("step_") or k in ("peg_init", "peg_update", "fc_event") else f)
-              for k, f in fs.items()}
+    if compiled:                      # compiled together: one compiler process per core
+        names = [k for k in fs if k.startswith("step_") or k in ("peg_init", "peg_update", "fc_event")]
+        fs.update(zip(names, compile_many([fs[k] for k in names])))
     multi = {m for me in plan.measurements for m in (me.map, "filter_" + me.map)}
     return {k: (wrap_all(f) if k in multi else wrap(f)) for k, f in fs.items()}
 

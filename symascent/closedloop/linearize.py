@@ -68,17 +68,23 @@ class Linearization:
                                                    ["z", "w", "t", "h", "d", "k"], ["z_next", "A", "B"])
         return out
 
-    def compiled_step_jacobians(self) -> dict:
-        """mode → the compiled step-Jacobian kernel.  A warm cache loads it without building its graph: the
-        kernel is keyed by its step map's hash and the source of the code that derives it (this module, the
-        layout's retraction, the quaternions), :func:`symascent.io.compile.compile_derived`."""
+    def compiled_step_jacobians(self, call_maps: dict | None = None) -> dict:
+        """mode → the compiled step-Jacobian kernel, and with ``call_maps`` (name → discrete map E(z, t, k) of a
+        periodic guidance call) also ``"call:<name>"`` → its compiled :meth:`map_jacobian` (a call runs every
+        step, so its Jacobian is worth compiling too).  A warm cache loads each kernel without building its
+        graph: it is keyed by the hash of the map it derives from and the source of the code that derives it
+        (this module, the layout's retraction, the quaternions), :func:`symascent.io.compile.compile_derived_many`;
+        missing ones are compiled together."""
         import sys
 
-        from symascent.io.compile import compile_derived, function_hash, source_hash
+        from symascent.io.compile import compile_derived_many, function_hash, source_hash
         from symascent.math import layout, quaternion, smath
         code = source_hash(sys.modules[__name__], layout, quaternion, smath)
-        return {m: compile_derived(f"jac_step_{m}", [function_hash(self.cl.step_function(m)), code],
-                                   lambda m=m: self.step_jacobian(m)) for m in MODES}
+        specs = {m: (f"jac_step_{m}", [function_hash(self.cl.step_function(m)), code],
+                     lambda m=m: self.step_jacobian(m)) for m in MODES}
+        specs.update({f"call:{n}": (f"jac_{n}", [function_hash(E), code], lambda n=n, E=E: self.map_jacobian(n, E))
+                      for n, E in (call_maps or {}).items()})
+        return dict(zip(specs, compile_derived_many(list(specs.values()))))
 
     @cached_property
     def events(self) -> dict:

@@ -15,7 +15,7 @@ from symascent.closedloop.assembly import NOISE, SOURCES, STATE, ClosedLoop
 from symascent.config.scenario import Scenario
 from symascent.config.units import DEG
 from symascent.fsw import guidance
-from symascent.io.compile import maybe_compile, numpy_call
+from symascent.io.compile import compile_many, numpy_call
 from symascent.math import quaternion as qt
 from symascent.math import smath as sm
 
@@ -152,7 +152,7 @@ class ProfileLoop:
         """Numeric callables of :attr:`functions` (compiled C when available, cached on disk)."""
         fs = self.functions
         if self.compiled:
-            fs = {k: maybe_compile(f) for k, f in fs.items()}
+            fs = dict(zip(fs, compile_many(list(fs.values()))))
         return {k: numpy_call(f) for k, f in fs.items()}
 
     @cached_property
@@ -162,7 +162,7 @@ class ProfileLoop:
         fs.update({"step_" + m: self.base.step_function(m) for m in ("peg", "fc")})
         fs.update({k: self.base.events[k] for k in ("peg_init", "peg_update", "fc_event")})
         if self.compiled:
-            fs = {k: maybe_compile(f) for k, f in fs.items()}
+            fs = dict(zip(fs, compile_many(list(fs.values()))))
         return {k: numpy_call(f) for k, f in fs.items()}
 
     # -- flying ---------------------------------------------------------------------------------

@@ -21,7 +21,13 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-CFLAGS = ["-O1", "-fPIC", "-shared"]  # -O1: ~9 s for a 70k-instruction Jacobian, ~2x the speed of -O0
+# -O2: for the 100k-instruction step Jacobians gcc 12 takes 61 s CPU at -O2 against 133 s at -O1 (10 s at
+# -O0, whose code runs 2–3x slower), and the -O2 code runs 3x faster than the -O1 (0.032 vs 0.09–0.13 ms a
+# call).  -march=native would gain another ~10 % on those and nothing on the Monte Carlo's step maps (measured),
+# not worth a cache that differs by machine.  -ffp-contract=off keeps each operation rounded as written (no
+# fused multiply-add where the target has one, e.g. aarch64), so a compiled kernel's results are
+# bit-identical to the CasADi virtual machine's.
+CFLAGS = ["-O2", "-ffp-contract=off", "-fPIC", "-shared"]
 _warned = False
 log = logging.getLogger("symascent.compile")
 
@@ -43,6 +49,11 @@ def compiler() -> str | None:
 _HASHES: dict = {}
 
 
+def flags_key(flags: list[str] | None = None) -> str:
+    """The compiler flags as they enter the cache keys."""
+    return " ".join(list(flags or CFLAGS))
+
+
 def function_hash(f: ca.Function, flags: list[str] | None = None) -> str:
     """Hash of the serialised Function, the compiler flags and the CasADi version (memoised)."""
     flags = list(flags or CFLAGS)
@@ -51,7 +62,7 @@ def function_hash(f: ca.Function, flags: list[str] | None = None) -> str:
         return _HASHES[key][1]
     ser = f.serialize()
     h = hashlib.sha256(ser.encode() if isinstance(ser, str) else ser)
-    h.update(" ".join(flags).encode())
+    h.update(flags_key(flags).encode())
     h.update(ca.__version__.encode())
     _HASHES[key] = (f, h.hexdigest()[:20])
     return _HASHES[key][1]
@@ -213,22 +224,34 @@ def compile_derived(name: str, key_parts: list[str], build) -> ca.Function:
     loaded without building its graph when a link file of the cache maps ``key_parts`` (the hashes of
     what it is derived from, and of the code deriving it) to the compiled library; otherwise ``build()``
     makes the Function, which is compiled as usual (:func:`compile_many`) and linked."""
+    return compile_derived_many([(name, key_parts, build)])[0]
+
+
+def compile_derived_many(specs: list) -> list[ca.Function]:
+    """:func:`compile_derived` for several kernels ``(name, key_parts, build)``: the missing ones are built
+    and then compiled together, one compiler process per core."""
     if compiler() is None or os.environ.get("SYMASCENT_NO_COMPILE"):
-        return compile_many([build()])[0]
-    h = hashlib.sha256("\n".join([name, *key_parts, " ".join(CFLAGS), ca.__version__]).encode()).hexdigest()[:20]
-    link = cache_dir() / f"{name}_{h}.link"
-    if link.exists():
-        so = cache_dir() / link.read_text().strip()
+        return compile_many([build() for _, _, build in specs])
+    out: list = [None] * len(specs)
+    links, todo = {}, {}
+    for i, (name, key_parts, build) in enumerate(specs):
+        h = hashlib.sha256("\n".join([name, *key_parts, flags_key(), ca.__version__]).encode()).hexdigest()[:20]
+        link = links[i] = cache_dir() / f"{name}_{h}.link"
+        if link.exists():
+            so = cache_dir() / link.read_text().strip()
+            if so.exists():
+                out[i] = _external(name, so)
+                continue
+        todo[i] = build()
+    for i, cf in zip(todo, compile_many(list(todo.values()))):
+        f, link = todo[i], links[i]
+        so = cache_dir() / f"{f.name()}_{function_hash(f)}.so"
         if so.exists():
-            return _external(name, so)
-    f = build()
-    cf = compile_many([f])[0]
-    so = cache_dir() / f"{f.name()}_{function_hash(f)}.so"
-    if so.exists():
-        tmp = link.with_name(f"{link.name}.{os.getpid()}_{threading.get_ident()}")
-        tmp.write_text(so.name)
-        os.replace(tmp, link)
-    return cf
+            tmp = link.with_name(f"{link.name}.{os.getpid()}_{threading.get_ident()}")
+            tmp.write_text(so.name)
+            os.replace(tmp, link)
+        out[i] = cf
+    return out
 
 
 def source_hash(*modules) -> str:

@@ -61,9 +61,11 @@ class LinOp:
         self.lam = A.diagonal().copy()
         self.rows = np.flatnonzero(np.count_nonzero(A, axis=1) > (self.lam != 0))
         self.AR = A[self.rows]
-        self.unit = bool(np.all(self.lam == 1.0))
         self.lam_off = self.lam.copy()                  # the diagonal of the rows outside ``rows``
         self.lam_off[self.rows] = 0.0
+        off = np.ones(len(self.lam), bool)
+        off[self.rows] = False
+        self.unit = bool(np.all(self.lam[off] == 1.0))  # those rows are the identity's
 
     def apply(self, L: np.ndarray) -> np.ndarray:
         """A L (a new array)."""
@@ -99,10 +101,11 @@ class Propagator:
         from symascent.io.compile import numpy_views
         fl, lin, act = self.fl, self.lin, self.act
         t1 = time.perf_counter()
-        jf = lin.compiled_step_jacobians()
-        # guidance-call and jump Jacobians stay in the CasADi virtual machine: peg_update is cheap there
-        # through the zero-copy buffer (0.07 ms a call) but takes minutes to compile
-        maps = {}
+        # the steps' and the periodic guidance calls' Jacobians compiled (a call runs every step: peg_update's
+        # is 0.07 ms a call in the CasADi virtual machine); those of the once-only jumps and updates stay there
+        kinds = {op.kind for op in fl.ops if op.role == "call"}
+        jf = lin.compiled_step_jacobians({n: self.plan.maps[n] for n in sorted(kinds)})
+        maps = {n: numpy_views(jf.pop(f"call:{n}")) for n in kinds}
         self.timing["compile_s"] = time.perf_counter() - t1
         t1 = time.perf_counter()
         out: list = [None] * len(fl.ops)

@@ -29,6 +29,9 @@ _AID_S = _columns(SOURCES, AID_SOURCES)
 _AID_W = _columns(NOISE, AID_NOISE)
 _BASE_S = np.setdiff1d(np.arange(SOURCES.n), _AID_S)
 _BASE_W = np.setdiff1d(np.arange(NOISE.n), _AID_W)
+#: as a slice when contiguous (they are: the aiding noise is appended), which assigns ~25 % faster
+_BASE_WS = slice(_BASE_W[0], _BASE_W[-1] + 1) if np.array_equal(_BASE_W, np.arange(_BASE_W[0], _BASE_W[-1] + 1)) \
+    else _BASE_W
 
 
 def _streams(root_seed: int, index: int):
@@ -50,7 +53,7 @@ def _noise_into(sc, rng, rng_aid, w: np.ndarray) -> np.ndarray:
     """Unit normals into ``w`` (n steps, NOISE.n; scale by √Q after): the seed's columns from the sample's
     stream, the aiding sensors' from its second stream (zero while they are off)."""
     n = len(w)
-    w[:, _BASE_W] = rng.standard_normal((n, len(_BASE_W)))
+    w[:, _BASE_WS] = rng.standard_normal((n, len(_BASE_W)))
     w[:, _AID_W] = rng_aid.standard_normal((n, len(_AID_W))) if sc.sensors.enabled else 0.0
     return w
 
