@@ -124,13 +124,15 @@ class DesignSensitivity:
         tan = [self._tangent_jacobian(m) for m in modes]
         jvp = [self._jvp_step(m) for m in modes]
         steps = [self.cl.step_function(m) for m in modes]
-        compiled = compile_many(jac + tan + jvp + steps)
+        # the PEG call's tangent runs every step and direction (0.18 ms a call in the virtual machine): compiled
+        compiled = compile_many(jac + tan + jvp + steps + [self._tangent_event("peg_update")])
         k = len(modes)
         # compiled[:k], the step Jacobians, are compiled here with the rest (the engine's Propagator loads them)
         out = {"tan": {m: numpy_call(f) for m, f in zip(modes, compiled[k:2 * k])},
                "jvp": {m: numpy_call(f) for m, f in zip(modes, compiled[2 * k:3 * k])},
-               "step": {m: f for m, f in zip(modes, compiled[3 * k:])}}
-        out["ev_tan"] = {n: numpy_call(self._tangent_event(n)) for n in ("peg_init", "peg_update")}
+               "step": {m: f for m, f in zip(modes, compiled[3 * k:4 * k])}}
+        out["ev_tan"] = {"peg_init": numpy_call(self._tangent_event("peg_init")),
+                         "peg_update": numpy_call(compiled[-1])}
         out["ev_jvp"] = {n: numpy_call(self._jvp_event(n)) for n in ("peg_init", "peg_update")}
         return out
 
