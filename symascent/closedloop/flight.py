@@ -137,7 +137,9 @@ class Walker:
         special = self._due_inside(t, t_end, t_cross, act)
         for i, ph in enumerate(plan.phases):
             sel = (ws.phase == i) & act & ~special
-            if sel.any():
+            if sel.all():                          # the whole batch in one phase (most steps): no masking
+                Znew[:] = kern.step(ph.mode, Z, Wk, t, np.full(len(Z), plan.dt_s))
+            elif sel.any():
                 Znew[sel] = kern.step(ph.mode, Z, Wk, t, np.full(len(Z), plan.dt_s))[sel]
         # generic state triggers without a closed form: a sign change over the full step
         if self.generic.any():
@@ -317,7 +319,10 @@ class Walker:
                 if self.record:
                     self._rec(Op(ph.call, t, k=k, role="call"), Z[0])
                 Zu = self.kern.map(ph.call, Z, t)
-                Z[need] = Zu[need]
+                if need.all():
+                    Z[:] = Zu
+                else:
+                    Z[need] = Zu[need]
                 self._start_maps.append((f"{ph.call} (guidance call)", need))
                 self.stale |= need
 

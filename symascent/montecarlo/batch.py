@@ -172,16 +172,20 @@ class HistoryObserver:
 
     def after(self, k, t, t_end, Z, Znew, act, ws):
         t_ev = ws.times[self.aligned]
+        live = act & ~np.isnan(t_ev)
+        if not live.any():
+            return
         last = len(self.hist_times) - 1
-        for b in np.where(act & ~np.isnan(t_ev))[0]:
-            for hi in self.post_idx:
-                ts = t_ev[b] + (self.hist_times[hi] - self.t_nom_ev)
-                if t < ts <= t_end + EPS_S and np.isnan(self.z_hist[b, hi, 0]):
-                    if hi == last:
-                        self.z_hist[b, hi] = ws.marks[self.end][b][HIST_COLS]
-                    else:
-                        a = (ts - t) / self.plan.dt_s
-                        self.z_hist[b, hi] = ((1 - a) * Z[b] + a * Znew[b])[HIST_COLS]
+        for hi in self.post_idx:                 # the batch at once (the same arithmetic per sample)
+            ts = t_ev + (self.hist_times[hi] - self.t_nom_ev)
+            sel = live & (t < ts) & (ts <= t_end + EPS_S) & np.isnan(self.z_hist[:, hi, 0])
+            if not sel.any():
+                continue
+            if hi == last:
+                self.z_hist[sel, hi] = ws.marks[self.end][sel][:, HIST_COLS]
+            else:
+                a = ((ts[sel] - t) / self.plan.dt_s)[:, None]
+                self.z_hist[sel, hi] = ((1 - a) * Z[sel] + a * Znew[sel])[:, HIST_COLS]
 
 
 def fly_batch(cl: ClosedLoop, kern: BatchKernels, nominal: Flight, root_seed: int, indices, force_fail=(),
