@@ -134,6 +134,8 @@ def nominal_filter_covariances(cl: ClosedLoop, fl) -> FilterCovariances:
             by_step[(op.sensor, op.k)] = P
             trans[(op.sensor, op.k)] = (Phi_i, 0.5 * (Q_i + Q_i.T))
             Phi_i, Q_i = np.eye(len(P)), np.zeros_like(P)
+            if not op.used:                  # the filter's use condition kept the measurement out
+                continue
             if op.sensor not in joseph:
                 joseph[op.sensor] = numpy_call(cl.filter_update_function(op.sensor))
             P = joseph[op.sensor](fl.z[j], w0, op.t, P, cl.k)[0]

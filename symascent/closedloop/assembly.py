@@ -33,7 +33,7 @@ from symascent.config.geometry import geometry
 from symascent.config.scenario import Scenario
 from symascent.config.sensors import tracker_T_b2s
 from symascent.fsw import control, guidance, navigation, peg
-from symascent.fsw.aiding import aiding_params
+from symascent.fsw.aiding import aiding_params, use_margin
 from symascent.fsw.errormodel import AIDING_MODELED, AIDING_MODELED_SIZES, NAV_MODELED
 from symascent.fsw.filtercov import AIDED_FILTER, update_function
 from symascent.fsw.params import fsw_params
@@ -266,6 +266,18 @@ class ClosedLoop:
         z = dict(z)
         z.update(rh_i=xp["r_i"], vh_i=xp["v_i"], qh_ib=xp["q_ib"], **{"h_" + n: xp[n] for n in est})
         return STATE.pack(z), accepted, ca.densify(P_plus), valid
+
+    def use_function(self, sensor: str) -> ca.Function:
+        """``use_<sensor>``: (z, t, p, k) → margin, the flight software's condition for using the sensor's
+        measurement (:func:`symascent.fsw.aiding.use_margin`, from the navigated state: ≥ 0, use it)."""
+        memo = self.__dict__.setdefault("_use_maps", {})
+        if sensor not in memo:
+            S = self._sym
+            z, p = STATE.unpack(S["z"]), ca.SX.sym("p", 1)
+            m = use_margin(sensor, {"r_i": z["rh_i"], "v_i": z["vh_i"]}, S["t"], self.ap, p)
+            memo[sensor] = ca.Function(f"use_{sensor}", [S["z"], S["t"], p, S["k"]], [m], ["z", "t", "p", "k"],
+                                       ["margin"])
+        return memo[sensor]
 
     @cached_property
     def _updates_fsw(self) -> dict:

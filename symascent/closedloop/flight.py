@@ -283,28 +283,40 @@ class Walker:
         ws.marks[tr.name][sel] = Z[sel]
 
     def _measurements(self, k, t, Z, W, act):
-        """The measurement updates due at this step start (every sensor's period from lift-off)."""
+        """The measurement updates due at this step start (every sensor's period from lift-off), applied to
+        the samples whose filter use condition holds (``Measurement.available``; the others keep their state
+        and P̂: their measurement is scheduled, not delivered)."""
         plan, ws = self.plan, self.ws
         for me in plan.measurements:
             if k == 0 or k % plan.measurement_steps(me):
                 continue
+            use = act
+            if me.available is not None:
+                use = act & (self.kern.use(me.available, Z, t, np.array(me.params, float)) >= 0)
             if self.record:
-                self._rec(Op(me.map, t, k=k, role="update", sensor=me.name), Z[0])
+                self._rec(Op(me.map, t, k=k, role="update", sensor=me.name, used=bool(use[0])), Z[0])
             if self.ekf is not None:                 # the sample's own P̂: propagate it to now, update it
                 tr = self.ekf.transition.get((me.name, k))
                 if tr is not None:
                     self.P[act] = tr[0] @ self.P[act] @ tr[0].T + tr[1]
+            if not use.any():
+                ws.measured[me.name][act, 0] += 1
+                if self.record:
+                    self.ops[-1].valid = False
+                continue
+            if self.ekf is not None:
                 Zu, acc, valid, Pn = self.kern.update_own(me.map, Z, W, t, self.P)
-                self.P[act] = Pn[act]
+                self.P[use] = Pn[use]
             else:
                 P = self.covariances(me.name, k) if self.covariances is not None else None
                 Zu, acc, valid = self.kern.update(me.map, Z, W, t, P)
-            Z[act] = Zu[act]
-            ws.measured[me.name][act] += np.stack([np.ones(len(Z), int), valid > 0.5, acc > 0.5], axis=1)[act]
+            Z[use] = Zu[use]
+            ws.measured[me.name][act] += np.stack([np.ones(len(Z), int), (valid > 0.5) & use,
+                                                   (acc > 0.5) & use], axis=1)[act]
             if self.record:
-                self.ops[-1].valid = bool(valid[0] > 0.5)
-            self._start_maps.append((f"{me.map} (measurement)", act))
-            self.stale |= act
+                self.ops[-1].valid = bool(valid[0] > 0.5 and use[0])
+            self._start_maps.append((f"{me.map} (measurement)", use))
+            self.stale |= use
 
     def _calls(self, k, t, Z, act):
         plan, ws = self.plan, self.ws

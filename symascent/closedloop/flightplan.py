@@ -31,7 +31,11 @@ step's sample and the sensor's own data-valid flag: geometry, e.g. the beacon's 
 whether there is a measurement) and applies the flight software's gated EKF update with the filter
 covariance P̂⁻ given.  It is applied at the step starts every ``period_s`` (after the time-triggered
 transitions, before the guidance call, which then sees the updated estimate) from lift-off to the end of
-the flight, in every phase; each is an operation of the flight (role "update").
+the flight, in every phase; each is an operation of the flight (role "update").  A measurement can
+carry a **use condition** ``available(z, t, p, k)``, a margin of the flight software's own state (the
+beacon: predicted range minus ``sensors.beacon.min_range_m``): where it is negative the filter does not
+use the measurement (the state and P̂ unchanged), on the nominal (LinCov's update map is then the
+identity) and in every Monte Carlo sample alike.
 
 Fine count and MECO are two declarations of :func:`ascent_plan`; adding an event is declaring one
 more transition (see :meth:`FlightPlan.with_transition`).  All maps are CasADi Functions held by name
@@ -95,6 +99,8 @@ class Measurement:
     name: str                          # the sensor, e.g. "star_tracker"
     map: str                           # update map (z, w, t, P) -> (z_next, accepted, P_plus)
     period_s: float                    # a whole number of steps; the first one period after lift-off
+    available: str | None = None       # use condition: map (z, t, p, k) -> margin; the update applies where ≥ 0
+    params: tuple = ()                 # p of ``available`` (e.g. the beacon's minimum range)
 
 
 @dataclass(frozen=True)
@@ -143,8 +149,9 @@ class FlightPlan:
                     raise ConfigError(f"flight plan: transition '{tr.name}' uses unknown map '{m}'")
         self._check_arity()
         for me in self.measurements:
-            if me.map not in self.maps:
-                raise ConfigError(f"flight plan: measurement '{me.name}' uses unknown map '{me.map}'")
+            for m in (me.map, me.available):
+                if m is not None and m not in self.maps:
+                    raise ConfigError(f"flight plan: measurement '{me.name}' uses unknown map '{m}'")
             n = me.period_s / self.dt_s
             if not me.period_s > 0 or abs(n - round(n)) > 1e-9:
                 raise ConfigError(f"flight plan: measurement '{me.name}' period {me.period_s} s is not a whole "
@@ -164,6 +171,7 @@ class FlightPlan:
         for tr in self.transitions:
             want.update({tr.jump: 3, tr.trigger: 4, tr.crossing: 3})
         want.update({ph.call: 3 for ph in self.phases})
+        want.update({me.available: 4 for me in self.measurements})
         if self.closed_loop:
             want.update({"step_" + ph.mode: 6 for ph in self.phases})
         for name, n in want.items():
@@ -259,8 +267,11 @@ def ascent_plan(cl) -> FlightPlan:
     maps["psi_depleted"] = trigger_function("psi_depleted", ca.SX.sym("z", STATE.n), ca.SX.sym("t"),
                                             lambda z, t, p_: z[im] - p_[0], cl.k_sym)
     kp = (("t0", "start"), ("t_po", "pitch_over"), ("t_peg", "peg_engage"), ("t_fc", "fine_count"), ("t_meco", "meco"))
-    meas = tuple(Measurement(s, "update_" + s, getattr(sc.sensors, s).period_s) for s in sc.sensors.enabled)
+    use = {"beacon": ("use_beacon", (sc.sensors.beacon.min_range_m,))}       # the filter's use conditions
+    meas = tuple(Measurement(s, "update_" + s, getattr(sc.sensors, s).period_s, *use.get(s, (None, ())))
+                 for s in sc.sensors.enabled)
     maps.update({me.map: cl.update_function(me.name) for me in meas})
+    maps.update({me.available: cl.use_function(me.name) for me in meas if me.available is not None})
     maps.update({"filter_" + me.map: cl.filter_update_function(me.name) for me in meas})   # P̂⁺ (per-sample EKF)
     return FlightPlan(phases, trans, maps, kp, sc.sim.dt_s, sc.sim.t_max_s, sc.sim.max_body_rate_dps,
                       closed_loop=True, measurements=meas)

@@ -37,6 +37,10 @@ class SingleKernels:
     def crossing1(self, name, z, p) -> float:
         return float(self.f[name](z, p, self.k)[0])
 
+    def use(self, name, Z, t, p):
+        """A measurement's use condition (z, t, p) → margin (1,)."""
+        return np.array([float(self.f[name](Z[0], t, p, self.k)[0])])
+
     def update(self, name, Z, W, t, P):
         """A measurement update (z, w, t, P) → (z⁺, accepted, valid): (Z⁺, accepted (1,), valid (1,)).
         P None: a zero filter covariance."""

@@ -22,6 +22,7 @@ class Op:
     end_ref: str = ""   # a step ending at a transition time: that transition's name
     sensor: str = ""    # an update op (role "update"): the aiding sensor
     valid: bool = True  # ... and whether it delivered a measurement on this flight
+    used: bool = True   # ... and whether the filter's use condition let it in (False: the identity)
 
 
 @dataclass

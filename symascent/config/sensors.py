@@ -33,12 +33,17 @@ class StarTracker:
     tau_s: float = 1e8                     # the misalignment is a random constant, like the IMU's
 
 
+#: default of ``sensors.beacon.min_range_m`` (docs/models.md §3.6: where the update's linearisation holds)
+MIN_RANGE_M = 0.0
+
+
 @dataclass(frozen=True)
 class Beacon:
     """Two-way range and range rate to a transponder at the pad."""
     enabled: bool = False
     period_s: float = 1.0
     elevation_mask_deg: float = 5.0        # no measurement while the vehicle is below this, seen from the pad
+    min_range_m: float = MIN_RANGE_M       # the filter uses no fix while its predicted range is shorter (linearity)
     range_noise_m: float = 3.0             # 3σ (1σ 1 m)
     range_rate_noise_mps: float = 0.003    # 3σ (1σ 1 mm/s)
     range_bias_m: float = 3.0              # 3σ transponder-delay calibration residual

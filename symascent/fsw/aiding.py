@@ -92,6 +92,17 @@ def predict(sensor: str, xh: dict, t, ap: AidingParams):
     raise ValueError(f"sensors: unknown sensor '{sensor}' (known: {', '.join(MEASUREMENTS)})")
 
 
+def use_margin(sensor: str, xh: dict, t, ap: AidingParams, p):
+    """The filter's condition for using a sensor's measurement, as a margin (≥ 0: use it), from its own
+    estimate.  The beacon: predicted range minus a minimum range p[0] — near the pad the range is of the
+    order of the position knowledge error, and the linearised update (H at the estimate; LinCov's, at the
+    nominal) does not hold (docs/models.md §3.6)."""
+    if sensor == "beacon":
+        r_pad, _ = stored_pad_state_i(ap, t)
+        return sm.norm(xh["r_i"] - r_pad) - p[0]
+    raise ValueError(f"sensors: '{sensor}' has no use condition (known: beacon)")
+
+
 def residual(sensor: str, y_meas, y_pred):
     """Measurement residual ỹ ⊖ ŷ: the rotation vector of q̃ ⊗ q̂⁻¹ (tracker axes) for the star
     tracker, the difference otherwise."""

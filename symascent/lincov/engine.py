@@ -84,7 +84,9 @@ class Propagator:
         for j, A, B in self._step_jacobians(jf):
             out[j] = LinOp(A, B)
         for j, op in enumerate(fl.ops):
-            if op.role == "update":           # a measurement: its gain from the nominal P̂⁻ (zero residual)
+            if op.role == "update" and not op.used:     # the filter's use condition kept it out
+                out[j] = LinOp(np.eye(len(act)))
+            elif op.role == "update":         # a measurement: its gain from the nominal P̂⁻ (zero residual)
                 if op.kind not in maps:
                     maps[op.kind] = numpy_call(lin.update_jacobian(op.kind, self.plan.maps[op.kind]))
                 _, A, B = maps[op.kind](fl.z[j], np.zeros(NOISE.n), op.t, fl.filter_cov.before[j], self.k)

@@ -54,11 +54,12 @@ class BatchKernels:
         plan = plan or ascent_plan(cl)
         self.own = (cl.scenario.sensors.monte_carlo_filter == "own") if own is None else bool(own)
         upd = {me.map for me in plan.measurements}
+        use = {me.available for me in plan.measurements if me.available is not None}
         base = {k: f for k, f in plan.maps.items() if k.startswith("step_") or
                 any(k in (t.jump, t.crossing, t.trigger if t.state_index is None else None)
                     for t in plan.transitions) or
                 any(k == ph.call for ph in plan.phases) or
-                k in upd or (self.own and k in {"filter_" + m for m in upd})}
+                k in upd or k in use or (self.own and k in {"filter_" + m for m in upd})}
         compiled = dict(zip(base, compile_many(list(base.values()))))
         self.single = {k: numpy_call(f) for k, f in compiled.items()}
         # a serial map: for kernels this small (1–3 µs per sample-step) CasADi's thread map costs
@@ -70,8 +71,8 @@ class BatchKernels:
         for name, f in compiled.items():
             if name.startswith("filter_"):
                 continue
-            kind = "update" if name in upd else self._kind(name, plan)
-            shared = {"step": [4, 5], "crossing": [1, 2], "update": [3, 4]}.get(kind, [f.n_in() - 1])
+            kind = "update" if name in upd else "use" if name in use else self._kind(name, plan)
+            shared = {"step": [4, 5], "crossing": [1, 2], "update": [3, 4], "use": [2, 3]}.get(kind, [f.n_in() - 1])
             self.batch[name] = numpy_views(f.map(f.name() + "_map", "serial", B, shared, []))
         self.P_shape = {k: f.size_in(3) for k, f in compiled.items() if k in upd}
         # the per-sample filter (own covariance): the update and its P̂⁺ with P mapped over the batch
@@ -102,6 +103,12 @@ class BatchKernels:
     def crossing(self, name, Z, p):
         (tc,) = self.batch[name](Z.T, np.asarray(p, float), self.k)
         return tc.copy()
+
+    def use(self, name, Z, t, p):
+        """A measurement's use condition over the batch: margins (B,) (≥ 0: the filter uses it)."""
+        B = Z.shape[0]
+        (m,) = self.batch[name](Z.T, np.full((1, B), t), np.asarray(p, float), self.k)
+        return m.ravel().copy()
 
     def update(self, name, Z, W, t, P):
         """A measurement update of the batch: (Z⁺, accepted (B,), valid (B,)); P None: zero."""
