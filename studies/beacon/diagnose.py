@@ -38,7 +38,7 @@ class Recorder:
     def __getattr__(self, name):
         return getattr(self.kern, name)
 
-    def _record(self, Z, W, t, P, acc, valid):
+    def _record(self, Z, W, t, P, acc, valid, H_gain=None):
         est = NAV_MODELED + AIDING_MODELED
         for b in range(len(Z)):
             u = STATE.unpack(Z[b])
@@ -47,7 +47,8 @@ class Recorder:
             yp, H = self.pred(x, t)
             r = np.asarray(residual("beacon", np.asarray(y).ravel(), np.asarray(yp).ravel())).ravel()
             Pb = P if P.ndim == 2 else P[b]
-            S = np.asarray(H) @ Pb @ np.asarray(H).T + self.R
+            Hg = np.asarray(H) if H_gain is None else H_gain     # the gate's S: the gain's H
+            S = Hg @ Pb @ Hg.T + self.R
             self.rows.append((b, t, float(np.asarray(yp)[0, 0]), float(np.asarray(y)[0, 0]), r[0], r[1],
                               np.sqrt(S[0, 0]), np.sqrt(S[1, 1]), float(valid[b]), float(acc[b]),
                               np.sqrt(np.trace(Pb[:3, :3]))))
@@ -56,6 +57,12 @@ class Recorder:
         out = self.kern.update(name, Z, W, t, P)
         if name == "update_beacon":
             self._record(Z, W, t, P if P is not None else np.zeros(self.kern.P_shape[name]), out[1], out[2])
+        return out
+
+    def update_gain(self, name, Z, W, t, P, H):
+        out = self.kern.update_gain(name, Z, W, t, P, H)
+        if name == "nominal_gain_update_beacon":
+            self._record(Z, W, t, P, out[1], out[2], H)
         return out
 
     def update_own(self, name, Z, W, t, P):

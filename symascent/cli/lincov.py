@@ -70,6 +70,8 @@ def cmd_lincov(args, sc) -> dict:
         if not args.no_plots:
             from symascent.plotting.covariance import lincov_figures
             lincov_figures(res, Path(args.out) / "figures", case=sc.meta.name)
+            from symascent.cli.aided import aided_figures
+            aided_figures(cl, res, Path(args.out) / "figures")
     if not args.quiet and not args.json:
         print(f"case {sc.meta.name}: LinCov in {res.wall_s:.2f} s ({res.timing})")
         seed = is_seed_case(sc)

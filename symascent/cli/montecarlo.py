@@ -168,6 +168,8 @@ def cmd_compare(args, sc) -> dict:
             ov = montecarlo.sigma_histories(fl, data, cl_mc)
             lincov_figures(res, Path(args.out) / "figures", overlay=ov, case=sc.meta.name, prefix="mc_vs_lc")
             hair_plot(fl, data, Path(args.out) / "figures", res=res, case=sc.meta.name)
+            from symascent.cli.aided import aided_figures
+            aided_figures(cl, res, Path(args.out) / "figures", fl, data, args.seed, cl_mc)
     if not args.json and not args.quiet:
         print(f"case {sc.meta.name}: max percent diff {worst:.2f} % at {where}; LinCov {t_lc:.1f} s, "
               f"MC {st.wall_s:.1f} s (ratio {t_lc / st.wall_s:.3f}); LinCov inside the MC 99 % bootstrap "

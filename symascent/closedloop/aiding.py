@@ -37,6 +37,7 @@ class FilterCovariances:
     P_end: np.ndarray
     P0: np.ndarray | None = None      # P̂(t0)
     transition: dict | None = None    # (sensor, k) → (Φ, Q): P̂ from the previous update (or t0) to this one
+    jacobian: dict | None = None      # (sensor, k) → the nominal's measurement Jacobian H
 
     def at(self, sensor: str, k: int):
         """P̂⁻ of the update of step k (a sample flying past the nominal's end: the nominal's last)."""
@@ -45,6 +46,15 @@ class FilterCovariances:
             last = max((kk for s, kk in self.by_step if s == sensor), default=None)
             P = None if last is None or k < last else self.by_step[(sensor, last)]
         return P
+
+    def gains(self, sensor: str, k: int):
+        """(P̂⁻, H) of the nominal's update of step k: LinCov's gain, applied by the Monte Carlo's nominal-gain
+        update (a sample flying past the nominal's end: the nominal's last update)."""
+        key = (sensor, k)
+        if key not in self.jacobian:
+            ks = [kk for s, kk in self.jacobian if s == sensor]
+            key = (sensor, max(ks) if ks and k > max(ks) else min(ks))
+        return self.by_step[key], self.jacobian[key]
 
 
 def aided_nav_error_matrix() -> np.ndarray:
@@ -119,7 +129,7 @@ def nominal_filter_covariances(cl: ClosedLoop, fl) -> FilterCovariances:
     P = initial_filter_covariance(cl)
     w0 = np.zeros(NOISE.n)
     P0 = P
-    before, by_step, sig, joseph, trans = {}, {}, [], {}, {}
+    before, by_step, sig, joseph, trans, jac = {}, {}, [], {}, {}, {}
     Phi_i, Q_i = np.eye(len(P)), np.zeros_like(P)     # the transition since the last update
     for j, op in enumerate(fl.ops):
         if op.kind == "step":
@@ -133,6 +143,7 @@ def nominal_filter_covariances(cl: ClosedLoop, fl) -> FilterCovariances:
             before[j] = P
             by_step[(op.sensor, op.k)] = P
             trans[(op.sensor, op.k)] = (Phi_i, 0.5 * (Q_i + Q_i.T))
+            jac[(op.sensor, op.k)] = cl.measurement_jacobian(fl.z[j], op.t, op.sensor)
             Phi_i, Q_i = np.eye(len(P)), np.zeros_like(P)
             if not op.used:                  # the filter's use condition kept the measurement out
                 continue
@@ -141,4 +152,23 @@ def nominal_filter_covariances(cl: ClosedLoop, fl) -> FilterCovariances:
             P = joseph[op.sensor](fl.z[j], w0, op.t, P, cl.k)[0]
             P = 0.5 * (P + P.T)
     sig.append(np.sqrt(np.maximum(np.diag(P)[:9], 0)))
-    return FilterCovariances(before, by_step, np.array(sig), P, P0, trans)
+    return FilterCovariances(before, by_step, np.array(sig), P, P0, trans, jac)
+
+
+def nominal_measurements(cl: ClosedLoop, fl) -> dict:
+    """The measurement schedule of an aided nominal and its predicted residual σ: sensor → {"t" (M,),
+    "delivered" (M,) the sensor reported and the filter used it, "used" (M,) the filter's use condition held,
+    "sigma" (M, m) √diag(H P̂⁻ Hᵀ + R), the σ of LinCov's residual (and the gate's, with the nominal gains)}."""
+    from symascent.fsw.aiding import noise_covariance
+    fc = fl.filter_cov
+    out = {}
+    for me in fl.plan.measurements:
+        ops = [op for op in fl.ops if op.role == "update" and op.sensor == me.name]
+        R = np.diag(noise_covariance(me.name, cl.ap))
+        sig = []
+        for op in ops:
+            P, H = fc.gains(me.name, op.k)
+            sig.append(np.sqrt(np.diag(H @ P @ H.T) + R))
+        out[me.name] = {"t": np.array([op.t for op in ops]), "delivered": np.array([op.valid for op in ops]),
+                        "used": np.array([op.used for op in ops]), "sigma": np.array(sig)}
+    return out

@@ -33,9 +33,9 @@ from symascent.config.geometry import geometry
 from symascent.config.scenario import Scenario
 from symascent.config.sensors import tracker_T_b2s
 from symascent.fsw import control, guidance, navigation, peg
-from symascent.fsw.aiding import aiding_params, use_margin
+from symascent.fsw.aiding import aiding_params, residual, use_margin
 from symascent.fsw.errormodel import AIDING_MODELED, AIDING_MODELED_SIZES, NAV_MODELED
-from symascent.fsw.filtercov import AIDED_FILTER, update_function
+from symascent.fsw.filtercov import AIDED_FILTER, measurement_function, nominal_gain_update_function, update_function
 from symascent.fsw.params import fsw_params
 from symascent.math import quaternion as qt
 from symascent.math import smath as sm
@@ -252,20 +252,70 @@ class ClosedLoop:
             return y, sensor_models.altimeter_available(z["r_i"], radius, sc.altimeter.max_range_m)
         raise ValueError(f"sensors: unknown sensor '{sensor}' (known: {', '.join(SENSORS)})")
 
+    def _filter_state(self, z: dict):
+        est = NAV_MODELED + AIDING_MODELED
+        nav = {"r_i": z["rh_i"], "v_i": z["vh_i"], "q_ib": z["qh_ib"]}
+        return AIDED_FILTER.pack(nav | {n: z["h_" + n] for n in est})
+
+    def _with_filter_state(self, z: dict, x_plus):
+        xp = AIDED_FILTER.unpack(x_plus)
+        z = dict(z)
+        z.update(rh_i=xp["r_i"], vh_i=xp["v_i"], qh_ib=xp["q_ib"],
+                 **{"h_" + n: xp[n] for n in NAV_MODELED + AIDING_MODELED})
+        return STATE.pack(z)
+
     def update_expr(self, zv, wv, t, P, sensor: str):
         """A measurement update of the navigation state (issue 12): the truth's sensor reading, then the
         flight software's gated EKF update (:func:`symascent.fsw.filtercov.update_function`) with the filter
-        covariance P̂⁻ given (an input: the nominal's for LinCov and the Monte Carlo).  Returns
-        (z⁺, accepted, P̂⁺, valid); the truth and the memory are unchanged."""
+        covariance P̂⁻ given (an input: the nominal's for LinCov, the sample's own in the Monte Carlo).
+        Returns (z⁺, accepted, P̂⁺, valid); the truth and the memory are unchanged."""
         z = STATE.unpack(zv)
         y, valid = self.measurement(z, NOISE.unpack(wv), t, sensor)
-        est = NAV_MODELED + AIDING_MODELED
-        x = AIDED_FILTER.pack({"r_i": z["rh_i"], "v_i": z["vh_i"], "q_ib": z["qh_ib"]} | {n: z["h_" + n] for n in est})
-        x_plus, P_plus, accepted, _, _ = self._updates_fsw[sensor](x, P, y, valid, t)
-        xp = AIDED_FILTER.unpack(x_plus)
-        z = dict(z)
-        z.update(rh_i=xp["r_i"], vh_i=xp["v_i"], qh_ib=xp["q_ib"], **{"h_" + n: xp[n] for n in est})
-        return STATE.pack(z), accepted, ca.densify(P_plus), valid
+        x_plus, P_plus, accepted, _, _ = self._updates_fsw[sensor](self._filter_state(z), P, y, valid, t)
+        return self._with_filter_state(z, x_plus), accepted, ca.densify(P_plus), valid
+
+    def nominal_gain_update_function(self, sensor: str) -> ca.Function:
+        """``nominal_gain_update_<sensor>``: (z, w, t, P, H, k) → (z_next, accepted, valid), the same update
+        with the gain (and the gate's S) of the nominal's P̂⁻ and measurement Jacobian H
+        (:func:`symascent.fsw.filtercov.nominal_gain_update_function`): the Monte Carlo's nominal gains."""
+        memo = self.__dict__.setdefault("_gain_maps", {})
+        if sensor not in memo:
+            S = self._sym
+            P = ca.SX.sym("P", AIDED_FILTER.nt, AIDED_FILTER.nt)
+            H = ca.SX.sym("H", self._meas_jac[sensor].size1_out(1), AIDED_FILTER.nt)
+            z = STATE.unpack(S["z"])
+            y, valid = self.measurement(z, NOISE.unpack(S["w"]), S["t"], sensor)
+            x_plus, acc = nominal_gain_update_function(sensor, self.ap)(self._filter_state(z), P, H, y, valid, S["t"])
+            memo[sensor] = ca.Function(f"nominal_gain_update_{sensor}", [S["z"], S["w"], S["t"], P, H, S["k"]],
+                                       [self._with_filter_state(z, x_plus), acc, valid],
+                                       ["z", "w", "t", "P", "H", "k"], ["z_next", "accepted", "valid"])
+        return memo[sensor]
+
+    def residual_function(self, sensor: str) -> ca.Function:
+        """``residual_<sensor>``: (z, w, t, k) → (r, valid, H): the filter's residual ỹ ⊖ ŷ(x̂) of the sensor's
+        reading, the sensor's data-valid flag and H at the estimate (diagnostics and figures; the update maps
+        compute the same residual inside)."""
+        memo = self.__dict__.setdefault("_res_maps", {})
+        if sensor not in memo:
+            S = self._sym
+            z = STATE.unpack(S["z"])
+            y, valid = self.measurement(z, NOISE.unpack(S["w"]), S["t"], sensor)
+            y_pred, H = self._meas_jac[sensor](self._filter_state(z), S["t"])
+            memo[sensor] = ca.Function(f"residual_{sensor}", [S["z"], S["w"], S["t"], S["k"]],
+                                       [residual(sensor, y, y_pred), valid, H], ["z", "w", "t", "k"],
+                                       ["r", "valid", "H"])
+        return memo[sensor]
+
+    def measurement_jacobian(self, z: np.ndarray, t: float, sensor: str) -> np.ndarray:
+        """H of a sensor at the navigated state of the numeric state z (the filter's tangent coordinates)."""
+        zs = STATE.unpack(z)
+        x = np.concatenate([np.asarray(zs[n]).ravel() for n in ("rh_i", "vh_i", "qh_ib")] +
+                           [np.asarray(zs["h_" + n]).ravel() for n in NAV_MODELED + AIDING_MODELED])
+        return np.asarray(self._meas_jac[sensor](x, t)[1])
+
+    @cached_property
+    def _meas_jac(self) -> dict:
+        return {s: measurement_function(s, self.ap) for s in SENSORS}
 
     def use_function(self, sensor: str) -> ca.Function:
         """``use_<sensor>``: (z, t, p, k) → margin, the flight software's condition for using the sensor's

@@ -62,17 +62,18 @@ class Walker:
     """One forward walk of a flight plan over a batch of states (see the module docstring)."""
 
     def __init__(self, plan: FlightPlan, kern, noise, record: bool = False, observer=None,
-                 max_steps: int | None = None, covariances=None, ekf=None):
+                 max_steps: int | None = None, gains=None, ekf=None):
         """``kern``: how maps are evaluated (:class:`SingleKernels` or a batch); ``noise(k)`` → (B, nw);
         ``observer``: an object with ``before(k, t, Z, act, ws)`` and ``after(k, t, t_end, Z, Znew, act, ws)``
-        called around every step (Monte Carlo histories); ``covariances(sensor, k)``: the filter covariance
-        P̂⁻ of the measurement update of step k (default: zero, a gain of zero: the nominal, whose residuals
+        called around every step (Monte Carlo histories); ``gains(sensor, k)``: the nominal's (P̂⁻, H) of the
+        measurement update of step k, LinCov's gain, applied to every sample's own residual (the
+        ``nominal_gain_`` map; default: the update with a zero P̂⁻, a gain of zero: the nominal, whose residuals
         are zero, is the same for any gain); ``ekf``: instead, every sample carries its own filter covariance
         (a :class:`~symascent.closedloop.aiding.FilterCovariances` of the nominal: P̂(t0) and the transitions
         between updates), updated by its own measurements."""
         self.plan, self.kern, self.noise, self.record, self.observer = plan, kern, noise, record, observer
         self.max_steps = max_steps
-        self.covariances, self.ekf = covariances, ekf
+        self.gains, self.ekf = gains, ekf
         self.ops, self.zs = [], []
 
     # recording (nominal only: a batch of one)
@@ -307,9 +308,10 @@ class Walker:
             if self.ekf is not None:
                 Zu, acc, valid, Pn = self.kern.update_own(me.map, Z, W, t, self.P)
                 self.P[use] = Pn[use]
+            elif self.gains is not None:
+                Zu, acc, valid = self.kern.update_gain("nominal_gain_" + me.map, Z, W, t, *self.gains(me.name, k))
             else:
-                P = self.covariances(me.name, k) if self.covariances is not None else None
-                Zu, acc, valid = self.kern.update(me.map, Z, W, t, P)
+                Zu, acc, valid = self.kern.update(me.map, Z, W, t, None)
             Z[use] = Zu[use]
             ws.measured[me.name][act] += np.stack([np.ones(len(Z), int), (valid > 0.5) & use,
                                                    (acc > 0.5) & use], axis=1)[act]
@@ -475,23 +477,23 @@ class Walker:
 # the nominal (a batch of one)
 
 def fly(cl: ClosedLoop, z0: np.ndarray, noise=None, funcs=None, design=None, record=True,
-        plan: FlightPlan | None = None, covariances=None, ekf=None) -> Flight:
-    """Fly one trajectory.  ``noise(k)`` gives the noise sample of step k (default: none); ``covariances``
-    the filter covariances of the measurement updates (:class:`Walker`; an aided Monte Carlo sample flies
-    with its nominal's, ``nominal.filter_cov.at``).
+        plan: FlightPlan | None = None, gains=None, ekf=None) -> Flight:
+    """Fly one trajectory.  ``noise(k)`` gives the noise sample of step k (default: none); ``gains`` the
+    nominal's gains of the measurement updates (:class:`Walker`; an aided Monte Carlo sample with the
+    nominal gains flies with ``nominal.filter_cov.gains``), ``ekf`` its own filter covariance instead.
 
     ``funcs`` maps map names ('step_vr', ..., 'peg_init', 'peg_update', 'fc_event', ...) to numeric
     callables returning numpy; by default the plan's CasADi Functions are used."""
     t_wall = time.perf_counter()
     plan = plan or ascent_plan(cl)
     funcs = dict(funcs or {})
-    funcs.update({m: wrap_all(plan.maps[m]) for me in plan.measurements for m in (me.map, "filter_" + me.map)
-                  if m not in funcs})
+    funcs.update({m: wrap_all(plan.maps[m]) for me in plan.measurements
+                  for m in (me.map, "filter_" + me.map, "nominal_gain_" + me.map) if m not in funcs})
     funcs.update({k: wrap(f) for k, f in plan.maps.items() if k not in funcs})
     d = cl.design0() if design is None else np.asarray(design, float)
     w0 = np.zeros((1, NOISE.n))
     nz = (lambda k: w0) if noise is None else (lambda k: np.asarray(noise(k), float).reshape(1, -1))
-    wk = Walker(plan, SingleKernels(funcs, d, cl.k), nz, record=record, covariances=covariances, ekf=ekf)
+    wk = Walker(plan, SingleKernels(funcs, d, cl.k), nz, record=record, gains=gains, ekf=ekf)
     Z = wk.run(np.asarray(z0, float).reshape(1, -1))
     ws = wk.ws
     if ws.reason[0]:
@@ -502,7 +504,7 @@ def fly(cl: ClosedLoop, z0: np.ndarray, noise=None, funcs=None, design=None, rec
     if record:
         marks = _marks(wk.ops, plan)
     fl = Flight(wk.ops, np.array(zs) if record else Z, times, marks, wk.n_steps, plan, time.perf_counter() - t_wall)
-    if record and plan.measurements and covariances is None and ekf is None:
+    if record and plan.measurements and gains is None and ekf is None:
         from symascent.closedloop.aiding import nominal_filter_covariances
         fl.filter_cov = nominal_filter_covariances(cl, fl)
     return fl
@@ -531,7 +533,7 @@ def numeric_functions(plan_or_cl, compiled: bool = False) -> dict:
     if compiled:
         fs = {k: (maybe_compile(f) if k.startswith("step_") or k in ("peg_init", "peg_update", "fc_event") else f)
               for k, f in fs.items()}
-    multi = {m for me in plan.measurements for m in (me.map, "filter_" + me.map)}
+    multi = {m for me in plan.measurements for m in (me.map, "filter_" + me.map, "nominal_gain_" + me.map)}
     return {k: (wrap_all(f) if k in multi else wrap(f)) for k, f in fs.items()}
 
 

@@ -273,6 +273,7 @@ def ascent_plan(cl) -> FlightPlan:
     maps.update({me.map: cl.update_function(me.name) for me in meas})
     maps.update({me.available: cl.use_function(me.name) for me in meas if me.available is not None})
     maps.update({"filter_" + me.map: cl.filter_update_function(me.name) for me in meas})   # P̂⁺ (per-sample EKF)
+    maps.update({"nominal_gain_" + me.map: cl.nominal_gain_update_function(me.name) for me in meas})  # LinCov's gains
     return FlightPlan(phases, trans, maps, kp, sc.sim.dt_s, sc.sim.t_max_s, sc.sim.max_body_rate_dps,
                       closed_loop=True, measurements=meas)
 

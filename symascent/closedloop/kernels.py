@@ -48,6 +48,11 @@ class SingleKernels:
         zn, acc, valid = self.f[name](Z[0], W[0], t, P, self.k)
         return zn[None, :], acc, valid
 
+    def update_gain(self, name, Z, W, t, P, H):
+        """The nominal-gain update (z, w, t, P, H) → (z⁺, accepted, valid) with the nominal's P̂⁻ and H."""
+        zn, acc, valid = self.f[name](Z[0], W[0], t, P, H, self.k)
+        return zn[None, :], acc, valid
+
     def update_own(self, name, Z, W, t, P):
         """The same update with the sample's own filter covariance P (1, n, n): also returns its P̂⁺."""
         zn, acc, valid = self.f[name](Z[0], W[0], t, P[0], self.k)

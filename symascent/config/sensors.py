@@ -34,7 +34,7 @@ class StarTracker:
 
 
 #: default of ``sensors.beacon.min_range_m`` (docs/models.md §3.6: where the update's linearisation holds)
-MIN_RANGE_M = 0.0
+MIN_RANGE_M = 10_000.0
 
 
 @dataclass(frozen=True)

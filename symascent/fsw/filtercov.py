@@ -76,6 +76,21 @@ def update_function(sensor: str, ap: AidingParams) -> ca.Function:
                        ["x", "P", "y", "valid", "t"], ["x_plus", "P_plus", "accepted", "residual", "S"])
 
 
+def nominal_gain_update_function(sensor: str, ap: AidingParams) -> ca.Function:
+    """The same update with the gain of a reference (LinCov's nominal-gain assumption, issue 12):
+    (x̂⁻, P̂⁻, H, ỹ, valid, t) → (x̂⁺, accepted): the residual from this estimate's own prediction, but the
+    gain and the gate's S from the given P̂⁻ and measurement Jacobian H (the nominal's), so that the
+    correction is x̂ ⊕ K_nom r — the map whose Jacobian about the nominal is LinCov's update map."""
+    n, nt, ny = AIDED_FILTER.n, AIDED_FILTER.nt, MEASUREMENTS[sensor][1]
+    x, P, t = ca.SX.sym("x", n), ca.SX.sym("P", nt, nt), ca.SX.sym("t")
+    H, y, valid = ca.SX.sym("H", MEASUREMENTS[sensor][2], nt), ca.SX.sym("y", ny), ca.SX.sym("valid")
+    y_pred, _ = measurement_function(sensor, ap)(x, t)
+    res = residual(sensor, y, y_pred)
+    dx, _, acc, _ = ekf.update(P, H, ca.DM(noise_covariance(sensor, ap)), res, valid, ap.gate_sigma)
+    return ca.Function(f"nominal_gain_update_{sensor}", [x, P, H, y, valid, t], [AIDED_FILTER.retract(x, dx), acc],
+                       ["x", "P", "H", "y", "valid", "t"], ["x_plus", "accepted"])
+
+
 #: the process noise of the aided filter: the IMU noises, then one driver per modelled error parameter
 AIDED_FILTER_NOISE = Layout(list(FILTER_NOISE.blocks) +
                             [Block("xi_" + n, AIDING_MODELED_SIZES[n]) for n in AIDING_MODELED])

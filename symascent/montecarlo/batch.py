@@ -55,11 +55,12 @@ class BatchKernels:
         self.own = (cl.scenario.sensors.monte_carlo_filter == "own") if own is None else bool(own)
         upd = {me.map for me in plan.measurements}
         use = {me.available for me in plan.measurements if me.available is not None}
+        gain = {"nominal_gain_" + m for m in upd} if not self.own else set()
         base = {k: f for k, f in plan.maps.items() if k.startswith("step_") or
                 any(k in (t.jump, t.crossing, t.trigger if t.state_index is None else None)
                     for t in plan.transitions) or
                 any(k == ph.call for ph in plan.phases) or
-                k in upd or k in use or (self.own and k in {"filter_" + m for m in upd})}
+                k in upd or k in use or k in gain or (self.own and k in {"filter_" + m for m in upd})}
         compiled = dict(zip(base, compile_many(list(base.values()))))
         self.single = {k: numpy_call(f) for k, f in compiled.items()}
         # a serial map: for kernels this small (1–3 µs per sample-step) CasADi's thread map costs
@@ -71,8 +72,10 @@ class BatchKernels:
         for name, f in compiled.items():
             if name.startswith("filter_"):
                 continue
-            kind = "update" if name in upd else "use" if name in use else self._kind(name, plan)
-            shared = {"step": [4, 5], "crossing": [1, 2], "update": [3, 4], "use": [2, 3]}.get(kind, [f.n_in() - 1])
+            kind = ("update" if name in upd else "use" if name in use else "gain" if name in gain else
+                    self._kind(name, plan))
+            shared = {"step": [4, 5], "crossing": [1, 2], "update": [3, 4], "use": [2, 3],
+                      "gain": [3, 4, 5]}.get(kind, [f.n_in() - 1])
             self.batch[name] = numpy_views(f.map(f.name() + "_map", "serial", B, shared, []))
         self.P_shape = {k: f.size_in(3) for k, f in compiled.items() if k in upd}
         # the per-sample filter (own covariance): the update and its P̂⁺ with P mapped over the batch
@@ -115,6 +118,12 @@ class BatchKernels:
         B = Z.shape[0]
         P = np.zeros(self.P_shape[name]) if P is None else P
         zn, acc, valid = self.batch[name](Z.T, W.T, np.full((1, B), t), P, self.k)
+        return zn.reshape(B, -1), acc, valid
+
+    def update_gain(self, name, Z, W, t, P, H):
+        """The nominal-gain update of the batch (the nominal's P̂⁻ and H shared): (Z⁺, accepted, valid)."""
+        B = Z.shape[0]
+        zn, acc, valid = self.batch[name](Z.T, W.T, np.full((1, B), t), P, H, self.k)
         return zn.reshape(B, -1), acc, valid
 
     def update_own(self, name, Z, W, t, P):
@@ -209,9 +218,9 @@ def fly_batch(cl: ClosedLoop, kern: BatchKernels, nominal: Flight, root_seed: in
     Z0 = Z.copy()
     fc = nominal.filter_cov
     own = kern.own if own_filter is None else own_filter
-    cov = fc.at if fc is not None and not own else None           # the nominal gains
+    gains = fc.gains if fc is not None and not own else None      # the nominal gains
     ekf = fc if fc is not None and own else None                   # or each sample's own P̂
-    wk = Walker(plan, kern, noise, observer=obs, covariances=cov, ekf=ekf)
+    wk = Walker(plan, kern, noise, observer=obs, gains=gains, ekf=ekf)
     wk.run(Z)
     ws = wk.ws
     z_key = np.full((B, len(KEY_POINTS), STATE.n), np.nan)

@@ -188,3 +188,22 @@ def sigma_histories(fl: Flight, data: dict, cl: ClosedLoop | None = None) -> dic
     if out is not None:
         res["sigma_out"] = out
     return res
+
+
+def nav_error_samples(fl: Flight, data: dict, n_max: int = 30) -> tuple:
+    """The true navigation errors (truth ⊖ navigation, SI) of up to ``n_max`` successful samples on the
+    history grid: (t (H,), {"r", "v", "theta"} → (n, H, 3)), for hair plots against ±3σ."""
+    ok = data["ok"].astype(bool)
+    Zh = data["z_hist"][ok][:n_max]
+    H = Zh.shape[1]
+    t = mc_history_times(fl)[:H]
+    out = {k: np.full((len(Zh), H, 3), np.nan) for k in ("r", "v", "theta")}
+    zbar = fl.z[0]
+    for hi in range(H):
+        rows = np.all(np.isfinite(Zh[:, hi]), axis=1)
+        if not rows.any():
+            continue
+        e = sample_errors(history_states(Zh[rows, hi]), zbar)
+        for k, key in (("r", "e_position_m"), ("v", "e_velocity_mps"), ("theta", "e_attitude_deg")):
+            out[k][rows, hi] = e[key]
+    return t, out

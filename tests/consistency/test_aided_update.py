@@ -55,21 +55,105 @@ def test_aided_nominal_is_the_unaided_nominal(aided, baseline_flight):
 
 
 def test_measurement_schedule_from_rates_and_availability(aided):
-    """1 Hz from lift-off to MECO; the tracker blanks while the body rate exceeds 2°/s (pitch-over), and
-    the beacon ends for good when the vehicle sinks below the pad's 5° elevation mask."""
+    """1 Hz from lift-off to MECO; the tracker blanks while the body rate exceeds 2°/s (pitch-over); the
+    filter keeps the beacon out until its predicted range reaches sensors.beacon.min_range_m, and the
+    beacon ends for good when the vehicle sinks below the pad's 5° elevation mask."""
     cl, fl, _ = aided
     t_st = [fl.ops[j].t for j in updates(fl, "star_tracker", False)]
     assert t_st and min(t_st) > cl.scenario.profile.vertical_rise_s and max(t_st) < cl.scenario.profile.peg_start_s
-    ok_b, lost_b = ([fl.ops[j].t for j in updates(fl, "beacon", v)] for v in (True, False))
+    bcn = [op for op in fl.ops if op.role == "update" and op.sensor == "beacon"]
+    kept_out = [op.t for op in bcn if not op.used]
+    ok_b = [op.t for op in bcn if op.used and op.valid]
+    lost_b = [op.t for op in bcn if op.used and not op.valid]
+    assert kept_out and max(kept_out) < min(ok_b)                   # near the pad: kept out, then used
     assert lost_b and max(ok_b) < min(lost_b)                      # lost once, never regained
     n_sched = int(np.floor(fl.t_meco))
-    assert len(updates(fl, "beacon")) + len(updates(fl, "beacon", False)) == n_sched
+    assert len(bcn) == n_sched
     g = geometry(cl.scenario)
-    j = updates(fl, "beacon", False)[0]
+    j = next(j for j, op in enumerate(fl.ops) if op.role == "update" and op.sensor == "beacon" and op.t == lost_b[0])
     r_pad, _ = pad_state_i(g.r0_i, g.omega_p_i, fl.ops[j].t)
     el = np.degrees(np.arcsin(elevation_sin(STATE.unpack(fl.z[j])["r_i"], r_pad)))
     assert el < cl.scenario.sensors.beacon.elevation_mask_deg
     assert el > cl.scenario.sensors.beacon.elevation_mask_deg - 0.2          # just below: it was lost right there
+
+
+def beacon_ranges(cl, fl):
+    """(op index, op, predicted range from the stored pad) of every beacon update of a nominal."""
+    g = geometry(cl.scenario)
+    return [(j, op, float(np.linalg.norm(STATE.unpack(fl.z[j])["rh_i"] - pad_state_i(g.r0_i, g.omega_p_i, op.t)[0])))
+            for j, op in enumerate(fl.ops) if op.role == "update" and op.sensor == "beacon"]
+
+
+def test_minimum_range_keeps_the_first_beacon_fixes_out(aided):
+    """The use condition cuts the first beacon fixes (the range then is of the order of the 100 m 3σ
+    position knowledge error): every fix is used exactly when the predicted range is at least
+    sensors.beacon.min_range_m; the first used one is the first beyond it; a kept-out fix is LinCov's
+    identity and leaves P̂ unchanged.  With a minimum range of zero the first fix, at 1 s, is used."""
+    cl, fl, res = aided
+    rmin = cl.scenario.sensors.beacon.min_range_m
+    assert rmin == 10_000.0
+    rows = beacon_ranges(cl, fl)
+    assert all(op.used == (rho >= rmin) for _, op, rho in rows)
+    first = next(i for i, (_, op, _) in enumerate(rows) if op.used)
+    assert first > 60 and rows[first - 1][2] < rmin <= rows[first][2]
+    for j, op, _ in rows[:first]:
+        lop = res.propagator.ops[j]
+        assert lop.B is None and np.array_equal(lop.A, np.eye(len(res.act)))
+    # P̂ across a kept-out fix: the prior propagated, not updated (position σ stays at the initial knowledge)
+    sig0 = fl.filter_cov.sigma[0, :3]
+    j = rows[first - 1][0]
+    np.testing.assert_allclose(np.sqrt(np.diag(fl.filter_cov.before[j])[:3]), sig0, rtol=0.1)
+    P_used = fl.filter_cov.before[rows[first + 1][0]]
+    assert np.sqrt(np.trace(P_used[:3, :3])) < 0.8 * np.sqrt(np.sum(sig0 ** 2))   # the first used fix updated it
+    cl0 = ClosedLoop(config.load("baseline_aided", {"sensors.beacon.min_range_m": 0.0}))
+    fl0 = simulate.nominal(cl0)
+    j0, op0, rho0 = beacon_ranges(cl0, fl0)[0]
+    assert op0.t == 1.0 and op0.used and op0.valid and rho0 < 10.0
+
+
+def test_nominal_gain_update_applies_the_nominal_gain_to_the_samples_residual(aided):
+    """The Monte Carlo's nominal-gain update (LinCov's assumption) corrects a sample by K r with the
+    nominal's gain K = P̂⁻ H̄ᵀ (H̄ P̂⁻ H̄ᵀ + R)⁻¹ and the sample's own residual r, not by the gain of the
+    sample's own H (which, for a sample displaced out of the nominal's plane, has an out-of-plane column
+    that the nominal P̂ never learns from); and its AD Jacobian about the nominal is LinCov's update map."""
+    import casadi as ca
+    cl, fl, res = aided
+    j = updates(fl, "beacon")[5]
+    op = fl.ops[j]
+    P, H = fl.filter_cov.gains("beacon", op.k)
+    R = noise_covariance("beacon", cl.ap)
+    K = P @ H.T @ np.linalg.inv(H @ P @ H.T + R)
+    z = fl.z[j].copy()
+    u = STATE.unpack(z)
+    n = np.cross(u["r_i"], u["v_i"])
+    n /= np.linalg.norm(n)
+    for b in ("r_i", "rh_i"):                                       # a dispersed sample: 1 km out of plane
+        z[STATE.slice(b)] += 1000.0 * n
+    z[STATE.slice("rh_i")] += np.array([0.02, -0.015, 0.01])        # and a navigation error (inside the gate)
+    w0 = np.zeros(NOISE.n)
+    r, valid, Hs = (np.asarray(x) for x in cl.residual_function("beacon")(z, w0, op.t, cl.k))
+    assert float(valid.ravel()[0]) == 1.0
+    zn, accepted, _ = wrap_all(cl.nominal_gain_update_function("beacon"))(z, w0, op.t, P, H, cl.k)
+    assert float(accepted[0]) == 1.0
+    dx = filter_state(zn) - filter_state(z)
+    want = K @ r.ravel()
+    # (dx is x̂⁺ − x̂ of |r̂| ≈ 1.7e6 m and |v̂| ≈ 1.7e3 m/s: a few ulp of round-off)
+    np.testing.assert_allclose(dx[:3], want[:3], rtol=0, atol=2e-9)
+    np.testing.assert_allclose(dx[3:6], want[3:6], rtol=0, atol=2e-12)
+    Ks = P @ Hs.T @ np.linalg.inv(Hs @ P @ Hs.T + R)
+    assert np.max(np.abs(Ks @ r.ravel() - want)[:3]) > 1e-5         # the sample's own gain is another one
+    # linearised about the nominal: the engine's LinOp (built from the update map with P̂⁻)
+    U = cl.nominal_gain_update_function("beacon")
+    zs, dz, ws, dw = (ca.SX.sym(nm, m) for nm, m in (("z", STATE.n), ("dz", STATE.nt), ("w", NOISE.n), ("dw", NOISE.n)))
+    Ps, Hs_, ts, ks = ca.SX.sym("P", *P.shape), ca.SX.sym("H", *H.shape), ca.SX.sym("t"), ca.SX.sym("k", len(cl.k))
+    zn_s = U(zs, ws, ts, Ps, Hs_, ks)[0]
+    g = STATE.local(U(STATE.retract(zs, dz), ws + dw, ts, Ps, Hs_, ks)[0], zn_s)
+    at0 = lambda e: ca.substitute(ca.substitute(e, dz, ca.DM.zeros(STATE.nt)), dw, ca.DM.zeros(NOISE.n))
+    J = ca.Function("J", [zs, ws, ts, Ps, Hs_, ks], [at0(ca.jacobian(g, dz)), at0(ca.jacobian(g, dw))])
+    A, B = (np.asarray(x) for x in J(fl.z[j], w0, op.t, P, H, cl.k))
+    act, lop = res.act, res.propagator.ops[j]
+    np.testing.assert_allclose(A[np.ix_(act, act)], lop.A, rtol=0, atol=1e-10 * np.max(np.abs(lop.A)))
+    np.testing.assert_allclose(B[act], lop.B, rtol=0, atol=1e-10 * np.max(np.abs(lop.B)))
 
 
 @pytest.mark.parametrize("sensor", ["star_tracker", "beacon"])
@@ -100,7 +184,8 @@ def test_update_linop_is_the_lincov_update_map(aided, sensor):
 
 def test_unavailable_update_is_the_identity(aided):
     _, fl, res = aided
-    for j in updates(fl, "beacon", False)[:3] + updates(fl, "star_tracker", False)[:3]:
+    lost = [j for j in updates(fl, "beacon", False) if fl.ops[j].used]          # below the elevation mask
+    for j in lost[:3] + updates(fl, "star_tracker", False)[:3]:
         lop = res.propagator.ops[j]
         np.testing.assert_allclose(lop.A, np.eye(len(res.act)), rtol=0, atol=1e-14)    # (quaternion ⊖ round-off)
         assert not np.any(lop.B)
@@ -204,7 +289,7 @@ def test_monte_carlo_batch_equals_single_flights_and_counts_measurements(aided, 
     r = fly_batch(cl, kern, fl, 7, idx)
     assert r.ok.all()
     K = max_steps(cl.scenario)
-    gains = {"ekf": fl.filter_cov} if own else {"covariances": fl.filter_cov.at}
+    gains = {"ekf": fl.filter_cov} if own else {"gains": fl.filter_cov.gains}
     for b, i in enumerate(idx):
         d = draw(cl.scenario, 7, i, K)
         z0 = np.asarray(cl.initial(d.sources, cl.k)).ravel()
