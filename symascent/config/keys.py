@@ -165,6 +165,10 @@ DOC = {
     "sensors.beacon.elevation_mask_deg": ("no measurement while the vehicle is below this elevation seen from the "
                                           "pad (geometry ends the schedule; chosen, a usual ground-station mask)",
                                           "[0, 90)"),
+    "sensors.beacon.min_range_m": ("the filter uses no beacon fix while its predicted range from the pad is "
+                                   "shorter (geometry: near the pad the range is of the order of the position "
+                                   "knowledge error and the linearised update does not hold; docs/models.md §3.6)",
+                                   "≥ 0"),
     "sensors.beacon.range_noise_m": ("3σ two-way range noise (1σ 1 m, issue 12)", "≥ 0"),
     "sensors.beacon.range_rate_noise_mps": ("3σ two-way range-rate noise (1σ 1 mm/s, issue 12)", "≥ 0"),
     "sensors.beacon.range_bias_m": ("3σ range bias (transponder-delay calibration residual; chosen equal to the "

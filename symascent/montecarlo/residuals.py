@@ -19,7 +19,9 @@ class ResidualRecorder:
 
     def __init__(self, kern: BatchKernels, cl: ClosedLoop, plan):
         self.kern, self.plan = kern, plan
-        self.res = {me.name: numpy_call(cl.residual_function(me.name).map(kern.B)) for me in plan.measurements}
+        self.res = {me.name: numpy_call(cl.residual_function(me.name).map(f"residual_{me.name}_map", "serial",
+                                                                           kern.B, [3], []))
+                    for me in plan.measurements}
         self.R = {me.name: np.diag(noise_covariance(me.name, cl.ap)) for me in plan.measurements}
         self.of = {}
         for me in plan.measurements:
@@ -55,8 +57,9 @@ class ResidualRecorder:
 
 def residual_histories(cl: ClosedLoop, nominal: Flight, root_seed: int, n: int, own: bool | None = None) -> dict:
     """Residuals of samples 0 … n−1 of the Monte Carlo of ``root_seed``: sensor → {"t" (M,), "r" (M, n, m),
-    "sigma" (M, n, m) the gate's σ, "valid", "used" (M, n) the sensor's flag and the filter's use condition,
-    "accepted" (M, n): every component within the gate}, and "failed" (n,)."""
+    "sigma" (M, n, m) the gate's σ, "valid", "used" (M, n) the sensor's flag and the filter's use condition
+    (both False once the sample's flight has ended), "accepted" (M, n): every component within the gate}, and
+    "failed" (n,)."""
     own = (cl.scenario.sensors.monte_carlo_filter == "own") if own is None else bool(own)
     kern = BatchKernels(cl, n, nominal.plan, own=own)
     rec = ResidualRecorder(kern, cl, nominal.plan)
@@ -66,7 +69,8 @@ def residual_histories(cl: ClosedLoop, nominal: Flight, root_seed: int, n: int, 
     for name, rows in rec.rows.items():
         t = np.array([x[0] for x in rows])
         R, Sg = np.array([x[1] for x in rows]), np.array([x[2] for x in rows])
-        valid, used = np.array([x[3] for x in rows]), np.array([x[4] for x in rows])
+        flying = t[:, None] < r.t_meco[None, :]           # a sample's updates end with its flight
+        valid, used = np.array([x[3] for x in rows]) & flying, np.array([x[4] for x in rows]) & flying
         acc = valid & used & np.all(np.abs(R) <= gate * Sg, axis=2)
         out[name] = {"t": t, "r": R, "sigma": Sg, "valid": valid, "used": used, "accepted": acc}
     return out

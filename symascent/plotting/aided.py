@@ -95,7 +95,7 @@ def navigation_consistency_figure(t_lc, sigma_nav: dict, sigma_filter: dict, out
                 ax.plot(mc["t"], -m, color="tab:red", lw=1.0)
             ax.set_ylabel(f"{what} {'xyz'[c]} ({unit})")
             ax.grid(alpha=0.3)
-            lim = np.nanmax(np.abs(np.r_[lc, fi]))
+            lim = np.nanpercentile(np.abs(np.r_[lc, fi]), 90)     # the first seconds' prior may be clipped
             if np.isfinite(lim) and lim > 0:
                 ax.set_ylim(-2 * lim, 2 * lim)
     axes[0, 0].legend(loc="upper right", fontsize=7)
@@ -121,10 +121,12 @@ def residuals_figure(schedule: dict, outdir, case: str | None = None, residuals:
         sc = scale[i] if isinstance(scale, tuple) else scale
         un = unit[i] if isinstance(unit, tuple) else unit
         s = schedule[name]
-        m = s["used"]
-        lim = 3 * s["sigma"][:, i] * sc
-        ax.plot(s["t"][m], lim[m], color="tab:blue", lw=1.2, label="LC predicted ±3σ (nominal)")
-        ax.plot(s["t"][m], -lim[m], color="tab:blue", lw=1.2)
+        m = s["delivered"]
+        lim = np.where(m, 3 * s["sigma"][:, i] * sc, np.nan)         # gaps where the nominal has no fix
+        ax.plot(s["t"], lim, color="tab:blue", lw=1.2, label="LC predicted ±3σ (nominal)")
+        ax.plot(s["t"], -lim, color="tab:blue", lw=1.2)
+        if m.any():                 # the scale of the fixes after the first ones (the prior's may be clipped)
+            ax.set_ylim(-3 * np.median(lim[m]), 3 * np.median(lim[m]))
         if residuals is not None and name in residuals:
             r = residuals[name]
             use = r["valid"] & r["used"]
@@ -139,7 +141,6 @@ def residuals_figure(schedule: dict, outdir, case: str | None = None, residuals:
                 med = np.nanmedian(g, axis=1)
                 ax.plot(r["t"][keep], med, color="tab:red", lw=0.9, ls="--", label=f"MC gate ±{gate_sigma:g}σ")
                 ax.plot(r["t"][keep], -med, color="tab:red", lw=0.9, ls="--")
-                ax.set_ylim(-3 * np.nanmax(med), 3 * np.nanmax(med))
         ax.set_ylabel(f"{SENSOR_LABELS.get(name, name)}\n{labels[i]} ({un})")
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right", fontsize=7, ncol=2)

@@ -28,11 +28,9 @@ from symascent.truth.sensors import elevation_sin, pad_state_i
 
 
 @pytest.fixture(scope="module")
-def aided():
-    cl = ClosedLoop(config.load("baseline_aided"))
-    fl = simulate.nominal(cl)
-    res = lincov.run(cl, fl)
-    return cl, fl, res
+def aided(lincov_case):
+    cl, res, _ = lincov_case("baseline_aided")          # shared with the other files of the session
+    return cl, res.nominal, res
 
 
 def filter_state(z: np.ndarray) -> np.ndarray:
@@ -274,10 +272,8 @@ def test_monte_carlo_batch_equals_single_flights_and_counts_measurements(aided, 
     sample's own filter covariance) equals single flights of the same draws through the one Walker; every
     sample counts its measurements: scheduled ≥ delivered ≥ accepted (every component within the gate).
 
-    Known limitation (measured, not asserted; docs/models.md §3.6): the 1 mm/s beacon range rate is
-    strongly nonlinear in the 100 m 3σ initial position knowledge near the pad, so the gate drops it
-    often: both components accepted in 13, 224, 18 of ~225 measurements of these samples with the
-    nominal gains, 2, 3, 3 with their own covariances."""
+    The beacon is used from 10 km (``sensors.beacon.min_range_m``), where its linearised update holds:
+    the gate then rejects about what Gaussian residuals give (measured, not asserted; docs/models.md §3.6)."""
     from symascent.montecarlo.batch import BatchKernels, fly_batch
     from symascent.montecarlo.sampling import draw, max_steps
     cl, fl, _ = aided
@@ -299,9 +295,10 @@ def test_monte_carlo_batch_equals_single_flights_and_counts_measurements(aided, 
         c = r.measured[name]
         assert np.all(c[:, 0] >= c[:, 1]) and np.all(c[:, 1] >= c[:, 2])
         assert np.all(c[:, 0] == np.ceil(r.t_meco) - 1)            # one a second while the sample flies
-    # the star tracker's residuals stay linear: the gate rejects a few percent at most
-    c = r.measured["star_tracker"]
-    assert np.all(c[:, 2] >= 0.95 * c[:, 1])
+    # the residuals stay linear (the beacon's from its minimum range): the gate rejects a few percent at most
+    for name in ("star_tracker", "beacon"):
+        c = r.measured[name]
+        assert np.all(c[:, 2] >= 0.95 * c[:, 1])
 
 
 def test_own_covariance_of_an_undispersed_sample_is_the_nominal(aided):

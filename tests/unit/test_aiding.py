@@ -308,6 +308,19 @@ def test_beacon_lost_below_the_elevation_mask(sc):
         assert ts.beacon_available(r, g.r0_i, mask) == expect
 
 
+def test_beacon_use_margin_is_the_predicted_range_beyond_the_minimum(sc):
+    """The filter's use condition reads its own estimate (the stored pad): ρ̂ − ρ_min, zero on the boundary."""
+    from symascent.fsw.aiding import stored_pad_state_i, use_margin
+    ap = aiding_params(sc)
+    r_pad, _ = stored_pad_state_i(ap, 40.0)
+    up = r_pad / np.linalg.norm(r_pad)
+    for rho, expect in ((9e3, -1e3), (1e4, 0.0), (2.5e4, 1.5e4)):
+        m = float(use_margin("beacon", {"r_i": r_pad + rho * up, "v_i": np.zeros(3)}, 40.0, ap, [1e4]))
+        assert m == pytest.approx(expect, abs=1e-6)
+    with pytest.raises(ValueError, match="star_tracker"):
+        use_margin("star_tracker", {}, 0.0, ap, [0.0])
+
+
 def test_altimeter_max_range(sc):
     g = geometry(sc)
     up = g.r0_i / np.linalg.norm(g.r0_i)
@@ -369,6 +382,7 @@ def test_each_sensor_switchable_from_the_command_line():
     ("sensors.star_tracker.boresight_b", [0.0, 0.0, 0.0]),
     ("sensors.star_tracker.max_rate_dps", 0.0),
     ("sensors.beacon.elevation_mask_deg", 95.0),
+    ("sensors.beacon.min_range_m", -1.0),
     ("sensors.altimeter.foo", 1.0),
     ("sensors.gate_sigma", 0.0),
     ("sensors.monte_carlo_filter", "both"),
