@@ -223,11 +223,10 @@ def test_update_jacobian_matches_central_differences_of_the_operation(aided):
 def test_filter_covariance_equals_true_navigation_error_covariance_at_every_measurement(aided):
     """Seed §2.3.1 with updates: the filter models every error that enters its navigation error, so P̂⁻
     of every delivered measurement equals LinCov's E C Eᵀ there (position, velocity, attitude 1σ), to
-    1e-3 relative — except the attitude during the pitch-over (3–13 s, body rate up to 7.9°/s, the
-    tracker blanked, beacon updates only): there the filter's held gyro measurement over a step (its
-    design model, as unaided, where it costs 2.7e-4) departs from the map's continuous one by 4.1e-3
-    relative (measured) of an attitude σ that three tracker fixes made small; < 1e-4 again from the
-    first fix after it (13 s)."""
+    1e-3 relative (6.1e-4 measured, at the first tracker fixes; 7.7e-5 after the pitch-over).  In the
+    pitch-over (3–13 s, body rate up to 7.9°/s) no fix is delivered now (tracker blanked, beacon not yet
+    at its minimum range); a beacon fix there was within 5e-3 of the attitude (the filter's held gyro
+    measurement over a step departs from the map's continuous one), which the bound below keeps."""
     cl, fl, res = aided
     E = aided_nav_error_matrix()[:9, res.act]
     want = set(updates(fl, "star_tracker") + updates(fl, "beacon"))
