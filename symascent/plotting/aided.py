@@ -89,13 +89,15 @@ def navigation_consistency_figure(t_lc, sigma_nav: dict, sigma_filter: dict, out
             fi = 3 * np.asarray(sigma_filter[key])[:, c] * scale
             ax.plot(t_lc, fi, color="k", lw=1.0, ls="--", label="filter P̂ ±3σ")
             ax.plot(t_lc, -fi, color="k", lw=1.0, ls="--")
+            curves = [lc, fi]
             if mc is not None:
                 m = 3 * np.asarray(mc["sigma_nav"][key])[:, c] * scale
                 ax.plot(mc["t"], m, color="tab:red", lw=1.0, label="MC true ±3σ")
                 ax.plot(mc["t"], -m, color="tab:red", lw=1.0)
+                curves.append(m)
             ax.set_ylabel(f"{what} {'xyz'[c]} ({unit})")
             ax.grid(alpha=0.3)
-            lim = np.nanpercentile(np.abs(np.r_[lc, fi]), 90)     # the first seconds' prior may be clipped
+            lim = max(np.nanpercentile(np.abs(x), 90) for x in curves)   # the first seconds' prior may be clipped
             if np.isfinite(lim) and lim > 0:
                 ax.set_ylim(-2 * lim, 2 * lim)
     axes[0, 0].legend(loc="upper right", fontsize=7)
