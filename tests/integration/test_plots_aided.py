@@ -4,6 +4,7 @@ helper behind ``lincov --out`` and ``compare --out``; none for an unaided case."
 import sys
 
 import numpy as np
+import pytest
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 AIDED_FILES = {"aided_measurement_times.png", "aided_navigation_consistency.png", "aided_residuals.png"}
@@ -19,19 +20,24 @@ def _check(paths, outdir):
         assert plt.get_fignums() == []
 
 
-def test_aided_figures_lincov_and_monte_carlo(lincov_case, tmp_path):
+# the samples' own P̂: its Joseph kernels take minutes to compile once per structure (slow)
+@pytest.mark.parametrize("filt", ["nominal", pytest.param("own", marks=pytest.mark.slow)])
+def test_aided_figures_lincov_and_monte_carlo(lincov_case, tmp_path, filt):
     from symascent import montecarlo
     from symascent.cli.aided import aided_figures
     from symascent.closedloop import flight as simulate
+    from symascent.closedloop.assembly import ClosedLoop
+    from symascent.config import scenario as config
     from symascent.montecarlo.residuals import residual_histories
     cl, res, _ = lincov_case("baseline_aided")
     _check(aided_figures(cl, res, tmp_path / "lc"), tmp_path / "lc")
-    sc = cl.scenario
-    data = montecarlo.run(sc, 4, 1, batch=4)               # the default filter: each sample's own P̂
-    fl = simulate.nominal(cl)
-    _check(aided_figures(cl, res, tmp_path / "mc", fl, data, 1), tmp_path / "mc")
+    sc = config.load("baseline_aided", {"sensors.monte_carlo_filter": filt})
+    cl_mc = ClosedLoop(sc)
+    data = montecarlo.run(sc, 4, 1, batch=4)
+    fl = simulate.nominal(cl_mc)
+    _check(aided_figures(cl, res, tmp_path / "mc", fl, data, 1, cl_mc), tmp_path / "mc")
     # the residuals drawn are those of the run's first samples: their gate decisions are the run's counts
-    rh = residual_histories(cl, fl, 1, 4)
+    rh = residual_histories(cl_mc, fl, 1, 4)
     for name in ("star_tracker", "beacon"):
         acc = rh[name]["accepted"].sum(axis=0)
         np.testing.assert_array_equal(acc, data[f"measured_{name}"][:, 2])
