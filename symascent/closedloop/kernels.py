@@ -37,11 +37,20 @@ class SingleKernels:
     def crossing1(self, name, z, p) -> float:
         return float(self.f[name](z, p, self.k)[0])
 
+    def use(self, name, Z, t, p):
+        """A measurement's use condition (z, t, p) → margin (1,)."""
+        return np.array([float(self.f[name](Z[0], t, p, self.k)[0])])
+
     def update(self, name, Z, W, t, P):
         """A measurement update (z, w, t, P) → (z⁺, accepted, valid): (Z⁺, accepted (1,), valid (1,)).
         P None: a zero filter covariance."""
         P = np.zeros(self.f[name].P_shape) if P is None else P
         zn, acc, valid = self.f[name](Z[0], W[0], t, P, self.k)
+        return zn[None, :], acc, valid
+
+    def update_gain(self, name, Z, W, t, P, H):
+        """The nominal-gain update (z, w, t, P, H) → (z⁺, accepted, valid) with the nominal's P̂⁻ and H."""
+        zn, acc, valid = self.f[name](Z[0], W[0], t, P, H, self.k)
         return zn[None, :], acc, valid
 
     def update_own(self, name, Z, W, t, P):

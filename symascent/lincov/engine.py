@@ -118,7 +118,9 @@ class Propagator:
         for j, op in enumerate(fl.ops):
             if op.role == "step":
                 continue
-            if op.role == "update":           # a measurement: its gain from the nominal P̂⁻ (zero residual)
+            if op.role == "update" and not op.used:     # the filter's use condition kept it out
+                out[j] = LinOp(np.eye(na))
+            elif op.role == "update":         # a measurement: its gain from the nominal P̂⁻ (zero residual)
                 if op.kind not in maps:
                     maps[op.kind] = numpy_views(lin.update_jacobian(op.kind, self.plan.maps[op.kind]))
                 _, A, B = maps[op.kind](fl.z[j], w0, op.t, fl.filter_cov.before[j], self.k)
