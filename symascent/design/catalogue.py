@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
@@ -39,7 +39,19 @@ GROUP_KEYS = {
     "knowledge.position": ("errors.knowledge.position_north_m", "errors.knowledge.position_east_m",
                            "errors.knowledge.position_down_m"),
     "knowledge.attitude": ("errors.knowledge.attitude_deg",),
+    # the aiding sensors (issue 12; their 3σ keys in [sensors])
+    "star_tracker.noise": ("sensors.star_tracker.noise_cross_arcsec", "sensors.star_tracker.noise_boresight_arcsec"),
+    "star_tracker.bias": ("sensors.star_tracker.bias_arcsec",),
+    "star_tracker.misalignment": ("sensors.star_tracker.misalignment_arcsec",),
+    "beacon.noise": ("sensors.beacon.range_noise_m", "sensors.beacon.range_rate_noise_mps"),
+    "beacon.range_bias": ("sensors.beacon.range_bias_m",),
+    "beacon.range_rate_bias": ("sensors.beacon.range_rate_bias_mps",),
+    "altimeter.noise": ("sensors.altimeter.noise_m",),
+    "altimeter.scale_factor": ("sensors.altimeter.scale_factor_ppm",),
 }
+
+#: the aiding sensors a catalogue can offer (``[aiding.<sensor>]``), each also "not installed"
+AIDING_SENSORS = ("star_tracker", "beacon", "altimeter")
 
 
 @dataclass(frozen=True)
@@ -51,6 +63,7 @@ class Item:
     cost0: float
     exponent: float
     description: str = ""
+    sensor: str = ""           # an aiding sensor (``[aiding.<sensor>]``): installed or not
 
     def cost(self, g):
         return self.cost0 * np.asarray(g, float) ** (-self.exponent)
@@ -58,9 +71,10 @@ class Item:
 
 @dataclass(frozen=True)
 class Catalogue:
-    items: dict            # name → Item (file order)
+    items: dict            # name → Item (file order): the hardware every configuration carries
     units: str = "k$"
     source: str = ""
+    aiding: dict = field(default_factory=dict)   # sensor → Item: optional aiding sensors ("not installed": cost 0)
 
     @property
     def names(self) -> list[str]:
@@ -68,6 +82,20 @@ class Catalogue:
 
     def baseline_cost(self) -> float:
         return float(sum(it.cost0 for it in self.items.values()))
+
+    def with_sensors(self, sensors) -> "Catalogue":
+        """The catalogue of one configuration: every item plus the aiding sensors ``sensors`` installed
+        (graded like the rest); the other aiding sensors are not installed (cost 0)."""
+        bad = [s for s in sensors if s not in self.aiding]
+        if bad:
+            raise ConfigError(f"aiding: sensor '{bad[0]}' is not in the catalogue's [aiding] tables "
+                              f"(offered: {', '.join(self.aiding) or 'none'})")
+        items = dict(self.items) | {s: self.aiding[s] for s in self.aiding if s in sensors}
+        return Catalogue(items, self.units, self.source, {})
+
+    def installed(self) -> tuple:
+        """The aiding sensors among the items (a configuration from :meth:`with_sensors`)."""
+        return tuple(it.sensor for it in self.items.values() if it.sensor)
 
 
 ITEM_KEYS = {"description", "groups", "g_min", "g_max", "cost0", "exponent"}
@@ -98,15 +126,24 @@ def load_catalogue(path: str | Path | None = None) -> Catalogue:
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"catalogue: {where} is not valid TOML: {exc}") from None
     for k in data:
-        if k not in ("items", "units"):
-            raise ConfigError(f"catalogue {k}: unknown key (known: items, units)")
+        if k not in ("items", "units", "aiding"):
+            raise ConfigError(f"catalogue {k}: unknown key (known: items, units, aiding)")
     items_d = data.get("items")
     if not isinstance(items_d, dict) or not items_d:
         raise ConfigError(f"catalogue items: {where} defines no [items.<name>] tables")
+    aiding_d = data.get("aiding", {})
+    if not isinstance(aiding_d, dict):
+        raise ConfigError("catalogue aiding: expected [aiding.<sensor>] tables")
+    for name in aiding_d:
+        if name not in AIDING_SENSORS:
+            raise ConfigError(f"catalogue aiding.{name}: unknown aiding sensor (known: {', '.join(AIDING_SENSORS)})")
+        if name in items_d:
+            raise ConfigError(f"catalogue aiding.{name}: also an [items.{name}] table")
     claimed: dict[str, str] = {}
-    items = {}
-    for name, d in items_d.items():
-        pre = f"catalogue items.{name}"
+    items, aiding = {}, {}
+    tables = [("", n, d) for n, d in items_d.items()] + [(n, n, d) for n, d in aiding_d.items()]
+    for sensor, name, d in tables:
+        pre = f"catalogue {'aiding' if sensor else 'items'}.{name}"
         if not isinstance(d, dict):
             raise ConfigError(f"{pre}: expected a table")
         for k in d:
@@ -121,6 +158,12 @@ def load_catalogue(path: str | Path | None = None) -> Catalogue:
         for g in groups:
             if g not in GROUP_KEYS:
                 raise ConfigError(f"{pre}.groups: unknown budget group '{g}' (known: {', '.join(sorted(GROUP_KEYS))})")
+            if not sensor and g.split(".")[0] in AIDING_SENSORS:
+                raise ConfigError(f"{pre}.groups: '{g}' is an aiding sensor's group: "
+                                  f"grade it in [aiding.{g.split('.')[0]}]")
+            if sensor and not g.startswith(sensor + "."):
+                raise ConfigError(f"{pre}.groups: '{g}' is not a group of the {sensor} (its groups: "
+                                  f"{', '.join(k for k in GROUP_KEYS if k.startswith(sensor + '.'))})")
             if g in claimed:
                 raise ConfigError(f"{pre}.groups: '{g}' already belongs to item '{claimed[g]}'")
             claimed[g] = name
@@ -135,11 +178,11 @@ def load_catalogue(path: str | Path | None = None) -> Catalogue:
         desc = d.get("description", "")
         if not isinstance(desc, str):
             raise ConfigError(f"{pre}.description: expected a string")
-        items[name] = Item(name, tuple(groups), g_min, g_max, c0, k, desc)
+        (aiding if sensor else items)[name] = Item(name, tuple(groups), g_min, g_max, c0, k, desc, sensor)
     units = data.get("units", "k$")
     if not isinstance(units, str):
         raise ConfigError("catalogue units: expected a string")
-    return Catalogue(items, units, where)
+    return Catalogue(items, units, where, aiding)
 
 
 def item_arrays(items) -> tuple[np.ndarray, ...]:

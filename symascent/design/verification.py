@@ -22,8 +22,9 @@ MC_LEVEL = 0.95
 
 
 def sized_overrides(sc, catalogue: Catalogue, grades: dict) -> dict:
-    """``{dotted scenario key: value}`` scaling the scenario's 3σ of every item's groups by its grade."""
-    out = {}
+    """``{dotted scenario key: value}`` scaling the scenario's 3σ of every item's groups by its grade; an
+    aiding sensor among the items (:meth:`~symascent.design.catalogue.Catalogue.with_sensors`) is switched on."""
+    out = {f"sensors.{s}.enabled": True for s in catalogue.installed()}
     for name, it in catalogue.items.items():
         g = float(grades[name])
         for grp in it.groups:
