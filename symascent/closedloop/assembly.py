@@ -34,8 +34,9 @@ from symascent.config.scenario import Scenario
 from symascent.config.sensors import tracker_T_b2s
 from symascent.fsw import control, guidance, navigation, peg
 from symascent.fsw.aiding import aiding_params
+from symascent.fsw.aiding import residual as fsw_residual
 from symascent.fsw.errormodel import AIDING_MODELED, AIDING_MODELED_SIZES, NAV_MODELED
-from symascent.fsw.filtercov import AIDED_FILTER, update_function
+from symascent.fsw.filtercov import AIDED_FILTER, measurement_function, update_function
 from symascent.fsw.params import fsw_params
 from symascent.math import quaternion as qt
 from symascent.math import smath as sm
@@ -259,13 +260,18 @@ class ClosedLoop:
         (z⁺, accepted, P̂⁺, valid); the truth and the memory are unchanged."""
         z = STATE.unpack(zv)
         y, valid = self.measurement(z, NOISE.unpack(wv), t, sensor)
-        est = NAV_MODELED + AIDING_MODELED
-        x = AIDED_FILTER.pack({"r_i": z["rh_i"], "v_i": z["vh_i"], "q_ib": z["qh_ib"]} | {n: z["h_" + n] for n in est})
+        x = filter_state(z)
         x_plus, P_plus, accepted, _, _ = self._updates_fsw[sensor](x, P, y, valid, t)
-        xp = AIDED_FILTER.unpack(x_plus)
-        z = dict(z)
-        z.update(rh_i=xp["r_i"], vh_i=xp["v_i"], qh_ib=xp["q_ib"], **{"h_" + n: xp[n] for n in est})
-        return STATE.pack(z), accepted, ca.densify(P_plus), valid
+        return STATE.pack(with_filter_state(z, x_plus)), accepted, ca.densify(P_plus), valid
+
+    def residual_expr(self, zv, wv, t, sensor: str):
+        """(r, valid, x̂) of a measurement: the residual ỹ ⊖ ŷ(x̂) the update of :meth:`update_expr` corrects
+        with (its correction is x̂ ⊕ K r), the sensor's data-valid flag and the filter state x̂."""
+        z = STATE.unpack(zv)
+        y, valid = self.measurement(z, NOISE.unpack(wv), t, sensor)
+        x = filter_state(z)
+        y_pred, _ = measurement_function(sensor, self.ap)(x, t)
+        return fsw_residual(sensor, y, y_pred), valid, x
 
     @cached_property
     def _updates_fsw(self) -> dict:
@@ -437,3 +443,18 @@ def imu_measurements(cl: ClosedLoop, zv, wv, t, mode: str, d):
     wn = NOISE.unpack(wv)
     f_b, a_d = cl._thrust_and_slosh(z, wn, t)
     return cl._measure(z, z, wn["eta_acc"], wn["eta_gyro"], f_b / z["m"] + a_d)
+
+
+def filter_state(z: dict):
+    """The navigation filter's state x̂ (:data:`~symascent.fsw.filtercov.AIDED_FILTER`) held in a state dict."""
+    est = NAV_MODELED + AIDING_MODELED
+    return AIDED_FILTER.pack({"r_i": z["rh_i"], "v_i": z["vh_i"], "q_ib": z["qh_ib"]} | {n: z["h_" + n] for n in est})
+
+
+def with_filter_state(z: dict, x) -> dict:
+    """The state dict ``z`` with its filter state replaced by ``x`` (AIDED_FILTER)."""
+    xp = AIDED_FILTER.unpack(x)
+    z = dict(z)
+    est = NAV_MODELED + AIDING_MODELED
+    z.update(rh_i=xp["r_i"], vh_i=xp["v_i"], qh_ib=xp["q_ib"], **{"h_" + n: xp[n] for n in est})
+    return z

@@ -29,6 +29,21 @@ def joseph(P, K, H, R):
     return sm.mtimes(IKH, P, sm.T(IKH)) + sm.mtimes(K, R, sm.T(K))
 
 
+def gain_tangent(P, H, R, K, dP, dR):
+    """dK of K = P Hᵀ S⁻¹ along (dP, dR): (dP Hᵀ − K (H dP Hᵀ + dR)) S⁻¹ (the design sensitivities of
+    aided sizing, :mod:`symascent.lincov.aided_sens`)."""
+    S = innovation_covariance(P, H, R)
+    return sm.mtimes(sm.mtimes(dP, sm.T(H)) - sm.mtimes(K, sm.mtimes(H, dP, sm.T(H)) + dR), sm.inv(S))
+
+
+def joseph_tangent(P, K, H, R, dP, dK, dR):
+    """The differential of :func:`joseph` along (dP, dK, dR): with I − K H = J,
+    J dP Jᵀ + K dR Kᵀ + (dK (R Kᵀ − H P Jᵀ) + its transpose); the bracket vanishes for the optimal gain."""
+    J = sm.eye(P.shape[0]) - sm.mtimes(K, H)
+    X = sm.mtimes(dK, sm.mtimes(R, sm.T(K)) - sm.mtimes(H, P, sm.T(J)))
+    return sm.mtimes(J, dP, sm.T(J)) + sm.mtimes(K, dR, sm.T(K)) + X + sm.T(X)
+
+
 def gate(res, S, n_sigma: float):
     """1.0 if every residual component is within ``n_sigma`` of its predicted standard deviation
     (|r_i| ≤ n √S_ii), else 0.0 (the measurement is rejected)."""
