@@ -10,8 +10,9 @@ from symascent.cli.montecarlo import progress_bar
 from symascent.config.scenario import ConfigError
 from symascent.design.catalogue import load_catalogue
 from symascent.design.jsonable import jsonable
-from symascent.design.requirements import load_requirements
+from symascent.design.requirements import aiding_candidates, load_requirements
 from symascent.design.sizing import pareto_front
+from symascent.design.sizing_aided import cheapest, size_subsets, subset_table
 from symascent.design.sizing_result import SizingResult, size
 from symascent.design.verification import sized_scenario, verify_lincov, verify_montecarlo
 from symascent.plotting.sizing import pareto_figure
@@ -27,6 +28,10 @@ def add_size_arguments(q) -> None:
     q.add_argument("--seed", type=nonnegative_int, default=1, help="root seed of the Monte Carlo verification")
     q.add_argument("--no-montecarlo", dest="montecarlo", action="store_false",
                    help="verify with LinCov only (skip the Monte Carlo)")
+    q.add_argument("--aiding", default=None, metavar="SENSORS",
+                   help="candidate aiding sensors, comma-separated (star_tracker,beacon,altimeter; overrides the "
+                        "requirements file's `aiding`): every subset is sized, each by Ipopt with exact gradients "
+                        "through LinCov; 'none' sizes the unaided configuration only")
 
 
 def say_solution(say, sc, bud, sol, units: str) -> None:
@@ -80,7 +85,15 @@ def cmd_size(args, sc) -> dict:
     if getattr(args, "montecarlo", True) and samples < 2:
         raise ConfigError(f"--samples: the Monte Carlo verification needs at least 2 samples, got {args.samples}")
     reqs = load_requirements(args.requirements)
+    aiding = reqs.aiding
+    if getattr(args, "aiding", None) is not None:
+        aiding = () if args.aiding == "none" else aiding_candidates(
+            [s for s in args.aiding.split(",") if s], "--aiding")
+        if aiding and reqs.variables:
+            raise ConfigError("--aiding: sizing aiding subsets together with [design_variables] is not supported")
     cat = load_catalogue(reqs.catalogue)
+    for s_ in aiding:
+        cat.with_sensors((s_,))                         # a candidate the catalogue does not offer: the key named
     sc, bud, model, sol = size(sc, reqs, cat, cache=getattr(args, "cache", True))
     say_solution(say, sc, bud, sol, cat.units)
     sized = sized_scenario(sc, cat, sol.grades)
@@ -95,6 +108,8 @@ def cmd_size(args, sc) -> dict:
             f"met at 95 %: {mc['all_met_95']} (demonstrated: {mc['all_demonstrated_95']})")
     say_table(say, cat, sol)
     res = SizingResult.of(sc, bud, sol, lc, mc)
+    if aiding:
+        res.aiding = aiding_json(say, sc, cat, reqs.limits, aiding, sol, getattr(args, "out", None))
     out = getattr(args, "out", None)
     if out:
         Path(out).mkdir(parents=True, exist_ok=True)
@@ -104,3 +119,22 @@ def cmd_size(args, sc) -> dict:
     if out:
         (Path(out) / "sizing.json").write_text(json.dumps(res.to_json(), indent=1))
     return res.to_json()
+
+
+def aiding_json(say, sc, cat, limits: dict, candidates, unaided, out) -> dict:
+    """Every subset of the candidate aiding sensors sized (the empty one is the solution above), the table
+    printed (and written to ``DIR/aiding_subsets.md``), the JSON entry ``aiding``."""
+    say(f"aiding subsets of {', '.join(candidates)}:")
+    results = size_subsets(sc, cat, limits, candidates, unaided, progress=lambda m: say("  " + m))
+    table = subset_table(results, cat.units)
+    say(table)
+    best = cheapest(results)
+    if best is not None:
+        say(f"cheapest configuration: {' + '.join(best.sensors) or 'unaided'} at {best.solution.cost:.2f} {cat.units} "
+            f"(unaided optimum {unaided.cost:.2f} {cat.units})")
+    if out:
+        Path(out).mkdir(parents=True, exist_ok=True)
+        (Path(out) / "aiding_subsets.md").write_text(table + "\n")
+    return {"candidates": list(candidates), "subsets": [r.to_json() for r in results],
+            "cheapest": None if best is None else list(best.sensors),
+            "cheapest_cost": None if best is None else best.solution.cost}

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from symascent.config.scenario import ConfigError
-from symascent.design.catalogue import finite_number
+from symascent.design.catalogue import AIDING_SENSORS, finite_number
 from symascent.lincov.design_sens import DESIGN_VARIABLES
 
 
@@ -21,6 +21,7 @@ class Requirements:
     source: str = ""
     description: str = ""
     verification: dict = field(default_factory=dict)   # name → {"probability": p, "confidence": c} (verify)
+    aiding: tuple = ()           # candidate aiding sensors: every subset is sized (docs/sizing.md, section 7)
 
 
 def _flatten(d: dict, prefix: str = "") -> dict:
@@ -48,9 +49,9 @@ def load_requirements(path: str | Path) -> Requirements:
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"--requirements: {p} is not valid TOML: {exc}") from None
     for k in data:
-        if k not in ("requirements", "design", "design_variables", "catalogue", "description"):
+        if k not in ("requirements", "design", "design_variables", "catalogue", "description", "aiding"):
             raise ConfigError(f"requirements file {k}: unknown key (known: requirements, design, design_variables, "
-                              f"catalogue, description)")
+                              f"catalogue, description, aiding)")
     req = data.get("requirements")
     if not isinstance(req, dict) or not req:
         raise ConfigError(f"requirements: {p} has no [requirements] table of 3σ limits")
@@ -89,6 +90,9 @@ def load_requirements(path: str | Path) -> Requirements:
         if DESIGN_VARIABLES[name][0] in design:
             raise ConfigError(f"{key}: also fixed in [design] as {DESIGN_VARIABLES[name][0]}")
         variables[name] = (lo, hi)
+    aiding = aiding_candidates(data.get("aiding", []), "aiding")
+    if aiding and variables:
+        raise ConfigError("aiding: sizing aiding subsets together with [design_variables] is not supported")
     cat = data.get("catalogue")
     if cat is not None:
         if not isinstance(cat, str):
@@ -96,7 +100,19 @@ def load_requirements(path: str | Path) -> Requirements:
         cat = str(Path(cat) if Path(cat).is_absolute() else p.parent / cat)
     desc = data.get("description", "")
     return Requirements(limits, design, variables, cat, str(p), desc if isinstance(desc, str) else "",
-                        verification={n: v for n, v in verification.items() if v})
+                        verification={n: v for n, v in verification.items() if v}, aiding=aiding)
+
+
+def aiding_candidates(v, key: str) -> tuple:
+    """The candidate aiding sensors (a list of sensor names, each at most once), or a ConfigError naming ``key``."""
+    if not isinstance(v, (list, tuple)) or not all(isinstance(s, str) for s in v):
+        raise ConfigError(f"{key}: expected a list of aiding sensor names ({', '.join(AIDING_SENSORS)}), got {v!r}")
+    for s in v:
+        if s not in AIDING_SENSORS:
+            raise ConfigError(f"{key}: unknown aiding sensor '{s}' (known: {', '.join(AIDING_SENSORS)})")
+    if len(set(v)) != len(v):
+        raise ConfigError(f"{key}: a sensor is listed twice: {list(v)!r}")
+    return tuple(v)
 
 
 def verification_keys(req: dict) -> dict:

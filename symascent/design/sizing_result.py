@@ -59,6 +59,7 @@ class SizingResult:
     design_variables: dict | None   # solve_design's info (values, bounds, gradients) or None
     verification: dict           # lincov_all_met, montecarlo (or None), lincov_3sigma, lincov_max_rel_violation
     timing_s: dict               # budget, budget_cached, solve, lincov_verification, montecarlo (s)
+    aiding: dict | None = None   # the aiding subsets sized (sizing_aided), when the requirements name candidates
 
     @classmethod
     def of(cls, sc, budget: Budget, sol: Solution, lc, mc: dict | None) -> "SizingResult":
@@ -76,4 +77,4 @@ class SizingResult:
         return jsonable({"wall_s": self.wall_s, "status": self.status, "cost": self.cost, "grades": self.grades,
                          "design": self.design, "requirements": self.requirements,
                          "design_variables": self.design_variables, "verification": self.verification,
-                         "timing_s": self.timing_s})
+                         "timing_s": self.timing_s} | ({} if self.aiding is None else {"aiding": self.aiding}))
