@@ -65,8 +65,9 @@ class Layout:
         return self._tan[name]
 
     def tindex(self, names) -> np.ndarray:
-        """Tangent indices of several blocks, concatenated."""
-        return np.concatenate([np.arange(self._tan[n].start, self._tan[n].stop) for n in names])
+        """Tangent indices of several blocks, concatenated (none: an empty index)."""
+        return np.concatenate([np.arange(self._tan[n].start, self._tan[n].stop) for n in names] +
+                              [np.zeros(0, dtype=int)])
 
     # -- packing --------------------------------------------------------------------------------
     def unpack(self, z) -> dict:
