@@ -1,8 +1,11 @@
 """Hardware sizing study (issue 5, item 6): the cheapest catalogue grades meeting insertion 3σ at 60 % of the
 baseline LinCov for altitude, speed and FPA (baseline values elsewhere), verified by a fresh LinCov and an
-N = 500 Monte Carlo, with cost-versus-requirement Pareto fronts and a brute-force check of the optimum.
+N = 500 Monte Carlo, with cost-versus-requirement Pareto fronts and a brute-force check of the optimum; then
+(issue 12) every subset of the aiding sensors sized with exact gradients through LinCov, each optimum checked
+by a fresh LinCov, and the gradient checked against central differences.
 
-    python3 studies/sizing/run.py [--samples 500] [--seed 1] [--no-montecarlo] [--out out/sizing]
+    python3 studies/sizing/run.py [--samples 500] [--seed 1] [--no-montecarlo] [--no-design] [--no-aiding]
+                                  [--aiding star_tracker,beacon,altimeter] [--out out/sizing]
 """
 from __future__ import annotations
 
@@ -21,6 +24,7 @@ from symascent.design.budget_cache import Budget, compute_budget
 from symascent.design.catalogue import load_catalogue
 from symascent.design.jsonable import jsonable
 from symascent.design.requirements import load_requirements
+from symascent.design.sizing_aided import AidedModel, cheapest, size_subsets, subset_table
 from symascent.lincov.design_sens import DesignSensitivity
 from symascent.plotting.sizing import pareto_figure
 
@@ -52,6 +56,8 @@ def main():
     p.add_argument("--design-requirements", default=str(HERE / "requirements_design.toml"),
                    help="the same requirements with the ACS natural frequency and damping as design variables")
     p.add_argument("--no-design", action="store_true", help="skip the closed-loop design part")
+    p.add_argument("--no-aiding", action="store_true", help="skip the aiding-subset part")
+    p.add_argument("--aiding", default="star_tracker,beacon,altimeter", help="candidate aiding sensors")
     p.add_argument("--samples", type=int, default=500)
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--no-montecarlo", action="store_true")
@@ -122,8 +128,10 @@ def main():
                  f"{reqs.limits[name]:.6g}: {sol.cost:.2f}; at 1.01 × best: {fr['cost'][0]:.2f} {units}")
     L.append("")
     design = None if a.no_design else design_part(a, sc, cat, res, L, out)
+    aided = None if a.no_aiding else aiding_part(a, sc, cat, reqs, sol, L)
     (out / "report.md").write_text("\n".join(L) + "\n")
-    summary = {**res, "grid_check": grid, "design_study": design, "study_wall_s": time.perf_counter() - t0}
+    summary = {**res, "grid_check": grid, "design_study": design, "aiding_study": aided,
+               "study_wall_s": time.perf_counter() - t0}
     (out / "summary.json").write_text(json.dumps(jsonable(summary), indent=1))
     print("\n".join(L))
 
@@ -176,6 +184,70 @@ def design_part(a, sc, cat, res_fixed, L, out):
           f"optimum): best feasible grid point is {100 * -grid['best_rel_gain']:.3f} % dearer "
           f"(pair {grid['pair']}).", ""]
     return {"result": res, "grid_check": grid, "grades_only_cost_at_design": sol.cost}
+
+
+def gradient_check(sc, cat, reqs, sensors, h: float = 1e-3) -> dict:
+    """The exact ∂V/∂s of one aided configuration at g = 1 against central differences of V in each
+    variance scale s_i (step ±h), over every requirement: the largest difference relative to the largest
+    |∂V_j/∂s_i| of that item."""
+    am = AidedModel(sc, cat, reqs.limits, sensors)
+    n = len(am.items)
+    ev = am.at(np.ones(n))
+    out = {}
+    for i, name in enumerate(am.item_names):
+        gp, gm = np.ones(n), np.ones(n)
+        gp[i], gm[i] = np.sqrt(1 + h), np.sqrt(1 - h)
+        fd = (am.at(gp).V - am.at(gm).V) / (2 * h)
+        scale = max(float(np.abs(ev.dV[:, i]).max()), 1e-300)
+        out[name] = float(np.abs(ev.dV[:, i] - fd).max() / scale)
+    return {"sensors": list(sensors), "h": h, "max_rel_error": out, "evaluation_s": float(ev.wall_s)}
+
+
+def aiding_part(a, sc, cat, reqs, unaided, L):
+    """Every subset of the aiding sensors (Ipopt with exact gradients through LinCov), each optimum checked by
+    a fresh LinCov; the answer: is a star tracker or a beacon cheaper than the unaided optimum's upgrades?"""
+    cands = tuple(x for x in a.aiding.split(",") if x)
+    results = size_subsets(sc, cat, reqs.limits, cands, unaided, progress=print)
+    units = cat.units
+    by = {r.sensors: r for r in results}
+    upgrade = sum(c - cat.items[n].cost0 for n, c in unaided.item_costs.items() if unaided.grades[n] < 1)
+    L += ["## Sizing with aiding (issue 12)", "",
+          f"Candidates {', '.join(cands)}; every subset one Ipopt solve over the log grades of the items and of the "
+          "installed sensors, exact gradients through LinCov (symascent/lincov/aided_sens.py), quasi-Newton Hessian, "
+          "started from the unaided optimum; a sensor not installed costs nothing.", "",
+          subset_table(results, units), "",
+          "| installed aiding | fresh LinCov max relative violation | sensitivity evaluations |", "|---|---|---|"]
+    for r in results:
+        if r.solution is not None:
+            ev = (r.solution.design or {}).get("evaluations", "GP")
+            viol = r.info.get("lincov_max_rel_violation", float("nan"))
+            L.append(f"| {' + '.join(r.sensors) or 'none'} | {viol:+.2e} | {ev} |")
+    L.append("")
+    answer = {"unaided_cost": unaided.cost, "unaided_upgrade_spend": upgrade}
+    for s in ("star_tracker", "beacon"):
+        r = by.get((s,))
+        if r is None:
+            continue
+        if r.solution is None:
+            L.append(f"- {s} alone: infeasible ({r.reason}).")
+            answer[s] = None
+            continue
+        c = r.solution.cost
+        answer[s] = {"cost": c, "sensor_cost": r.solution.item_costs[s], "saving": unaided.cost - c}
+        L.append(f"- {s} alone: optimum {c:.2f} {units} against the unaided {unaided.cost:.2f} {units} "
+                 f"({'cheaper' if c < unaided.cost else 'dearer'} by {abs(unaided.cost - c):.2f} {units}; the sensor "
+                 f"itself {r.solution.item_costs[s]:.2f} {units} at g = {r.solution.grades[s]:.3f}).  The unaided "
+                 f"optimum spends {upgrade:.2f} {units} above the baseline price on the items it upgrades (g < 1).")
+    best = cheapest(results)
+    if best is not None:
+        L.append(f"- cheapest configuration: {' + '.join(best.sensors) or 'unaided'} at "
+                 f"{best.solution.cost:.2f} {units}.")
+    t0 = time.perf_counter()
+    chk = gradient_check(sc, cat, reqs, ("star_tracker", "beacon"))
+    L += ["", f"Gradient check (star tracker + beacon at g = 1, central differences in each g², step 1e-3, "
+          f"{time.perf_counter() - t0:.0f} s): largest difference relative to the item's largest |∂V/∂g²|: "
+          + ", ".join(f"{n} {v:.1e}" for n, v in chk["max_rel_error"].items()) + ".", ""]
+    return {"subsets": [r.to_json() for r in results], "answer": answer, "gradient_check": chk}
 
 
 if __name__ == "__main__":
