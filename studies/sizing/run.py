@@ -214,14 +214,19 @@ def aiding_part(a, sc, cat, reqs, unaided, L):
     L += ["## Sizing with aiding (issue 12)", "",
           f"Candidates {', '.join(cands)}; every subset one Ipopt solve over the log grades of the items and of the "
           "installed sensors, exact gradients through LinCov (symascent/lincov/aided_sens.py), quasi-Newton Hessian, "
-          "started from the unaided optimum; a sensor not installed costs nothing.", "",
+          "started from the unaided optimum and (two sensors or more) from the cheapest smaller configuration's "
+          "optimum with the added sensors at g_max, the cheaper kept; a sensor not installed costs nothing.", "",
           subset_table(results, units), "",
-          "| installed aiding | fresh LinCov max relative violation | sensitivity evaluations |", "|---|---|---|"]
+          "| installed aiding | fresh LinCov max relative violation | sensitivity evaluations | "
+          "optimum from each start |",
+          "|---|---|---|---|"]
     for r in results:
         if r.solution is not None:
             ev = (r.solution.design or {}).get("evaluations", "GP")
             viol = r.info.get("lincov_max_rel_violation", float("nan"))
-            L.append(f"| {' + '.join(r.sensors) or 'none'} | {viol:+.2e} | {ev} |")
+            starts = ", ".join(f"{k}: {v:.2f}" if isinstance(v, float) else f"{k}: failed ({v})"
+                               for k, v in r.info.get("start_costs", {}).items()) or "global (GP)"
+            L.append(f"| {' + '.join(r.sensors) or 'none'} | {viol:+.2e} | {ev} | {starts} |")
     L.append("")
     answer = {"unaided_cost": unaided.cost, "unaided_upgrade_spend": upgrade}
     for s in ("star_tracker", "beacon"):

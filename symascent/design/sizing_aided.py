@@ -28,7 +28,7 @@ from symascent.closedloop.assembly import ClosedLoop
 from symascent.config.scenario import ConfigError
 from symascent.design.catalogue import AIDING_SENSORS, Catalogue, item_arrays
 from symascent.design.ipopt import CONVERGED, NumpyCallback, solve_opti
-from symascent.design.sizing import InfeasibleRequirement, Model, Solution, make_solution, solve
+from symascent.design.sizing import InfeasibleRequirement, Model, SizingError, Solution, make_solution, solve
 from symascent.design.verification import sized_scenario
 from symascent.lincov.aided_sens import AidedSensitivity, levels
 
@@ -149,7 +149,6 @@ def solve_aided(am: AidedModel, g0=None, max_iter: int = 100) -> Solution:
     sol, stats, _ = solve_opti(opti)
     status = stats.get("return_status", "?")
     if sol is None or status not in CONVERGED:
-        from symascent.design.sizing import SizingError
         raise SizingError(f"sizing ({'+'.join(am.sensors)}): Ipopt did not converge (return status {status}, "
                           f"{stats.get('iter_count', '?')} iterations)")
     g = np.clip(np.exp(np.atleast_1d(np.asarray(sol.value(x), float)).ravel()), am.g_min, am.g_max)
@@ -201,17 +200,16 @@ def size_subsets(sc, catalogue: Catalogue, limits: dict, candidates, unaided: So
                     base_sc, base_cat = configuration(sc, catalogue, ())
                     unaided = solve(Model(compute_budget(base_sc), base_cat, limits))
                 sol = unaided
+                info = {}
             else:
                 am = AidedModel(sc, catalogue, limits, sub)
-                g0 = [unaided.grades.get(n, 1.0) if unaided is not None else 1.0 for n in am.item_names]
-                sol = solve_aided(am, g0)
+                sol, info = solve_from_starts(am, start_points(am, unaided, out))
             wall = time.perf_counter() - t0
-            info = {}
             if verify:
                 sub_sc, sub_cat = configuration(sc, catalogue, sub)
                 lc = verify_lincov(sized_scenario(sub_sc, sub_cat, sol.grades), limits)
-                info = {"lincov_max_rel_violation": lc.max_rel_violation, "lincov_all_met": lc.all_met,
-                        "lincov_s": lc.wall_s}
+                info |= {"lincov_max_rel_violation": lc.max_rel_violation, "lincov_all_met": lc.all_met,
+                         "lincov_s": lc.wall_s}
             out.append(SubsetResult(sub, sol, wall, "", info))
             say(f"aiding {'+'.join(sub) or 'none'}: cost {sol.cost:.2f} {catalogue.units} ({sol.status}, "
                 f"{sol.iterations} iterations, {wall:.1f} s)"
@@ -221,6 +219,37 @@ def size_subsets(sc, catalogue: Catalogue, limits: dict, candidates, unaided: So
                                     {"requirement": exc.name, "limit": exc.limit, "best": exc.best}))
             say(f"aiding {'+'.join(sub) or 'none'}: infeasible ({exc})")
     return out
+
+
+def start_points(am: AidedModel, unaided: Solution | None, solved: list) -> dict:
+    """Ipopt starts of one aided configuration (the problem is not convex): the unaided optimum with the
+    sensors at g = 1, and, for two sensors or more, the cheapest solved proper subset's optimum with the
+    added sensors at g_max (their cheapest grade; that point is nearly the smaller configuration's optimum)."""
+    base = unaided.grades if unaided is not None else {}
+    starts = {"unaided": np.array([base.get(n, 1.0) for n in am.item_names])}
+    smaller = [r for r in solved if r.solution is not None and r.sensors and set(r.sensors) < set(am.sensors)]
+    if smaller:
+        r = min(smaller, key=lambda r: r.solution.cost)
+        gmax = dict(zip(am.item_names, am.g_max))
+        starts["+".join(r.sensors)] = np.array([r.solution.grades.get(n, gmax[n]) for n in am.item_names])
+    return starts
+
+
+def solve_from_starts(am: AidedModel, starts: dict) -> tuple:
+    """The cheapest of the solves from each start; ``info`` records every start's cost (or failure)."""
+    sols, costs = {}, {}
+    for label, g0 in starts.items():
+        try:
+            sols[label] = solve_aided(am, g0)
+            costs[label] = sols[label].cost
+        except SizingError as exc:
+            costs[label] = str(exc)
+    if not sols:
+        raise SizingError(f"sizing ({'+'.join(am.sensors)}): no start converged: {costs}")
+    best = min(sols, key=lambda k: sols[k].cost)
+    sol = sols[best]
+    sol.design = (sol.design or {}) | {"evaluations": len(am.eval_s), "evaluation_s": float(np.sum(am.eval_s))}
+    return sol, {"start": best, "start_costs": costs}
 
 
 def subset_table(results: list, units: str = "k$") -> str:
