@@ -26,7 +26,7 @@ V(s) and its exact gradient ∂V/∂s:
   terms of S0 and Q, which enter linearly.
 
 Steps, guidance calls and events do not depend on the levels; only the update ops of the propagator are
-replaced (in place) by their maps at s.  No finite differences.
+replaced (in place, for the sweep, then restored) by their maps at s.  No finite differences.
 """
 from __future__ import annotations
 
@@ -231,7 +231,11 @@ class AidedSensitivity:
                 out.append((MdK @ Nz, MdK @ Nw))
             return out
 
-        Lam, nwc, dLam, dnwc = self.prop.adjoint(self.inject, len(self.owner), lv.Q, tangent=tangent, nd=nd)
+        try:
+            Lam, nwc, dLam, dnwc = self.prop.adjoint(self.inject, len(self.owner), lv.Q, tangent=tangent, nd=nd)
+        finally:
+            for j, lop in self.base_ops.items():        # the propagator is left as it was (the maps at s = 1)
+                ops[j] = lop
         G0 = self.res.G0
         LG = Lam @ G0
         src = LG ** 2 * lv.S0
