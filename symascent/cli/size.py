@@ -30,7 +30,7 @@ def add_size_arguments(q) -> None:
                    help="verify with LinCov only (skip the Monte Carlo)")
     q.add_argument("--aiding", default=None, metavar="SENSORS",
                    help="candidate aiding sensors, comma-separated (star_tracker,beacon,altimeter; overrides the "
-                        "requirements file's `aiding`): every subset is sized, each by Ipopt with exact gradients "
+                        "requirements file's aiding key): every subset is sized, each by Ipopt with exact gradients "
                         "through LinCov; 'none' sizes the unaided configuration only")
 
 
