@@ -33,7 +33,8 @@ from symascent.config.geometry import geometry
 from symascent.config.scenario import Scenario
 from symascent.config.sensors import tracker_T_b2s
 from symascent.fsw import control, guidance, navigation, peg
-from symascent.fsw.aiding import aiding_params, residual, use_margin
+from symascent.fsw.aiding import aiding_params, use_margin
+from symascent.fsw.aiding import residual as fsw_residual
 from symascent.fsw.errormodel import AIDING_MODELED, AIDING_MODELED_SIZES, NAV_MODELED
 from symascent.fsw.filtercov import AIDED_FILTER, measurement_function, nominal_gain_update_function, update_function
 from symascent.fsw.params import fsw_params
@@ -252,18 +253,6 @@ class ClosedLoop:
             return y, sensor_models.altimeter_available(z["r_i"], radius, sc.altimeter.max_range_m)
         raise ValueError(f"sensors: unknown sensor '{sensor}' (known: {', '.join(SENSORS)})")
 
-    def _filter_state(self, z: dict):
-        est = NAV_MODELED + AIDING_MODELED
-        nav = {"r_i": z["rh_i"], "v_i": z["vh_i"], "q_ib": z["qh_ib"]}
-        return AIDED_FILTER.pack(nav | {n: z["h_" + n] for n in est})
-
-    def _with_filter_state(self, z: dict, x_plus):
-        xp = AIDED_FILTER.unpack(x_plus)
-        z = dict(z)
-        z.update(rh_i=xp["r_i"], vh_i=xp["v_i"], qh_ib=xp["q_ib"],
-                 **{"h_" + n: xp[n] for n in NAV_MODELED + AIDING_MODELED})
-        return STATE.pack(z)
-
     def update_expr(self, zv, wv, t, P, sensor: str):
         """A measurement update of the navigation state (issue 12): the truth's sensor reading, then the
         flight software's gated EKF update (:func:`symascent.fsw.filtercov.update_function`) with the filter
@@ -271,8 +260,9 @@ class ClosedLoop:
         Returns (z⁺, accepted, P̂⁺, valid); the truth and the memory are unchanged."""
         z = STATE.unpack(zv)
         y, valid = self.measurement(z, NOISE.unpack(wv), t, sensor)
-        x_plus, P_plus, accepted, _, _ = self._updates_fsw[sensor](self._filter_state(z), P, y, valid, t)
-        return self._with_filter_state(z, x_plus), accepted, ca.densify(P_plus), valid
+        x = filter_state(z)
+        x_plus, P_plus, accepted, _, _ = self._updates_fsw[sensor](x, P, y, valid, t)
+        return STATE.pack(with_filter_state(z, x_plus)), accepted, ca.densify(P_plus), valid
 
     def nominal_gain_update_function(self, sensor: str) -> ca.Function:
         """``nominal_gain_update_<sensor>``: (z, w, t, P, H, k) → (z_next, accepted, valid), the same update
@@ -285,9 +275,9 @@ class ClosedLoop:
             H = ca.SX.sym("H", self._meas_jac[sensor].size1_out(1), AIDED_FILTER.nt)
             z = STATE.unpack(S["z"])
             y, valid = self.measurement(z, NOISE.unpack(S["w"]), S["t"], sensor)
-            x_plus, acc = nominal_gain_update_function(sensor, self.ap)(self._filter_state(z), P, H, y, valid, S["t"])
+            x_plus, acc = nominal_gain_update_function(sensor, self.ap)(filter_state(z), P, H, y, valid, S["t"])
             memo[sensor] = ca.Function(f"nominal_gain_update_{sensor}", [S["z"], S["w"], S["t"], P, H, S["k"]],
-                                       [self._with_filter_state(z, x_plus), acc, valid],
+                                       [STATE.pack(with_filter_state(z, x_plus)), acc, valid],
                                        ["z", "w", "t", "P", "H", "k"], ["z_next", "accepted", "valid"])
         return memo[sensor]
 
@@ -300,9 +290,9 @@ class ClosedLoop:
             S = self._sym
             z = STATE.unpack(S["z"])
             y, valid = self.measurement(z, NOISE.unpack(S["w"]), S["t"], sensor)
-            y_pred, H = self._meas_jac[sensor](self._filter_state(z), S["t"])
+            y_pred, H = self._meas_jac[sensor](filter_state(z), S["t"])
             memo[sensor] = ca.Function(f"residual_{sensor}", [S["z"], S["w"], S["t"], S["k"]],
-                                       [residual(sensor, y, y_pred), valid, H], ["z", "w", "t", "k"],
+                                       [fsw_residual(sensor, y, y_pred), valid, H], ["z", "w", "t", "k"],
                                        ["r", "valid", "H"])
         return memo[sensor]
 
@@ -328,6 +318,15 @@ class ClosedLoop:
             memo[sensor] = ca.Function(f"use_{sensor}", [S["z"], S["t"], p, S["k"]], [m], ["z", "t", "p", "k"],
                                        ["margin"])
         return memo[sensor]
+
+    def residual_expr(self, zv, wv, t, sensor: str):
+        """(r, valid, x̂) of a measurement: the residual ỹ ⊖ ŷ(x̂) the update of :meth:`update_expr` corrects
+        with (its correction is x̂ ⊕ K r), the sensor's data-valid flag and the filter state x̂."""
+        z = STATE.unpack(zv)
+        y, valid = self.measurement(z, NOISE.unpack(wv), t, sensor)
+        x = filter_state(z)
+        y_pred, _ = measurement_function(sensor, self.ap)(x, t)
+        return fsw_residual(sensor, y, y_pred), valid, x
 
     @cached_property
     def _updates_fsw(self) -> dict:
@@ -499,3 +498,18 @@ def imu_measurements(cl: ClosedLoop, zv, wv, t, mode: str, d):
     wn = NOISE.unpack(wv)
     f_b, a_d = cl._thrust_and_slosh(z, wn, t)
     return cl._measure(z, z, wn["eta_acc"], wn["eta_gyro"], f_b / z["m"] + a_d)
+
+
+def filter_state(z: dict):
+    """The navigation filter's state x̂ (:data:`~symascent.fsw.filtercov.AIDED_FILTER`) held in a state dict."""
+    est = NAV_MODELED + AIDING_MODELED
+    return AIDED_FILTER.pack({"r_i": z["rh_i"], "v_i": z["vh_i"], "q_ib": z["qh_ib"]} | {n: z["h_" + n] for n in est})
+
+
+def with_filter_state(z: dict, x) -> dict:
+    """The state dict ``z`` with its filter state replaced by ``x`` (AIDED_FILTER)."""
+    xp = AIDED_FILTER.unpack(x)
+    z = dict(z)
+    est = NAV_MODELED + AIDING_MODELED
+    z.update(rh_i=xp["r_i"], vh_i=xp["v_i"], qh_ib=xp["q_ib"], **{"h_" + n: xp[n] for n in est})
+    return z
