@@ -38,7 +38,8 @@ PLOT_MODULES = sorted(f"symascent.plotting.{p.stem}" for p in
 
 def test_plot_modules_found():
     assert PLOT_MODULES == [f"symascent.plotting.{m}" for m in
-                            ("budget", "covariance", "delta3", "nominal", "open_loop", "sizing", "sweep", "trajectory")]
+                            ("aided", "budget", "covariance", "delta3", "nominal", "open_loop", "sizing", "sweep",
+                             "trajectory")]
 
 
 @pytest.mark.parametrize("module", PLOT_MODULES)
