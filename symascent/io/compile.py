@@ -219,17 +219,12 @@ def numpy_views(f: ca.Function):
     return call
 
 
-def compile_derived(name: str, key_parts: list[str], build) -> ca.Function:
-    """A compiled kernel derived deterministically from other graphs (e.g. a Jacobian of a step map),
-    loaded without building its graph when a link file of the cache maps ``key_parts`` (the hashes of
-    what it is derived from, and of the code deriving it) to the compiled library; otherwise ``build()``
-    makes the Function, which is compiled as usual (:func:`compile_many`) and linked."""
-    return compile_derived_many([(name, key_parts, build)])[0]
-
-
 def compile_derived_many(specs: list) -> list[ca.Function]:
-    """:func:`compile_derived` for several kernels ``(name, key_parts, build)``: the missing ones are built
-    and then compiled together, one compiler process per core."""
+    """Compiled kernels derived deterministically from other graphs (e.g. the Jacobians of step maps), one per
+    spec ``(name, key_parts, build)``.  A kernel is loaded without building its graph when a link file of
+    the cache maps ``key_parts`` (the hashes of what it is derived from, and of the code deriving it) to the
+    compiled library; the missing ones are built (``build()`` makes the Function) and then compiled
+    together, one compiler process per core (:func:`compile_many`), and linked."""
     if compiler() is None or os.environ.get("SYMASCENT_NO_COMPILE"):
         return compile_many([build() for _, _, build in specs])
     out: list = [None] * len(specs)
