@@ -298,10 +298,7 @@ class ClosedLoop:
 
     def measurement_jacobian(self, z: np.ndarray, t: float, sensor: str) -> np.ndarray:
         """H of a sensor at the navigated state of the numeric state z (the filter's tangent coordinates)."""
-        zs = STATE.unpack(z)
-        x = np.concatenate([np.asarray(zs[n]).ravel() for n in ("rh_i", "vh_i", "qh_ib")] +
-                           [np.asarray(zs["h_" + n]).ravel() for n in NAV_MODELED + AIDING_MODELED])
-        return np.asarray(self._meas_jac[sensor](x, t)[1])
+        return np.asarray(self._meas_jac[sensor](np.asarray(filter_state(STATE.unpack(z)), float).ravel(), t)[1])
 
     @cached_property
     def _meas_jac(self) -> dict:
