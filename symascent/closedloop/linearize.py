@@ -42,8 +42,29 @@ class Linearization:
     def _zero(self, expr, var):
         return ca.substitute(expr, var, ca.DM.zeros(var.shape))
 
+    @staticmethod
+    def _structural(M: ca.SX) -> ca.SX:
+        """A dense SX matrix with its literal zeros dropped from the sparsity (entries that are 0 for every
+        input)."""
+        rows, cols, vals = [], [], []
+        for c in range(M.size2()):
+            for r in range(M.size1()):
+                e = M[r, c]
+                if not e.is_zero():
+                    rows.append(r)
+                    cols.append(c)
+                    vals.append(e)
+        sp = ca.Sparsity.triplet(M.size1(), M.size2(), rows, cols)
+        return ca.SX(sp, ca.vertcat(*vals) if vals else ca.SX(0, 1))
+
     def step_jacobian(self, mode: str) -> ca.Function:
-        return self._step_jac[mode]
+        """(z_next, A, B) of a step of ``mode`` (dense outputs); inputs (z, w, t, h, d, k)."""
+        return self._step_jac[mode][0]
+
+    def sparse_step_jacobian(self, mode: str) -> ca.Function:
+        """:meth:`step_jacobian` with A and B in their structural sparsity (what the compiled kernels of the
+        engine write: ~12 % of A's entries; the others are zero for every state)."""
+        return self._step_jac[mode][1]
 
     @cached_property
     def _step_jac(self) -> dict:
@@ -62,10 +83,11 @@ class Linearization:
             zn = F(z, w, t, h, d, k)
             g = STATE.local(F(STATE.retract(z, dz), w + dw, t, h, d, k), zref)
             at0 = lambda e: ca.substitute(self._zero(self._zero(e, dz), dw), zref, zn)
-            A = ca.densify(at0(ca.jacobian(g, dz)))
-            B = ca.densify(at0(ca.jacobian(g, dw)))
-            out[m] = _STEP_JACS[key] = ca.Function(f"jac_step_{m}", [z, w, t, h, d, k], [zn, A, B],
-                                                   ["z", "w", "t", "h", "d", "k"], ["z_next", "A", "B"])
+            A, B = at0(ca.jacobian(g, dz)), at0(ca.jacobian(g, dw))
+            names = (["z", "w", "t", "h", "d", "k"], ["z_next", "A", "B"])
+            out[m] = _STEP_JACS[key] = (
+                ca.Function(f"jac_step_{m}", [z, w, t, h, d, k], [zn, ca.densify(A), ca.densify(B)], *names),
+                ca.Function(f"jacs_step_{m}", [z, w, t, h, d, k], [zn, A, B], *names))
         return out
 
     def compiled_step_jacobians(self, call_maps: dict | None = None) -> dict:
@@ -80,9 +102,10 @@ class Linearization:
         from symascent.io.compile import compile_derived_many, function_hash, source_hash
         from symascent.math import layout, quaternion, smath
         code = source_hash(sys.modules[__name__], layout, quaternion, smath)
-        specs = {m: (f"jac_step_{m}", [function_hash(self.cl.step_function(m)), code],
-                     lambda m=m: self.step_jacobian(m)) for m in MODES}
-        specs.update({f"call:{n}": (f"jac_{n}", [function_hash(E), code], lambda n=n, E=E: self.map_jacobian(n, E))
+        specs = {m: (f"jacs_step_{m}", [function_hash(self.cl.step_function(m)), code],
+                     lambda m=m: self.sparse_step_jacobian(m)) for m in MODES}
+        specs.update({f"call:{n}": (f"jacs_{n}", [function_hash(E), code],
+                                    lambda n=n, E=E: self.map_jacobian(n, E, sparse=True))
                       for n, E in (call_maps or {}).items()})
         return dict(zip(specs, compile_derived_many(list(specs.values()))))
 
@@ -91,10 +114,18 @@ class Linearization:
         """Jacobians of the seed flight's discrete maps (peg_init, peg_update, fc_event): see :meth:`map_jacobian`."""
         return {name: self.map_jacobian(name, self.cl.events[name]) for name in ("peg_init", "peg_update", "fc_event")}
 
-    def map_jacobian(self, name: str, E: ca.Function) -> ca.Function:
+    def map_jacobian(self, name: str, E: ca.Function, sparse: bool = False) -> ca.Function:
         """(z_next, A, G_t) of a discrete map E(z, t, k), G_t = ∂(·)/∂t, in tangent coordinates (memoised by
-        name); inputs (z, t, k)."""
+        name); inputs (z, t, k).  ``sparse``: A in its structural sparsity (function ``jacs_<name>``)."""
         memo = self.__dict__.setdefault("_map_jac", {})
+        if sparse:
+            if ("sparse", name) not in memo:
+                f = self.map_jacobian(name, E)
+                zn, A, Gt = f.call([f.sx_in(i) for i in range(f.n_in())])
+                memo["sparse", name] = ca.Function(f"jacs_{name}", [f.sx_in(i) for i in range(f.n_in())],
+                                                   [zn, self._structural(A), Gt], ["z", "t", "k"],
+                                                   ["z_next", "A", "G_t"])
+            return memo["sparse", name]
         if name not in memo:
             S = self._sym
             z, dz, t, k = S["z"], S["dz"], S["t"], self._k_of(E)

@@ -191,20 +191,22 @@ def numpy_call(f: ca.Function):
     return call
 
 
-def numpy_views(f: ca.Function):
+def numpy_views(f: ca.Function, sparse: bool = False):
     """Like :func:`numpy_call`, but ``call(*args)`` returns the flat output buffers themselves (column-major,
     no copy): valid until the next call.  For loops that take a few entries of large outputs.  A wrong
-    number of arguments is refused (a missing input would otherwise keep its last value)."""
+    number of arguments is refused (a missing input would otherwise keep its last value).  ``sparse``:
+    outputs may be sparse; each buffer holds the nonzeros (``f.sparsity_out(i)`` order) and one trailing
+    zero, so a gather can point structural zeros at index nnz."""
     for i in range(f.n_out()):
-        if f.nnz_out(i) != f.numel_out(i):
+        if not sparse and f.nnz_out(i) != f.numel_out(i):
             raise ValueError(f"numpy_call: output {i} of {f.name()} is not dense")
     buf, trigger = f.buffer()
     ins = [np.zeros(f.numel_in(i)) for i in range(f.n_in())]
-    outs = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
+    outs = [np.zeros(f.nnz_out(i) + (1 if sparse else 0)) for i in range(f.n_out())]
     for i, a in enumerate(ins):
         buf.set_arg(i, memoryview(a))
     for i, a in enumerate(outs):
-        buf.set_res(i, memoryview(a))
+        buf.set_res(i, memoryview(a[:f.nnz_out(i)]) if sparse else memoryview(a))
     n_in = len(ins)
 
     def call(*args):

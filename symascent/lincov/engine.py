@@ -15,7 +15,6 @@ sensitivities) — :meth:`Propagator.forward` and :meth:`Propagator.adjoint`.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
@@ -23,6 +22,7 @@ import numpy as np
 from symascent.closedloop.assembly import AID, MODES, NOISE, SENSOR_BLOCKS, STATE, ClosedLoop
 from symascent.closedloop.linearize import Linearization
 from symascent.fsw.errormodel import NAV_MODELED
+from symascent.lincov.factor import Factor, Structure, StructuredOp
 
 
 def active_coordinates(sensors: tuple = ()) -> np.ndarray:
@@ -41,7 +41,6 @@ def row_variances(M: np.ndarray) -> np.ndarray:
     return (M * M).sum(axis=1)
 
 
-@dataclass
 class LinOp:
     """The tangent map of one operation on the active coordinates.
 
@@ -49,15 +48,16 @@ class LinOp:
     10⁸ s) maps only onto itself, and a guidance call changes only the flight-software memory.  ``rows``
     are the rows of A with an off-diagonal entry and ``lam`` the diagonal; :meth:`apply` and
     :meth:`pullback` use them, so a map costs |rows|/na of a dense product, with the same result (a
-    diagonal row's product is λ·x exactly, its zeros add nothing)."""
-    A: np.ndarray                      # (na, na): the map, or an event's shaping matrix
-    B: np.ndarray | None = None        # (na, nw): noise input of a step
-    event: str = ""                    # transition name of a state-triggered event
-    dpsi: np.ndarray | None = None     # its ∂Ψ/∂δz⁻ (active coordinates)
-    psidot: float = 0.0                # and Ψ̇
+    diagonal row's product is λ·x exactly, its zeros add nothing).  Only that compact form is kept (a
+    dense A is ~100 kB an operation, thousands of operations); :attr:`A` rebuilds it exactly.
+    ``B`` (na × nw) is a step's noise input; ``event`` the transition name of a state-triggered event,
+    ``dpsi`` its ∂Ψ/∂δz⁻ (active coordinates) and ``psidot`` Ψ̇."""
 
-    def __post_init__(self):
-        A = self.A
+    __slots__ = ("B", "event", "dpsi", "psidot", "lam", "rows", "AR", "lam_off", "unit")
+
+    def __init__(self, A: np.ndarray, B: np.ndarray | None = None, event: str = "",
+                 dpsi: np.ndarray | None = None, psidot: float = 0.0):
+        self.B, self.event, self.dpsi, self.psidot = B, event, dpsi, psidot
         self.lam = A.diagonal().copy()
         self.rows = np.flatnonzero(np.count_nonzero(A, axis=1) > (self.lam != 0))
         self.AR = A[self.rows]
@@ -66,6 +66,27 @@ class LinOp:
         off = np.ones(len(self.lam), bool)
         off[self.rows] = False
         self.unit = bool(np.all(self.lam[off] == 1.0))  # those rows are the identity's
+
+    @classmethod
+    def compact(cls, lam: np.ndarray, rows: np.ndarray, AR: np.ndarray, B: np.ndarray | None = None) -> LinOp:
+        """From the compact form itself (``rows`` may be a superset of the rows with an off-diagonal entry:
+        a diagonal row among them gives the same products exactly)."""
+        op = cls.__new__(cls)
+        op.B, op.event, op.dpsi, op.psidot = B, "", None, 0.0
+        op.lam, op.rows, op.AR = lam, rows, AR
+        op.lam_off = lam.copy()
+        op.lam_off[rows] = 0.0
+        off = np.ones(len(lam), bool)
+        off[rows] = False
+        op.unit = bool(np.all(lam[off] == 1.0))
+        return op
+
+    @property
+    def A(self) -> np.ndarray:
+        """The dense map (rebuilt from the compact form, exactly)."""
+        A = np.diag(self.lam_off)
+        A[self.rows] = self.AR
+        return A
 
     def apply(self, L: np.ndarray) -> np.ndarray:
         """A L (a new array)."""
@@ -81,6 +102,48 @@ class LinOp:
     def time_row(self) -> np.ndarray:
         """ρ with σ²(t_e) = ρ C⁻ ρᵀ (sign dropped: δt_e = −ρ δz⁻ sgn Ψ̇)."""
         return self.dpsi / abs(self.psidot)
+
+
+class SparseGather:
+    """Calls a compiled kernel whose A (output 1) and B (output ``b_out``) are sparse and returns the
+    :class:`LinOp` of its operation on the active coordinates ``act``: ``rows`` are the rows with a
+    structural off-diagonal entry, and every block is one ``take`` from the nonzero buffers (structural
+    zeros point at the buffers' trailing zero)."""
+
+    def __init__(self, f, act: np.ndarray, b_out: int | None = None):
+        from symascent.io.compile import numpy_views
+        self.call, self.b_out = numpy_views(f, sparse=True), b_out
+        na = len(act)
+        pos = np.full(f.size1_out(1), -1)
+        pos[act] = np.arange(na)
+        spA = f.sparsity_out(1)
+        r, c = (pos[np.array(x, int)] for x in spA.get_triplet())
+        k = np.flatnonzero((r >= 0) & (c >= 0))
+        r, c = r[k], c[k]
+        off = r != c
+        self.rows = np.unique(r[off])
+        rowpos = np.full(na, -1)
+        rowpos[self.rows] = np.arange(len(self.rows))
+        iAR = np.full((len(self.rows), na), spA.nnz())
+        sel = rowpos[r] >= 0
+        iAR[rowpos[r[sel]], c[sel]] = k[sel]
+        self.iAR = iAR.ravel()
+        self.ilam = np.full(na, spA.nnz())
+        self.ilam[r[~off]] = k[~off]
+        if b_out is not None:
+            spB = f.sparsity_out(b_out)
+            rb, cb = (np.array(x, int) for x in spB.get_triplet())
+            rb = pos[rb]
+            kb = np.flatnonzero(rb >= 0)
+            iB = np.full((na, spB.size2()), spB.nnz())
+            iB[rb[kb], cb[kb]] = kb
+            self.iB, self.nw = iB.ravel(), spB.size2()
+
+    def __call__(self, *args) -> LinOp:
+        outs = self.call(*args)
+        A = outs[1]
+        B = None if self.b_out is None else outs[self.b_out].take(self.iB).reshape(-1, self.nw)
+        return LinOp.compact(A.take(self.ilam), self.rows, A.take(self.iAR).reshape(len(self.rows), -1), B)
 
 
 class Propagator:
@@ -105,7 +168,6 @@ class Propagator:
         # is 0.07 ms a call in the CasADi virtual machine); those of the once-only jumps and updates stay there
         kinds = {op.kind for op in fl.ops if op.role == "call"}
         jf = lin.compiled_step_jacobians({n: self.plan.maps[n] for n in sorted(kinds)})
-        maps = {n: numpy_views(jf.pop(f"call:{n}")) for n in kinds}
         self.timing["compile_s"] = time.perf_counter() - t1
         t1 = time.perf_counter()
         out: list = [None] * len(fl.ops)
@@ -115,10 +177,16 @@ class Propagator:
         ia = (act[None, :] * nt + act[:, None]).ravel()
         ib = (np.arange(NOISE.n)[None, :] * nt + act[:, None]).ravel()
         w0 = np.zeros(NOISE.n)
+        # the compiled steps and periodic calls write A and B in their structural sparsity: their LinOps are
+        # gathered straight into the compact form (no scan of a dense A for its off-diagonal rows)
+        gathers = {key: SparseGather(f, act, b_out=2 if ":" not in key else None) for key, f in jf.items()}
+        maps = {}
         for j, op in enumerate(fl.ops):
             if op.role == "step":
-                continue
-            if op.role == "update" and not op.used:     # the filter's use condition kept it out
+                out[j] = gathers[op.mode](fl.z[j], w0, op.t, op.h, self.d, self.k)
+            elif op.role == "call" and op.kind in kinds:
+                out[j] = gathers["call:" + op.kind](fl.z[j], op.t, self.k)
+            elif op.role == "update" and not op.used:     # the filter's use condition kept it out
                 out[j] = LinOp(np.eye(na))
             elif op.role == "update":         # a measurement: its gain from the nominal P̂⁻ (zero residual)
                 if op.kind not in maps:
@@ -132,11 +200,6 @@ class Propagator:
                 out[j] = LinOp(A.take(ia).reshape(na, na))
             else:
                 out[j] = self._event(j, op)
-        calls = {m: numpy_views(f) for m, f in jf.items()}
-        for j, op in enumerate(fl.ops):
-            if op.role == "step":
-                _, A, B = calls[op.mode](fl.z[j], w0, op.t, op.h, self.d, self.k)
-                out[j] = LinOp(A.take(ia).reshape(na, na), B.take(ib).reshape(na, NOISE.n))
         self.timing["jacobians_s"] = time.perf_counter() - t1
         return out
 
@@ -167,22 +230,21 @@ class Propagator:
         return LinOp(shaping, event=tr.name, dpsi=dpsi, psidot=psidot)
 
     # -- the sweeps ---------------------------------------------------------------------------------
-    def forward(self, L: np.ndarray, Q: np.ndarray, visit=None) -> np.ndarray:
-        """Square-root forward sweep C = L Lᵀ: a step L ← [A L, B Q^½] (QR-compressed once the factor has
-        grown by two steps' noise columns), a map or an event L ← A L.  ``visit(j, L, lop)`` sees the
-        factor of the state before op j (``lop`` None at the end)."""
-        sqQ = np.sqrt(Q)
-        nzq = np.flatnonzero(Q > 0)
+    def forward(self, L: np.ndarray, Q: np.ndarray, visit=None) -> Factor:
+        """Square-root forward sweep C = L Lᵀ in the parameters' block form (:mod:`symascent.lincov.factor`):
+        a step L ← [A L, B Q^½] (re-triangularised every two steps), a map or an event L ← A L.  ``L`` is the
+        dense initial factor; ``visit(j, F, lop)`` sees the :class:`~symascent.lincov.factor.Factor` of the
+        state before op j (``lop`` None at the end), updated in place afterwards: copy what you keep.
+        Returns the final factor."""
+        st = Structure(self.ops, L, Q)
+        F = Factor.from_dense(L, st.cmask)
         for j, lop in enumerate(self.ops):
             if visit is not None:
-                visit(j, L, lop)
-            if lop.B is not None:
-                L = compress(np.hstack([lop.apply(L), lop.B[:, nzq] * sqQ[nzq]]), len(nzq))
-            else:
-                L = lop.apply(L)
+                visit(j, F, lop)
+            StructuredOp(lop, st).apply(F)
         if visit is not None:
-            visit(len(self.ops), L, None)
-        return L
+            visit(len(self.ops), F, None)
+        return F
 
     def adjoint(self, inject: dict, m: int, Q: np.ndarray, tangent=None, nd: int = 0):
         """Adjoint sweep of m output rows λ (row vectors on the active coordinates), backward through the
@@ -225,11 +287,3 @@ class Propagator:
         if tangent is None and nd == 0:
             return Lam, nwc
         return Lam, nwc, dLam, dnwc
-
-
-def compress(M: np.ndarray, n_noise: int) -> np.ndarray:
-    """n × m → n × n factor of M Mᵀ by a QR of Mᵀ (Householder, backward stable), done once the factor has
-    grown by two steps' noise columns (one QR per two steps is ~35 % cheaper)."""
-    if M.shape[1] <= M.shape[0] + n_noise:
-        return M
-    return np.linalg.qr(M.T, mode="r").T

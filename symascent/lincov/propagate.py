@@ -27,7 +27,7 @@ from symascent.closedloop.assembly import STATE, ClosedLoop
 from symascent.closedloop.linearize import Linearization
 from symascent.closedloop.outputs import nav_error_matrix, output_function
 from symascent.closedloop.sources import noise_variances, source_variances
-from symascent.lincov.engine import Propagator, row_variances
+from symascent.lincov.engine import Propagator
 from symascent.lincov.filter import filter_covariance_history
 
 DISP_KEYS = ("r_i", "v_i", "q_ib", "omega_b", "m")
@@ -180,17 +180,21 @@ class _Recorder:
         self.key, self.event_sigma = {}, {}
         self.min_eig = np.inf
         pos = {int(i): n for n, i in enumerate(act)}
-        self.disp_idx = [slice(pos[STATE.tslice(b).start], pos[STATE.tslice(b).stop - 1] + 1) for b in DISP_KEYS]
+        self.disp_all = np.concatenate([np.arange(pos[STATE.tslice(b).start], pos[STATE.tslice(b).stop - 1] + 1)
+                                        for b in DISP_KEYS])
+        self.split = None
         self.prev = None
 
-    def visit(self, j, L, lop):
+    def visit(self, j, F, lop):
         fl = self.fl
         if self.prev is not None and (self.prev[1].event or self.prev[0] % 200 == 0):
+            L = F.dense()
             C = L @ L.T
             ev = np.linalg.eigvalsh(0.5 * (C + C.T))
             self.min_eig = min(self.min_eig, ev[0] / max(ev[-1], 1e-300))
         for name, idx in self.kidx.items():
             if idx == j and name not in self.key:
+                L = F.dense()
                 C = L @ L.T
                 nt = STATE.nt
                 Cf = np.zeros((nt, nt))
@@ -201,10 +205,13 @@ class _Recorder:
         if j in self.step_pos:
             n = self.step_pos[j]
             self.times.append(fl.ops[j].t if j < len(fl.ops) else fl.t_end)
-            dC = row_variances(L)
-            self.disp.append(np.concatenate([dC[s] for s in self.disp_idx]))
-            self.nav.append(row_variances(self.E @ L))
-            self.out.append(row_variances(self.H_all[n] @ L))
+            if self.split is None:                   # E and H by the factor's parameter / other columns, once
+                self.split = (self.E[:, F.c], self.E[:, F.x], self.H_all[:, :, F.c], self.H_all[:, :, F.x])
+            Ec, Ex, Hc, Hx = self.split
+            dC = F.variances()
+            self.disp.append(dC[self.disp_all])
+            self.nav.append(F.variances_split(Ec, Ex))
+            self.out.append(F.variances_split(Hc[n], Hx[n]))
         if lop is not None and lop.event:
-            self.event_sigma[lop.event] = float(np.linalg.norm(lop.dpsi @ L)) / abs(lop.psidot)
+            self.event_sigma[lop.event] = float(np.sqrt(F.variances_of(lop.dpsi[None])[0])) / abs(lop.psidot)
         self.prev = (j, lop) if lop is not None else None

@@ -232,9 +232,9 @@ def test_filter_covariance_equals_true_navigation_error_covariance_at_every_meas
     want = set(updates(fl, "star_tracker") + updates(fl, "beacon"))
     got = {}
 
-    def visit(j, L, lop):
+    def visit(j, F, lop):
         if j in want:
-            got[j] = np.sqrt(np.sum((E @ L) ** 2, axis=1))
+            got[j] = np.sqrt(F.variances_of(E))
 
     L0 = res.G0 * np.sqrt(res.S0)
     res.propagator.forward(L0[:, np.any(L0 != 0, axis=0)], res.Q, visit)

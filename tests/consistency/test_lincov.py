@@ -206,7 +206,7 @@ def test_linearisation_second_order_over_whole_trajectory_with_event():
         d_nl = np.asarray(STATE.local(fl2.z[-1], fl.z[-1])).ravel()[act]
         d = res.G0 @ s
         for lop in res.propagator.ops:
-            d = lop.A @ d
+            d = lop.apply(d[:, None])[:, 0]
         truth = np.concatenate([np.arange(STATE.tslice(b).start, STATE.tslice(b).stop)
                                 for b in ("r_i", "v_i", "q_ib", "omega_b", "m")])
         sel = np.isin(act, truth)

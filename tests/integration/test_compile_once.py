@@ -32,8 +32,10 @@ def _kernel_hashes(sc) -> dict:
     plan = ascent_plan(cl)
     fs = {f"step_{m}": cl.step_function(m) for m in MODES}
     fs.update({f"jac_step_{m}": lin.step_jacobian(m) for m in MODES})
+    fs.update({f"jacs_step_{m}": lin.sparse_step_jacobian(m) for m in MODES})       # the engine's kernels
     fs.update(plan.maps)
     fs.update({f"jac_{n}": lin.map_jacobian(n, plan.maps[n]) for n in ("peg_init", "peg_update", "fc_event")})
+    fs["jacs_peg_update"] = lin.map_jacobian("peg_update", plan.maps["peg_update"], sparse=True)
     fs.update(rate=lin.rate, initial=cl.initial, initial_jac=lin.initial)
     return {n: function_hash(f) for n, f in fs.items()}
 

@@ -20,6 +20,7 @@ def test_apply_and_pullback_equal_the_dense_products(unit):
     A = _structured(rng, unit=unit)
     op = LinOp(A)
     assert set(op.rows.tolist()) <= {3, 7, 8, 30} and op.unit == unit
+    assert np.array_equal(op.A, A)                                    # the compact form keeps A exactly
     L = rng.standard_normal((40, 55))
     Lam = rng.standard_normal((6, 40))
     dense, got = A @ L, op.apply(L)
