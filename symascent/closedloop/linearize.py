@@ -42,21 +42,6 @@ class Linearization:
     def _zero(self, expr, var):
         return ca.substitute(expr, var, ca.DM.zeros(var.shape))
 
-    @staticmethod
-    def _structural(M: ca.SX) -> ca.SX:
-        """A dense SX matrix with its literal zeros dropped from the sparsity (entries that are 0 for every
-        input)."""
-        rows, cols, vals = [], [], []
-        for c in range(M.size2()):
-            for r in range(M.size1()):
-                e = M[r, c]
-                if not e.is_zero():
-                    rows.append(r)
-                    cols.append(c)
-                    vals.append(e)
-        sp = ca.Sparsity.triplet(M.size1(), M.size2(), rows, cols)
-        return ca.SX(sp, ca.vertcat(*vals) if vals else ca.SX(0, 1))
-
     def step_jacobian(self, mode: str) -> ca.Function:
         """(z_next, A, B) of a step of ``mode`` (dense outputs); inputs (z, w, t, h, d, k)."""
         return self._step_jac[mode][0]
@@ -118,24 +103,18 @@ class Linearization:
         """(z_next, A, G_t) of a discrete map E(z, t, k), G_t = ∂(·)/∂t, in tangent coordinates (memoised by
         name); inputs (z, t, k).  ``sparse``: A in its structural sparsity (function ``jacs_<name>``)."""
         memo = self.__dict__.setdefault("_map_jac", {})
-        if sparse:
-            if ("sparse", name) not in memo:
-                f = self.map_jacobian(name, E)
-                zn, A, Gt = f.call([f.sx_in(i) for i in range(f.n_in())])
-                memo["sparse", name] = ca.Function(f"jacs_{name}", [f.sx_in(i) for i in range(f.n_in())],
-                                                   [zn, self._structural(A), Gt], ["z", "t", "k"],
-                                                   ["z_next", "A", "G_t"])
-            return memo["sparse", name]
         if name not in memo:
             S = self._sym
             z, dz, t, k = S["z"], S["dz"], S["t"], self._k_of(E)
             dt = ca.SX.sym("dt_ev")
             zn = E(z, t, k)
             g = STATE.local(E(STATE.retract(z, dz), t + dt, k), zn)
-            A = ca.densify(self._zero(self._zero(ca.jacobian(g, dz), dz), dt))
+            A = self._zero(self._zero(ca.jacobian(g, dz), dz), dt)
             Gt = ca.densify(self._zero(self._zero(ca.jacobian(g, dt), dz), dt))
-            memo[name] = ca.Function(f"jac_{name}", [z, t, k], [zn, A, Gt], ["z", "t", "k"], ["z_next", "A", "G_t"])
-        return memo[name]
+            names = (["z", "t", "k"], ["z_next", "A", "G_t"])
+            memo[name] = (ca.Function(f"jac_{name}", [z, t, k], [zn, ca.densify(A), Gt], *names),
+                          ca.Function(f"jacs_{name}", [z, t, k], [zn, A, Gt], *names))
+        return memo[name][1 if sparse else 0]
 
     def update_jacobian(self, name: str, U: ca.Function) -> ca.Function:
         """(z_next, A, B) of a measurement update U(z, w, t, P, k) (aided navigation) with P̂⁻ an input held

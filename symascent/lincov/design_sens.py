@@ -40,7 +40,7 @@ from symascent.closedloop.flightplan import ascent_plan
 from symascent.closedloop.linearize import Linearization
 from symascent.closedloop.sources import noise_variances, source_variances
 from symascent.lincov import budget
-from symascent.lincov.engine import Propagator
+from symascent.lincov.engine import Propagator, RowGather
 
 #: design variables: name → (scenario key, index into the map's design vector d or None)
 DESIGN_VARIABLES = {"omega_acs_radps": ("control.natural_freq_radps", 0),
@@ -120,19 +120,20 @@ class DesignSensitivity:
         forward tangent (JVP) for all design directions; and the numeric flight functions."""
         from symascent.io.compile import compile_many, numpy_call
         modes = ("vr", "po", "peg", "fc")
-        jac = [self.lin.step_jacobian(m) for m in modes]
+        jac = [self.lin.sparse_step_jacobian(m) for m in modes]
         tan = [self._tangent_jacobian(m) for m in modes]
         jvp = [self._jvp_step(m) for m in modes]
         steps = [self.cl.step_function(m) for m in modes]
         # the PEG call's tangent runs every step and direction (0.18 ms a call in the virtual machine): compiled
         compiled = compile_many(jac + tan + jvp + steps + [self._tangent_event("peg_update")])
         k = len(modes)
-        # compiled[:k], the step Jacobians, are compiled here with the rest (the engine's Propagator loads them)
-        out = {"tan": {m: numpy_call(f) for m, f in zip(modes, compiled[k:2 * k])},
+        # compiled[:k], the engine's (sparse) step Jacobians, are compiled here with the rest (its Propagator
+        # loads them); the tangents' outputs are sparse too (A's structure: ~12 % of its entries)
+        out = {"tan": {m: RowGather(f, b_out=1) for m, f in zip(modes, compiled[k:2 * k])},
                "jvp": {m: numpy_call(f) for m, f in zip(modes, compiled[2 * k:3 * k])},
                "step": {m: f for m, f in zip(modes, compiled[3 * k:4 * k])}}
-        out["ev_tan"] = {"peg_init": numpy_call(self._tangent_event("peg_init")),
-                         "peg_update": numpy_call(compiled[-1])}
+        out["ev_tan"] = {"peg_init": RowGather(self._tangent_event("peg_init")),
+                         "peg_update": RowGather(compiled[-1])}
         out["ev_jvp"] = {n: numpy_call(self._jvp_event(n)) for n in ("peg_init", "peg_update")}
         return out
 
@@ -146,7 +147,7 @@ class DesignSensitivity:
         step-Jacobian expression."""
         S = self._seed_syms()
         z, t, h, d, dz, dt, dh, dd, eps = (S[k] for k in ("z", "t", "h", "d", "dz", "dt", "dh", "dd", "eps"))
-        J = self.lin.step_jacobian(mode)
+        J = self.lin.sparse_step_jacobian(mode)
         k = self.cl.k_sym
         _, A, B = J(STATE.retract(z, eps * dz), ca.DM.zeros(NOISE.n), t + eps * dt, h + eps * dh, d + eps * dd, k)
         act = [int(i) for i in self.act]
@@ -155,7 +156,7 @@ class DesignSensitivity:
         na = len(act)
         dA = ca.reshape(dg[:na * na], na, na)
         dB = ca.reshape(dg[na * na:], na, NOISE.n)
-        return ca.Function(f"tan_jac_step_{mode}", [z, t, h, d, dz, dt, dh, dd, k], [ca.densify(dA), ca.densify(dB)],
+        return ca.Function(f"tan_jac_step_{mode}", [z, t, h, d, dz, dt, dh, dd, k], [dA, dB],
                            ["z", "t", "h", "d", "dz", "dt", "dh", "dd", "k"], ["dA", "dB"])
 
     def _jvp_step(self, mode: str, p: int = 3) -> ca.Function:
@@ -186,12 +187,11 @@ class DesignSensitivity:
         """Ȧ[act, act] of a PEG-call map along one state direction (its time is a fixed step time)."""
         z, t, dz, eps = ca.SX.sym("z", STATE.n), ca.SX.sym("t"), ca.SX.sym("dz", STATE.nt), ca.SX.sym("eps")
         k = self.cl.k_sym
-        _, A, _ = self.lin.events[name](STATE.retract(z, eps * dz), t, k)
+        _, A, _ = self.lin.map_jacobian(name, self.cl.events[name], sparse=True)(STATE.retract(z, eps * dz), t, k)
         act = [int(i) for i in self.act]
         dA = ca.substitute(ca.jtimes(ca.vec(A[act, act]), eps, ca.SX(1)), eps, ca.SX(0))
         na = len(act)
-        return ca.Function(f"tan_{name}", [z, t, dz, k], [ca.densify(ca.reshape(dA, na, na))], ["z", "t", "dz", "k"],
-                           ["dA"])
+        return ca.Function(f"tan_{name}", [z, t, dz, k], [ca.reshape(dA, na, na)], ["z", "t", "dz", "k"], ["dA"])
 
     @cached_property
     def _event_pieces(self) -> ca.Function:

@@ -146,6 +146,46 @@ class SparseGather:
         return LinOp.compact(A.take(self.ilam), self.rows, A.take(self.iAR).reshape(len(self.rows), -1), B)
 
 
+class RowGather:
+    """Calls a compiled kernel whose output 0 is a sparse matrix M (a tangent map's derivative, on the
+    active coordinates) and returns ``(rows, M[rows])`` — its rows with a structural nonzero — and, with
+    ``b_out``, that output densified: ``((rows, M[rows]), N)``; else ``((rows, M[rows]),)``.  The adjoint
+    sweep multiplies such a pair as Λ[:, rows] M[rows]."""
+
+    def __init__(self, f, b_out: int | None = None):
+        from symascent.io.compile import numpy_views
+        self.call, self.b_out = numpy_views(f, sparse=True), b_out
+        sp = f.sparsity_out(0)
+        r, c = (np.array(x, int) for x in sp.get_triplet())
+        self.rows = np.unique(r)
+        rowpos = np.full(sp.size1(), -1)
+        rowpos[self.rows] = np.arange(len(self.rows))
+        idx = np.full((len(self.rows), sp.size2()), sp.nnz())
+        idx[rowpos[r], c] = np.arange(sp.nnz())
+        self.idx, self.m = idx.ravel(), sp.size2()
+        if b_out is not None:
+            spB = f.sparsity_out(b_out)
+            rb, cb = (np.array(x, int) for x in spB.get_triplet())
+            iB = np.full((spB.size1(), spB.size2()), spB.nnz())
+            iB[rb, cb] = np.arange(spB.nnz())
+            self.iB, self.shapeB = iB.ravel(), spB.shape
+
+    def __call__(self, *args) -> tuple:
+        outs = self.call(*args)
+        pair = (self.rows, outs[0].take(self.idx).reshape(len(self.rows), self.m))
+        if self.b_out is None:
+            return (pair,)
+        return pair, outs[self.b_out].take(self.iB).reshape(self.shapeB)
+
+
+def _times(Lam: np.ndarray, M) -> np.ndarray:
+    """Λ M for a dense M or a row-compact pair (rows, M[rows]) (:class:`RowGather`)."""
+    if isinstance(M, tuple):
+        rows, MR = M
+        return Lam[:, rows] @ MR
+    return Lam @ M
+
+
 class Propagator:
     """The linear maps of one nominal flight (built once, lazily) and the sweeps over them."""
 
@@ -275,14 +315,19 @@ class Propagator:
                 break
             lop = ops[j - 1]
             tans = tangent(j - 1, lop) if tangent is not None else [None] * nd
+            live = [p for p in range(nd) if tans[p] is not None]
             if lop.B is not None:
                 b = Lam @ lop.B
-                for p in range(nd):
-                    db = dLam[p] @ lop.B if tans[p] is None else dLam[p] @ lop.B + Lam @ tans[p][1]
-                    dnwc[p] += 2 * b * db * Q
+                if nd:
+                    db = (dLam.reshape(nd * m, na) @ lop.B).reshape(nd, m, -1)      # all directions at once
+                    for p in live:
+                        db[p] += Lam @ tans[p][1]
+                    dnwc += 2 * b * db * Q
                 nwc += b ** 2 * Q
-            for p in range(nd):
-                dLam[p] = lop.pullback(dLam[p]) if tans[p] is None else lop.pullback(dLam[p]) + Lam @ tans[p][0]
+            if nd:
+                dLam = lop.pullback(dLam.reshape(nd * m, na)).reshape(nd, m, na)
+                for p in live:
+                    dLam[p] += _times(Lam, tans[p][0])
             Lam = lop.pullback(Lam)
         if tangent is None and nd == 0:
             return Lam, nwc
