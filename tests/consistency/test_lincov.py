@@ -46,12 +46,13 @@ def test_key_points_exactly_linear_in_the_error_level(runs):
 
 def _c_form_errors(cl, res, names=("t_po", "t_peg")):
     """Propagate C itself from C0 = G0 S0 G0ᵀ (C ← A C Aᵀ + B Q Bᵀ at a step, A C Aᵀ at a PEG call; never
-    symmetrised or factored) with the kernels LinCov uses, up to the key points ``names``; return, per key
+    symmetrised or factored) with the dense step Jacobians in the CasADi virtual machine (LinCov gathers its
+    maps from compiled sparse kernels), up to the key points ``names``; return, per key
     point, the max difference to LinCov's square-root-based C in correlation scale, with and without the
     process noise, and the smallest relative eigenvalue of the C-form covariance."""
     from threadpoolctl import threadpool_limits
 
-    from symascent.io.compile import compile_many, numpy_call
+    from symascent.io.compile import numpy_call
     fl = res.nominal
     lin = Linearization(cl)
     act = lincov.active_coordinates()
@@ -61,7 +62,7 @@ def _c_form_errors(cl, res, names=("t_po", "t_peg")):
     q = lincov.noise_variances(cl.scenario)
     d, w0 = cl.design0(), np.zeros(NOISE.n)
     modes = ("vr", "po", "peg")
-    jac = dict(zip(modes, (numpy_call(f) for f in compile_many([lin.step_jacobian(m) for m in modes]))))
+    jac = {m: numpy_call(lin.step_jacobian(m)) for m in modes}     # dense, in the virtual machine
     out = {}
     with threadpool_limits(limits=1, user_api="blas"):      # small matmuls: one BLAS thread is fastest
         for j, op in enumerate(fl.ops):
@@ -104,6 +105,29 @@ def test_square_root_covariance_matches_an_independent_c_form_propagation(runs):
         ev = np.linalg.eigvalsh(dct["C"])
         assert ev[0] >= -1e-9 * ev[-1], kp
     assert res.min_eig_rel >= -1e-9
+
+
+def test_engine_maps_from_sparse_kernels_equal_the_dense_jacobians(runs):
+    """The engine's step and PEG-call maps, gathered from the compiled kernels' structural nonzeros into their
+    compact form, equal the dense AD Jacobians (CasADi virtual machine) bit for bit over the first 400
+    operations (vertical rise, pitch-over, PEG)."""
+    from symascent.io.compile import numpy_call
+    cl, res, _ = runs["baseline"]
+    fl, lin, act = res.nominal, Linearization(cl), res.act
+    d, w0 = cl.design0(), np.zeros(NOISE.n)
+    jac = {m: numpy_call(lin.step_jacobian(m)) for m in ("vr", "po", "peg")}
+    call = numpy_call(lin.map_jacobian("peg_update", fl.plan.maps["peg_update"]))
+    seen = set()
+    for j, op in enumerate(fl.ops[:400]):
+        lop = res.propagator.ops[j]
+        if op.role == "step":
+            _, A, B = jac[op.mode](fl.z[j], w0, op.t, op.h, d, cl.k)
+            assert np.array_equal(lop.A, A[np.ix_(act, act)]) and np.array_equal(lop.B, B[act]), j
+            seen.add(op.mode)
+        elif op.role == "call":
+            assert np.array_equal(lop.A, call(fl.z[j], op.t, cl.k)[1][np.ix_(act, act)]), j
+            seen.add("call")
+    assert seen == {"vr", "po", "peg", "call"}
 
 
 def test_initial_covariance_reproduces_seed_correlations():
