@@ -185,7 +185,8 @@ class ClosedLoop:
         f_b, a_d = self._thrust_and_slosh(z, wn, t)
         al_d = plant.slosh(t, z["slosh_d1"], z["slosh_d2"], pp.slosh_freq_radps)
         m_b = plant.acs_moment(m_cmd, z["acs_sf"], z["acs_ma"], z["acs_bias"], wn["w_acs"])
-        g_i = environment.acceleration(x["r_i"], pp.mu_m3ps2, environment.gravity_spec(self.scenario.planet))
+        spec = environment.gravity_spec(self.scenario.planet)           # the model word: structure
+        g_i = environment.acceleration(x["r_i"], pp.mu_m3ps2, environment.GravitySpec(spec.model, pp.j2, pp.radius_m))
         rd, vd, qd, wd, md, a_ng_b = plant.rigid_body_rates(
             x["r_i"], x["v_i"], x["q_ib"], x["omega_b"], x["m"], f_b, m_b, a_d, al_d, pp, g_i=g_i)
         acc, gyr = self._measure(x, z, wn["eta_acc"], wn["eta_gyro"], a_ng_b)

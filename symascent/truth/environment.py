@@ -6,8 +6,9 @@ Gauss–Markov atmosphere dispersions (pure functions: floats, numpy and CasADi 
   :func:`symascent.truth.models.gravity`, so that the lunar map is unchanged bit for bit) or ``j2`` (point
   mass plus the zonal J2 term about the inertial z axis, which is the planet's spin axis in every frame of
   docs/conventions.md, reference radius ``planet.radius_m``; :func:`symascent.truth.earth.gravity.j2`).
-  μ is an argument, not part of :class:`GravitySpec`, so that it can stay a parameter input of the
-  compiled maps; the spec holds only the structure (model word) and the J2 constants.
+  μ is an argument, not part of :class:`GravitySpec`; the closed loop builds the spec with its model word
+  and the J2 constants of its parameter input ``k`` (``pp.j2``, ``pp.radius_m``), so they are values of the
+  compiled maps, not constants folded into them.
 * :class:`AtmosphereDispersion` and :func:`dispersion_step` — first-order Gauss–Markov wind (north, east,
   down) and relative-density errors correlated in altitude (exact discretisation,
   :func:`symascent.truth.earth.winds.gm_step_altitude`), their state in the named layout

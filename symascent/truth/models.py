@@ -23,13 +23,16 @@ class PlantParams:
     inertia_wet_kgm2: np.ndarray  # principal inertia at wet mass
     inertia_dry_kgm2: np.ndarray  # principal inertia at dry mass
     slosh_freq_radps: float       # ω_od
+    j2: float                     # zonal harmonic of the planet's gravity (used by gravity = "j2" only)
+    radius_m: float               # its reference radius
 
 
 def plant_params(sc) -> PlantParams:
     v = sc.vehicle
     return PlantParams(sc.planet.mu_m3ps2, v.thrust_n, v.thrust_n / (v.isp_s * v.g0_mps2),
                        v.wet_mass_kg, v.dry_mass_kg, np.array(v.inertia_wet_kgm2),
-                       np.array(v.inertia_dry_kgm2), sc.errors.slosh.frequency_radps)
+                       np.array(v.inertia_dry_kgm2), sc.errors.slosh.frequency_radps,
+                       float(sc.planet.j2), float(sc.planet.radius_m))
 
 
 # -- small matrices of §3.1.4 ---------------------------------------------------------------------

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from symascent.closedloop import flight as simulate
-from symascent.closedloop.assembly import MODES, ClosedLoop
+from symascent.closedloop.assembly import MODES, STATE, ClosedLoop
 from symascent.closedloop.flightplan import ascent_plan
 from symascent.closedloop.linearize import Linearization
 from symascent.config import load
@@ -49,6 +49,18 @@ def test_value_changes_share_every_kernel(base_hashes):
     changed = _kernel_hashes(load("baseline", CHANGED))
     assert changed == base_hashes
     assert len(base_hashes) >= 20
+
+
+def test_j2_constants_are_values():
+    """With J2 gravity selected, another J2 and reference radius share every kernel, and reach the flight."""
+    j2 = {"planet.gravity": "j2", "planet.j2": 2.03e-4}
+    a = _kernel_hashes(load("baseline", j2))
+    assert _kernel_hashes(load("baseline", {**j2, "planet.j2": 1.0e-4, "planet.radius_m": 1.7375e6})) == a
+    alt = []
+    for v in (2.03e-4, 1.0e-4):
+        cl = ClosedLoop(load("baseline", {**j2, "planet.j2": v}))
+        alt.append(np.linalg.norm(STATE.unpack(simulate.nominal(cl, compiled=True).z_meco)["r_i"]))
+    assert alt[0] != alt[1]
 
 
 def test_a_structural_change_is_a_new_kernel(base_hashes):
