@@ -20,6 +20,18 @@ from symascent.closedloop.assembly import MODES, NOISE, SOURCES, STATE, ClosedLo
 #: step-Jacobian graphs by the hash of their step map: values are inputs, so every scenario of one structure
 #: in a process (a sweep, a design loop) builds them once
 _STEP_JACS: dict = {}
+#: the other derived Functions (map, update and trigger Jacobians, the rates, the initial map's Jacobian) by
+#: what they derive from (the hashes of their source maps): built once per structure in a process too
+_DERIVED: dict = {}
+
+
+def _shared(key: tuple, build):
+    """The derived Function ``build()`` for ``key``, built once per process."""
+    from symascent.io.compile import function_hash
+    key = tuple(function_hash(x) if isinstance(x, ca.Function) else x for x in key)
+    if key not in _DERIVED:
+        _DERIVED[key] = build()
+    return _DERIVED[key]
 
 
 class Linearization:
@@ -104,17 +116,20 @@ class Linearization:
         name); inputs (z, t, k).  ``sparse``: A in its structural sparsity (function ``jacs_<name>``)."""
         memo = self.__dict__.setdefault("_map_jac", {})
         if name not in memo:
-            S = self._sym
-            z, dz, t, k = S["z"], S["dz"], S["t"], self._k_of(E)
-            dt = ca.SX.sym("dt_ev")
-            zn = E(z, t, k)
-            g = STATE.local(E(STATE.retract(z, dz), t + dt, k), zn)
-            A = self._zero(self._zero(ca.jacobian(g, dz), dz), dt)
-            Gt = ca.densify(self._zero(self._zero(ca.jacobian(g, dt), dz), dt))
-            names = (["z", "t", "k"], ["z_next", "A", "G_t"])
-            memo[name] = (ca.Function(f"jac_{name}", [z, t, k], [zn, ca.densify(A), Gt], *names),
-                          ca.Function(f"jacs_{name}", [z, t, k], [zn, A, Gt], *names))
+            memo[name] = _shared(("map", name, E), lambda: self._build_map_jacobian(name, E))
         return memo[name][1 if sparse else 0]
+
+    def _build_map_jacobian(self, name: str, E: ca.Function) -> tuple:
+        S = self._sym
+        z, dz, t, k = S["z"], S["dz"], S["t"], self._k_of(E)
+        dt = ca.SX.sym("dt_ev")
+        zn = E(z, t, k)
+        g = STATE.local(E(STATE.retract(z, dz), t + dt, k), zn)
+        A = self._zero(self._zero(ca.jacobian(g, dz), dz), dt)
+        Gt = ca.densify(self._zero(self._zero(ca.jacobian(g, dt), dz), dt))
+        names = (["z", "t", "k"], ["z_next", "A", "G_t"])
+        return (ca.Function(f"jac_{name}", [z, t, k], [zn, ca.densify(A), Gt], *names),
+                ca.Function(f"jacs_{name}", [z, t, k], [zn, A, Gt], *names))
 
     def update_jacobian(self, name: str, U: ca.Function) -> ca.Function:
         """(z_next, A, B) of a measurement update U(z, w, t, P, k) (aided navigation) with P̂⁻ an input held
@@ -123,37 +138,45 @@ class Linearization:
         sensor's sensitivity on the truth, B is K on the measurement noise."""
         memo = self.__dict__.setdefault("_upd_jac", {})
         if name not in memo:
-            S = self._sym
-            z, dz, w, t = S["z"], S["dz"], S["w"], S["t"]
-            dw = ca.SX.sym("dw", NOISE.n)
-            P = ca.SX.sym("P", *U.size_in(3))
-            k = S["k"]
-            zn = U(z, w, t, P, k)[0]
-            g = STATE.local(U(STATE.retract(z, dz), w + dw, t, P, k)[0], zn)
-            at0 = lambda e: ca.densify(self._zero(self._zero(e, dz), dw))
-            memo[name] = ca.Function(f"jac_{name}", [z, w, t, P, k],
-                                     [zn, at0(ca.jacobian(g, dz)), at0(ca.jacobian(g, dw))],
-                                     ["z", "w", "t", "P", "k"], ["z_next", "A", "B"])
+            memo[name] = _shared(("update", name, U), lambda: self._build_update_jacobian(name, U))
         return memo[name]
+
+    def _build_update_jacobian(self, name: str, U: ca.Function) -> ca.Function:
+        S = self._sym
+        z, dz, w, t = S["z"], S["dz"], S["w"], S["t"]
+        dw = ca.SX.sym("dw", NOISE.n)
+        P = ca.SX.sym("P", *U.size_in(3))
+        k = S["k"]
+        zn = U(z, w, t, P, k)[0]
+        g = STATE.local(U(STATE.retract(z, dz), w + dw, t, P, k)[0], zn)
+        at0 = lambda e: ca.densify(self._zero(self._zero(e, dz), dw))
+        return ca.Function(f"jac_{name}", [z, w, t, P, k], [zn, at0(ca.jacobian(g, dz)), at0(ca.jacobian(g, dw))],
+                           ["z", "w", "t", "P", "k"], ["z_next", "A", "B"])
 
     def trigger_gradient(self, name: str, psi: ca.Function) -> ca.Function:
         """Ψ, ∂Ψ/∂δz, ∂Ψ/∂t and ∂Ψ/∂p of a trigger Ψ(z, t, p, k) (memoised by name); inputs (z, t, p, k)."""
         memo = self.__dict__.setdefault("_trig_grad", {})
         if name not in memo:
-            S = self._sym
-            z, dz, t, k = S["z"], S["dz"], S["t"], self._k_of(psi)
-            p = ca.SX.sym("p", psi.size1_in(2))
-            g = psi(STATE.retract(z, dz), t, p, k)
-            memo[name] = ca.Function(f"grad_{name}", [z, t, p, k],
-                                     [psi(z, t, p, k), self._zero(ca.jacobian(g, dz), dz),
-                                      self._zero(ca.jacobian(g, t), dz), self._zero(ca.jacobian(g, p), dz)],
-                                     ["z", "t", "p", "k"], ["psi", "dpsi_dz", "dpsi_dt", "dpsi_dp"])
+            memo[name] = _shared(("trigger", name, psi), lambda: self._build_trigger_gradient(name, psi))
         return memo[name]
+
+    def _build_trigger_gradient(self, name: str, psi: ca.Function) -> ca.Function:
+        S = self._sym
+        z, dz, t, k = S["z"], S["dz"], S["t"], self._k_of(psi)
+        p = ca.SX.sym("p", psi.size1_in(2))
+        g = psi(STATE.retract(z, dz), t, p, k)
+        return ca.Function(f"grad_{name}", [z, t, p, k],
+                           [psi(z, t, p, k), self._zero(ca.jacobian(g, dz), dz),
+                            self._zero(ca.jacobian(g, t), dz), self._zero(ca.jacobian(g, p), dz)],
+                           ["z", "t", "p", "k"], ["psi", "dpsi_dz", "dpsi_dt", "dpsi_dp"])
 
     @cached_property
     def rate(self) -> ca.Function:
         """Continuous-time rate of a mode's step in tangent coordinates: ∂[F(z, 0, t, h) ⊖ z]/∂h at h=0;
         inputs (z, t, d, k)."""
+        return _shared(("rate", *(self.cl.step_function(m) for m in MODES)), self._build_rate)
+
+    def _build_rate(self) -> ca.Function:
         S = self._sym
         z, t, h, d, k = S["z"], S["t"], S["h"], S["d"], S["k"]
         outs = []
@@ -170,6 +193,9 @@ class Linearization:
     @cached_property
     def initial(self) -> ca.Function:
         """z0 and G0 = ∂(initial(s, k) ⊖ initial(0, k))/∂s at s = 0 (design note §3); input k."""
+        return _shared(("initial", self.cl.initial), self._build_initial)
+
+    def _build_initial(self) -> ca.Function:
         s, k = self._sym["s"], self._sym["k"]
         f = self.cl.initial
         z0 = f(ca.DM.zeros(SOURCES.n), k)
