@@ -14,6 +14,7 @@ from symascent.closedloop import flight as simulate
 from symascent.closedloop.assembly import STATE, ClosedLoop
 from symascent.config.scenario import ConfigError
 from symascent.io import results
+from symascent.montecarlo.statistics import measurement_counts
 
 _LINE = {"open": False}
 
@@ -82,11 +83,11 @@ def _mc(args, sc):
     wall = time.perf_counter() - t0
     st.wall_s = wall
     st.extra["n_resumed"] = int(resumed)          # loaded from --out by --resume, not computed now
-    # aided navigation: the measurements of every sample, summed (the gate's rejections = delivered − accepted)
-    meas = {k[len("measured_"):]: data[k].sum(axis=0) for k in data if k.startswith("measured_")}
+    # aided navigation: the measurements of every sample, summed (the gate's rejections = delivered − accepted;
+    # forced: fixes with a component used without the gate by the gate-recovery rule, sensors.gate_recovery_after)
+    meas = {k[len("measured_"):]: data[k] for k in data if k.startswith("measured_")}
     if meas:
-        st.extra["measurements"] = {n: {"scheduled": int(c[0]), "delivered": int(c[1]), "accepted": int(c[2]),
-                                        "rejected": int(c[1] - c[2])} for n, c in meas.items()}
+        st.extra["measurements"] = {n: measurement_counts(c) for n, c in meas.items()}
     st.samples_per_s = (len(data["ok"]) - resumed) / wall      # over the samples computed in this run
     failed = [{"index": int(i), "reason": str(r)}
               for i, r, ok in zip(data["indices"], data["reason"], data["ok"]) if not ok]

@@ -149,7 +149,8 @@ def nominal_filter_covariances(cl: ClosedLoop, fl) -> FilterCovariances:
                 continue
             if op.sensor not in joseph:
                 joseph[op.sensor] = numpy_call(cl.filter_update_function(op.sensor))
-            P = joseph[op.sensor](fl.z[j], w0, op.t, P, cl.k)[0]
+            f0 = np.zeros(next(me.size for me in fl.plan.measurements if me.name == op.sensor))   # nothing forced
+            P = joseph[op.sensor](fl.z[j], w0, op.t, P, f0, cl.k)[0]
             P = 0.5 * (P + P.T)
     sig.append(np.sqrt(np.maximum(np.diag(P)[:9], 0)))
     return FilterCovariances(before, by_step, np.array(sig), P, P0, trans, jac)

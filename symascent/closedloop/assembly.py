@@ -253,32 +253,36 @@ class ClosedLoop:
             return y, sensor_models.altimeter_available(z["r_i"], radius, sc.altimeter.max_range_m)
         raise ValueError(f"sensors: unknown sensor '{sensor}' (known: {', '.join(SENSORS)})")
 
-    def update_expr(self, zv, wv, t, P, sensor: str):
+    def update_expr(self, zv, wv, t, P, sensor: str, force):
         """A measurement update of the navigation state (issue 12): the truth's sensor reading, then the
         flight software's gated EKF update (:func:`symascent.fsw.filtercov.update_function`) with the filter
-        covariance P̂⁻ given (an input: the nominal's for LinCov, the sample's own in the Monte Carlo).
-        Returns (z⁺, accepted, P̂⁺, valid); the truth and the memory are unchanged."""
+        covariance P̂⁻ given (an input: the nominal's for LinCov, the sample's own in the Monte Carlo) and the
+        gate-recovery rule's ``force`` (per residual component; zero on the nominal).
+        Returns (z⁺, accepted, P̂⁺, valid, used); the truth and the memory are unchanged."""
         z = STATE.unpack(zv)
         y, valid = self.measurement(z, NOISE.unpack(wv), t, sensor)
         x = filter_state(z)
-        x_plus, P_plus, accepted, _, _ = self._updates_fsw[sensor](x, P, y, valid, t)
-        return STATE.pack(with_filter_state(z, x_plus)), accepted, ca.densify(P_plus), valid
+        x_plus, P_plus, accepted, _, _, used = self._updates_fsw[sensor](x, P, y, valid, t, force)
+        return STATE.pack(with_filter_state(z, x_plus)), accepted, ca.densify(P_plus), valid, used
 
     def nominal_gain_update_function(self, sensor: str) -> ca.Function:
-        """``nominal_gain_update_<sensor>``: (z, w, t, P, H, k) → (z_next, accepted, valid), the same update
-        with the gain (and the gate's S) of the nominal's P̂⁻ and measurement Jacobian H
+        """``nominal_gain_update_<sensor>``: (z, w, t, P, H, force, k) → (z_next, accepted, valid, used), the
+        same update with the gain (and the gate's S) of the nominal's P̂⁻ and measurement Jacobian H
         (:func:`symascent.fsw.filtercov.nominal_gain_update_function`): the Monte Carlo's nominal gains."""
         memo = self.__dict__.setdefault("_gain_maps", {})
         if sensor not in memo:
             S = self._sym
             P = ca.SX.sym("P", AIDED_FILTER.nt, AIDED_FILTER.nt)
             H = ca.SX.sym("H", self._meas_jac[sensor].size1_out(1), AIDED_FILTER.nt)
+            f = ca.SX.sym("force", self._meas_jac[sensor].size1_out(1))
             z = STATE.unpack(S["z"])
             y, valid = self.measurement(z, NOISE.unpack(S["w"]), S["t"], sensor)
-            x_plus, acc = nominal_gain_update_function(sensor, self.ap)(filter_state(z), P, H, y, valid, S["t"])
-            memo[sensor] = ca.Function(f"nominal_gain_update_{sensor}", [S["z"], S["w"], S["t"], P, H, S["k"]],
-                                       [STATE.pack(with_filter_state(z, x_plus)), acc, valid],
-                                       ["z", "w", "t", "P", "H", "k"], ["z_next", "accepted", "valid"])
+            x_plus, acc, used = nominal_gain_update_function(sensor, self.ap)(filter_state(z), P, H, y, valid,
+                                                                              S["t"], f)
+            memo[sensor] = ca.Function(f"nominal_gain_update_{sensor}", [S["z"], S["w"], S["t"], P, H, f, S["k"]],
+                                       [STATE.pack(with_filter_state(z, x_plus)), acc, valid, used],
+                                       ["z", "w", "t", "P", "H", "force", "k"],
+                                       ["z_next", "accepted", "valid", "used"])
         return memo[sensor]
 
     def residual_function(self, sensor: str) -> ca.Function:
@@ -438,13 +442,13 @@ class ClosedLoop:
         }
 
     def update_function(self, sensor: str) -> ca.Function:
-        """``update_<sensor>``: (z, w, t, P, k) → (z_next, accepted, valid), the measurement-update operation
-        (see :meth:`update_expr`); the Monte Carlo applies it, LinCov its AD Jacobian."""
+        """``update_<sensor>``: (z, w, t, P, force, k) → (z_next, accepted, valid, used), the measurement-update
+        operation (see :meth:`update_expr`); the Monte Carlo applies it, LinCov its AD Jacobian (force 0)."""
         return self._update_maps[sensor][0]
 
     def filter_update_function(self, sensor: str) -> ca.Function:
-        """``filter_update_<sensor>``: (z, w, t, P, k) → P_plus, the filter covariance after the same update
-        (the same expressions, a separate Function so that the operation does not carry the Joseph form)."""
+        """``filter_update_<sensor>``: (z, w, t, P, force, k) → P_plus, the filter covariance after the same
+        update (the same expressions, a separate Function so that the operation does not carry the Joseph form)."""
         return self._update_maps[sensor][1]
 
     @cached_property
@@ -453,9 +457,11 @@ class ClosedLoop:
         P = ca.SX.sym("P", AIDED_FILTER.nt, AIDED_FILTER.nt)
         out = {}
         for s in SENSORS:
-            zn, acc, Pp, valid = self.update_expr(S["z"], S["w"], S["t"], P, s)
-            ins, names = [S["z"], S["w"], S["t"], P, S["k"]], ["z", "w", "t", "P", "k"]
-            out[s] = (ca.Function(f"update_{s}", ins, [zn, acc, valid], names, ["z_next", "accepted", "valid"]),
+            f = ca.SX.sym("force", self._meas_jac[s].size1_out(1))
+            zn, acc, Pp, valid, used = self.update_expr(S["z"], S["w"], S["t"], P, s, f)
+            ins, names = [S["z"], S["w"], S["t"], P, f, S["k"]], ["z", "w", "t", "P", "force", "k"]
+            out[s] = (ca.Function(f"update_{s}", ins, [zn, acc, valid, used], names,
+                                  ["z_next", "accepted", "valid", "used"]),
                       ca.Function(f"filter_update_{s}", ins, [Pp], names, ["P_plus"]))
         return out
 

@@ -21,6 +21,7 @@ from symascent.closedloop.assembly import MEM_BLOCKS, NOISE, STATE, ClosedLoop
 from symascent.closedloop.flightplan import EPS_S, FlightPlan, ascent_plan
 from symascent.closedloop.kernels import SingleKernels, wrap, wrap_all
 from symascent.closedloop.oplist import Flight, FlightFailed, Op
+from symascent.fsw.ekf import count_rejections, recovery_force
 from symascent.math import orbit
 
 _EPS = EPS_S
@@ -46,7 +47,8 @@ class WalkState:
     done: np.ndarray
     reason: list
     marks: dict = field(default_factory=dict)   # transition name -> (B, n) state right after it
-    measured: dict = field(default_factory=dict)   # sensor -> (B, 3) counts: scheduled, delivered, accepted
+    measured: dict = field(default_factory=dict)   # sensor -> (B, 4) counts: scheduled, delivered, accepted, forced
+    rejected: dict = field(default_factory=dict)   # sensor -> (B, m) consecutive rejections per component (FSW memory)
 
 
 def _time_of(plan: FlightPlan, tr, ws: WalkState, b: int) -> float | None:
@@ -89,7 +91,8 @@ class Walker:
         ws = WalkState(np.zeros(B, int), np.zeros(B, int), {t.name: np.full(B, np.nan) for t in plan.transitions},
                        np.zeros(B, bool), [""] * B)
         ws.marks = {t.name: np.full((B, Z.shape[1]), np.nan) for t in plan.transitions}
-        ws.measured = {me.name: np.zeros((B, 3), int) for me in plan.measurements}
+        ws.measured = {me.name: np.zeros((B, 4), int) for me in plan.measurements}
+        ws.rejected = {me.name: np.zeros((B, me.size), int) for me in plan.measurements}
         self.P = None if self.ekf is None else np.repeat(self.ekf.P0[None], B, axis=0)   # per-sample P̂
         self.ws = ws
         self.stale = np.ones(B, bool)          # closed-form crossing times to evaluate again
@@ -288,7 +291,10 @@ class Walker:
     def _measurements(self, k, t, Z, W, act):
         """The measurement updates due at this step start (every sensor's period from lift-off), applied to
         the samples whose filter use condition holds (``Measurement.available``; the others keep their state
-        and P̂: their measurement is scheduled, not delivered)."""
+        and P̂: their measurement is scheduled, not delivered).  The gate-recovery rule
+        (``Measurement.recover_after``, :func:`symascent.fsw.ekf.recovery_force`): each sample's count of
+        delivered fixes rejected in a row, per residual component, is flight-software memory kept here
+        beside the state (like P̂); a component whose count has reached it is forced into the update."""
         plan, ws = self.plan, self.ws
         for me in plan.measurements:
             if k == 0 or k % plan.measurement_steps(me):
@@ -307,16 +313,22 @@ class Walker:
                 if self.record:
                     self.ops[-1].valid = False
                 continue
+            rej = ws.rejected[me.name]
+            F = recovery_force(rej, me.recover_after)
             if self.ekf is not None:
-                Zu, acc, valid, Pn = self.kern.update_own(me.map, Z, W, t, self.P)
+                Zu, acc, valid, used, Pn = self.kern.update_own(me.map, Z, W, t, self.P, F)
                 self.P[use] = Pn[use]
             elif self.gains is not None:
-                Zu, acc, valid = self.kern.update_gain("nominal_gain_" + me.map, Z, W, t, *self.gains(me.name, k))
+                Zu, acc, valid, used = self.kern.update_gain("nominal_gain_" + me.map, Z, W, t,
+                                                             *self.gains(me.name, k), F)
             else:
-                Zu, acc, valid = self.kern.update(me.map, Z, W, t, None)
+                Zu, acc, valid, used = self.kern.update(me.map, Z, W, t, None, F)
             Z[use] = Zu[use]
-            ws.measured[me.name][act] += np.stack([np.ones(len(Z), int), (valid > 0.5) & use,
-                                                   (acc > 0.5) & use], axis=1)[act]
+            delivered = (valid > 0.5) & use
+            forced = delivered & (F > 0.5).any(axis=1)
+            ws.measured[me.name][act] += np.stack([np.ones(len(Z), int), delivered, (acc > 0.5) & use,
+                                                   forced], axis=1)[act]
+            rej[act] = count_rejections(rej, delivered, used)[act]
             if self.record:
                 self.ops[-1].valid = bool(valid[0] > 0.5 and use[0])
             self._start_maps.append((f"{me.map} (measurement)", use))

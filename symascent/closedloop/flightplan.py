@@ -26,7 +26,7 @@ component minus a level (``state_index``: Ψ = z[state_index] − params[0]) is 
 after every step, with no map call; the seed's burnout (Ψ = m − m_dry) is one.
 
 A **measurement** (issue 12) is a periodic update of the navigation state by an aiding sensor: its map
-``update_<sensor>(z, w, t, P)`` → (z⁺, accepted, P̂⁺) reads the sensor (truth side, with the noise of the
+``update_<sensor>(z, w, t, P, force)`` → (z⁺, accepted, valid, used) reads the sensor (truth side, with the noise of the
 step's sample and the sensor's own data-valid flag: geometry, e.g. the beacon's elevation mask, decides
 whether there is a measurement) and applies the flight software's gated EKF update with the filter
 covariance P̂⁻ given.  It is applied at the step starts every ``period_s`` (after the time-triggered
@@ -35,7 +35,11 @@ the flight, in every phase; each is an operation of the flight (role "update"). 
 carry a **use condition** ``available(z, t, p, k)``, a margin of the flight software's own state (the
 beacon: predicted range minus ``sensors.beacon.min_range_m``): where it is negative the filter does not
 use the measurement (the state and P̂ unchanged), on the nominal (LinCov's update map is then the
-identity) and in every Monte Carlo sample alike.
+identity) and in every Monte Carlo sample alike.  Its **gate recovery** ``recover_after`` (the
+scenario's ``sensors.gate_recovery_after``) is flight-software memory the Walker keeps beside the state:
+per residual component the count of delivered fixes rejected in a row; once it reaches ``recover_after``
+the next delivered fix is used without the gate for that component (the map's ``force`` input) and the
+count restarts (on the nominal nothing is rejected: force is zero).
 
 Fine count and MECO are two declarations of :func:`ascent_plan`; adding an event is declaring one
 more transition (see :meth:`FlightPlan.with_transition`).  All maps are CasADi Functions held by name
@@ -97,10 +101,12 @@ class Transition:
 class Measurement:
     """A periodic measurement update by one aiding sensor."""
     name: str                          # the sensor, e.g. "star_tracker"
-    map: str                           # update map (z, w, t, P) -> (z_next, accepted, P_plus)
+    map: str                           # update map (z, w, t, P, force) -> (z_next, accepted, valid, used)
     period_s: float                    # a whole number of steps; the first one period after lift-off
     available: str | None = None       # use condition: map (z, t, p, k) -> margin; the update applies where ≥ 0
     params: tuple = ()                 # p of ``available`` (e.g. the beacon's minimum range)
+    recover_after: int = 0             # gate recovery: force the next fix after this many rejections in a row
+    size: int = 1                      # residual components (the force input's and the counters' size)
 
 
 @dataclass(frozen=True)
@@ -268,7 +274,9 @@ def ascent_plan(cl) -> FlightPlan:
                                             lambda z, t, p_: z[im] - p_[0], cl.k_sym)
     kp = (("t0", "start"), ("t_po", "pitch_over"), ("t_peg", "peg_engage"), ("t_fc", "fine_count"), ("t_meco", "meco"))
     use = {"beacon": ("use_beacon", (sc.sensors.beacon.min_range_m,))}       # the filter's use conditions
-    meas = tuple(Measurement(s, "update_" + s, getattr(sc.sensors, s).period_s, *use.get(s, (None, ())))
+    meas = tuple(Measurement(s, "update_" + s, getattr(sc.sensors, s).period_s, *use.get(s, (None, ())),
+                             recover_after=sc.sensors.gate_recovery_after,
+                             size=cl.update_function(s).size1_in(4))
                  for s in sc.sensors.enabled)
     maps.update({me.map: cl.update_function(me.name) for me in meas})
     maps.update({me.available: cl.use_function(me.name) for me in meas if me.available is not None})

@@ -107,10 +107,10 @@ class Linearization:
         return memo[name]
 
     def update_jacobian(self, name: str, U: ca.Function) -> ca.Function:
-        """(z_next, A, B) of a measurement update U(z, w, t, P, k) (aided navigation) with P̂⁻ an input held
-        fixed: the tangent Jacobians in the state and the noise (the measurement noise enters through w);
-        memoised by name.  About the nominal (zero residual) A is I − K H on the estimate and K times the
-        sensor's sensitivity on the truth, B is K on the measurement noise."""
+        """(z_next, A, B) of a measurement update U(z, w, t, P, force, k) (aided navigation) with P̂⁻ an input
+        held fixed and no forced component: the tangent Jacobians in the state and the noise (the measurement
+        noise enters through w); memoised by name.  About the nominal (zero residual) A is I − K H on the
+        estimate and K times the sensor's sensitivity on the truth, B is K on the measurement noise."""
         memo = self.__dict__.setdefault("_upd_jac", {})
         if name not in memo:
             S = self._sym
@@ -118,8 +118,9 @@ class Linearization:
             dw = ca.SX.sym("dw", NOISE.n)
             P = ca.SX.sym("P", *U.size_in(3))
             k = S["k"]
-            zn = U(z, w, t, P, k)[0]
-            g = STATE.local(U(STATE.retract(z, dz), w + dw, t, P, k)[0], zn)
+            f0 = ca.DM.zeros(U.size_in(4))        # no gate-recovery force: nothing is rejected on the nominal
+            zn = U(z, w, t, P, f0, k)[0]
+            g = STATE.local(U(STATE.retract(z, dz), w + dw, t, P, f0, k)[0], zn)
             at0 = lambda e: ca.densify(self._zero(self._zero(e, dz), dw))
             memo[name] = ca.Function(f"jac_{name}", [z, w, t, P, k],
                                      [zn, at0(ca.jacobian(g, dz)), at0(ca.jacobian(g, dw))],

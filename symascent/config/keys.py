@@ -143,6 +143,13 @@ DOC = {
                                    "covariance P̂ (updated by its own measurements and gate; propagated between "
                                    "updates with the nominal's transition matrices), or \"nominal\", the nominal's "
                                    "P̂ for every sample (LinCov's assumption)", "own, nominal"),
+    "sensors.gate_recovery_after": ("gate recovery of the navigation filter: after this many consecutive fixes of a "
+                                    "sensor with a residual component rejected by the gate, that component of the "
+                                    "next delivered fix is used without the gate (a forced acceptance, counted) and "
+                                    "its count restarts; 0: never (a filter whose estimate left the gate stays locked "
+                                    "out). Default 2: two 3σ rejections in a row happen to good data with probability "
+                                    "7e-6 per component, so they say the estimate is off, not the fix (docs/models.md "
+                                    "§3.6)", "whole number ≥ 0"),
     "sensors.star_tracker.enabled": ("star tracker on (attitude fixes for the navigation filter)", "true, false"),
     "sensors.star_tracker.period_s": ("time between star-tracker fixes", "> 0, whole sim.dt_s steps"),
     "sensors.star_tracker.max_rate_dps": ("no fix while the true body rate exceeds this (star smearing; chosen: the "

@@ -69,6 +69,7 @@ class Sensors:
     altimeter: Altimeter = Altimeter()
     gate_sigma: float = 3.0                # residual gate: reject a measurement beyond this many σ of its prediction
     monte_carlo_filter: str = "own"        # Monte Carlo gains: "own" (each sample's P̂) or "nominal" (LinCov's)
+    gate_recovery_after: int = 2           # after this many fixes in a row rejected (per component), use the next
 
     @property
     def enabled(self) -> tuple:
@@ -82,6 +83,8 @@ def first_problem(s: Sensors, dt_s: float) -> str | None:
         return f"sensors.gate_sigma: must be positive, got {s.gate_sigma!r}"
     if s.monte_carlo_filter not in ("own", "nominal"):
         return f"sensors.monte_carlo_filter: expected \"own\" or \"nominal\", got {s.monte_carlo_filter!r}"
+    if s.gate_recovery_after < 0:
+        return f"sensors.gate_recovery_after: must be a whole number ≥ 0 (0: never), got {s.gate_recovery_after!r}"
     for name in ("star_tracker", "beacon", "altimeter"):
         sub = getattr(s, name)
         for f in fields(sub):

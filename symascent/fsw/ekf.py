@@ -9,6 +9,8 @@ r = ỹ ⊖ ŷ(x̂) ≈ H δx̂ + ν with ν ~ N(0, R); the correction is x̂⁺
 """
 from __future__ import annotations
 
+import numpy as np
+
 from symascent.math import smath as sm
 
 
@@ -54,21 +56,53 @@ def gate(res, S, n_sigma: float):
     return out
 
 
-def update(P, H, R, res, valid, n_sigma: float):
-    """One gated measurement update: (δx̂ correction K r, P̂⁺, accepted flag, S = H P̂ Hᵀ + R).
+def gate_mask(res, S, valid, n_sigma: float, force=None) -> list:
+    """The per-component use mask of the residual gate: m_i = valid · [|r_i| ≤ ``n_sigma`` √S_ii or
+    force_i].  ``force`` (per component, 1.0/0.0; None: none) is the gate-recovery rule's forced
+    acceptance (:func:`recovery_force`): a forced component is used whatever its residual (its gate
+    threshold is infinite)."""
+    out = []
+    for i in range(S.shape[0]):
+        ok = sm.if_else(res[i] * res[i] <= n_sigma ** 2 * S[i, i], 1.0, 0.0)
+        if force is not None:
+            ok = sm.if_else(force[i] > 0.5, 1.0, ok)
+        out.append(valid * ok)
+    return out
 
-    The gate acts per component: component i is used when |r_i| ≤ ``n_sigma`` √S_ii, and the update
+
+def update(P, H, R, res, valid, n_sigma: float, force=None):
+    """One gated measurement update: (δx̂ correction K r, P̂⁺, accepted flag, S = H P̂ Hᵀ + R, the
+    per-component use mask m).
+
+    The gate acts per component: component i is used when |r_i| ≤ ``n_sigma`` √S_ii (or when it is
+    forced: ``force``, :func:`gate_mask`), and the update
     is the one of the used components alone (R diagonal: independent noises; with the mask M = diag(m),
     K = P̂ Hᵀ M (M S M + I − M)⁻¹ M, i.e. P̂ H_aᵀ S_aa⁻¹ on the accepted block and zero columns for the
     others), so a beacon range stays usable when its range rate is off.  With every component used this
     is the usual K = P̂ Hᵀ S⁻¹; with none, K = 0 and P̂⁺ = P̂ exactly.  ``valid`` (1.0/0.0) says whether
     the sensor reported at all.  ``accepted`` is 1.0 when every component was used, else 0.0."""
     S = innovation_covariance(P, H, R)
-    m = [valid * sm.if_else(res[i] * res[i] <= n_sigma ** 2 * S[i, i], 1.0, 0.0) for i in range(H.shape[0])]
+    m = gate_mask(res, S, valid, n_sigma, force)
     mv = sm.vec(*m)
     M = sm.diag(mv)
     K = sm.mtimes(P, sm.T(H), M, sm.inv(sm.mtimes(M, S, M) + sm.diag(1 - mv)), M)
     accepted = 1.0
     for mi in m:
         accepted = accepted * mi
-    return sm.mtimes(K, res), joseph(P, K, H, R), accepted, S
+    return sm.mtimes(K, res), joseph(P, K, H, R), accepted, S, mv
+
+
+def recovery_force(rejected, after: int):
+    """The gate-recovery rule (``sensors.gate_recovery_after``): the force input of the next fix from the
+    consecutive rejections counted so far per component — 1.0 where ``after`` ≥ 1 fixes in a row were
+    rejected, else 0.0 (``after`` = 0: never).  numpy, any shape."""
+    r = np.asarray(rejected)
+    return (r >= after).astype(float) if after > 0 else np.zeros(r.shape)
+
+
+def count_rejections(rejected, delivered, used):
+    """The consecutive-rejection counts after a fix: a delivered component the filter used (passed the gate
+    or forced) resets its count, a delivered one it rejected adds one, an undelivered fix (no data, the use
+    condition not met) leaves it.  ``rejected`` (…, m) ints, ``delivered`` (…,) bool, ``used`` (…, m)."""
+    rej, d, u = np.asarray(rejected), np.asarray(delivered, bool)[..., None], np.asarray(used) > 0.5
+    return np.where(d, np.where(u, 0, rej + 1), rej)

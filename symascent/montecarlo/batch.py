@@ -74,12 +74,12 @@ class BatchKernels:
                 continue
             kind = ("update" if name in upd else "use" if name in use else "gain" if name in gain else
                     self._kind(name, plan))
-            shared = {"step": [4, 5], "crossing": [1, 2], "update": [3, 4], "use": [2, 3],
-                      "gain": [3, 4, 5]}.get(kind, [f.n_in() - 1])
+            shared = {"step": [4, 5], "crossing": [1, 2], "update": [3, 5], "use": [2, 3],
+                      "gain": [3, 4, 6]}.get(kind, [f.n_in() - 1])
             self.batch[name] = numpy_views(f.map(f.name() + "_map", "serial", B, shared, []))
         self.P_shape = {k: f.size_in(3) for k, f in compiled.items() if k in upd}
         # the per-sample filter (own covariance): the update and its P̂⁺ with P mapped over the batch
-        self.batch_own = {k: numpy_views(f.map(f.name() + "_own", "serial", B, [4], []))
+        self.batch_own = {k: numpy_views(f.map(f.name() + "_own", "serial", B, [5], []))
                           for k, f in compiled.items() if self.own and (k in upd or k.startswith("filter_"))}
         self.d = cl.design0()
         self.k = cl.k
@@ -113,30 +113,32 @@ class BatchKernels:
         (m,) = self.batch[name](Z.T, np.full((1, B), t), np.asarray(p, float), self.k)
         return m.ravel().copy()
 
-    def update(self, name, Z, W, t, P):
-        """A measurement update of the batch: (Z⁺, accepted (B,), valid (B,)); P None: zero."""
+    def update(self, name, Z, W, t, P, F):
+        """A measurement update of the batch: (Z⁺, accepted (B,), valid (B,), used (B, m)); P None: zero;
+        F (B, m) the gate-recovery force of every sample."""
         B = Z.shape[0]
         P = np.zeros(self.P_shape[name]) if P is None else P
-        zn, acc, valid = self.batch[name](Z.T, W.T, np.full((1, B), t), P, self.k)
-        return zn.reshape(B, -1), acc, valid
+        zn, acc, valid, used = self.batch[name](Z.T, W.T, np.full((1, B), t), P, F.T, self.k)
+        return zn.reshape(B, -1), acc, valid, used.reshape(B, -1)
 
-    def update_gain(self, name, Z, W, t, P, H):
-        """The nominal-gain update of the batch (the nominal's P̂⁻ and H shared): (Z⁺, accepted, valid)."""
+    def update_gain(self, name, Z, W, t, P, H, F):
+        """The nominal-gain update of the batch (the nominal's P̂⁻ and H shared): (Z⁺, accepted, valid, used)."""
         B = Z.shape[0]
-        zn, acc, valid = self.batch[name](Z.T, W.T, np.full((1, B), t), P, H, self.k)
-        return zn.reshape(B, -1), acc, valid
+        zn, acc, valid, used = self.batch[name](Z.T, W.T, np.full((1, B), t), P, H, F.T, self.k)
+        return zn.reshape(B, -1), acc, valid, used.reshape(B, -1)
 
-    def update_own(self, name, Z, W, t, P):
-        """The update with every sample's own filter covariance P (B, n, n): (Z⁺, accepted, valid, P̂⁺)."""
+    def update_own(self, name, Z, W, t, P, F):
+        """The update with every sample's own filter covariance P (B, n, n): (Z⁺, accepted, valid, used, P̂⁺)."""
         B, n = P.shape[0], P.shape[1]
         Pm = P.transpose(1, 0, 2).reshape(n, B * n)            # [P_1 P_2 … P_B], CasADi's mapped layout
         tt = np.full((1, B), t)
         if not self.own:
             raise ValueError("BatchKernels: built without the per-sample filter's kernels (own=False)")
-        zn, acc, valid = self.batch_own[name](Z.T, W.T, tt, Pm, self.k)
-        (Pp,) = self.batch_own["filter_" + name](Z.T, W.T, tt, Pm, self.k)
+        zn, acc, valid, used = self.batch_own[name](Z.T, W.T, tt, Pm, F.T, self.k)
+        used = used.reshape(B, -1).copy()                       # a view of the buffer the next call reuses
+        (Pp,) = self.batch_own["filter_" + name](Z.T, W.T, tt, Pm, F.T, self.k)
         # column-major n × (B n) flat: P_b[i, j] at (b n + j) n + i
-        return zn.reshape(B, -1), acc, valid, Pp.reshape(B, n, n).transpose(0, 2, 1)
+        return zn.reshape(B, -1), acc, valid, used, Pp.reshape(B, n, n).transpose(0, 2, 1)
 
     def step1(self, mode, z, w, t, h):
         return self.single["step_" + mode](z, w, t, h, self.d, self.k)[0].ravel()
@@ -161,7 +163,8 @@ class BatchResult:
     t_meco: np.ndarray           # (B,) end time
     z_key: np.ndarray            # (B, 5, n) states at the key points (right after their transitions)
     z_hist: np.ndarray           # (B, H, len(HIST_COLS)) HIST_BLOCKS at history_times (aligned after the event)
-    measured: dict | None = None   # sensor → (B, 3) counts of measurements: scheduled, delivered, accepted
+    measured: dict | None = None   # sensor → (B, 4) counts of measurements: scheduled, delivered, accepted,
+    #                                forced (the gate-recovery rule's forced acceptances)
 
 
 class HistoryObserver:

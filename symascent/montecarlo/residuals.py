@@ -31,7 +31,7 @@ class ResidualRecorder:
     def __getattr__(self, name):
         return getattr(self.kern, name)
 
-    def _record(self, name, Z, W, t, P, H_nom=None):
+    def _record(self, name, Z, W, t, P, F, H_nom=None):
         me = self.of[name]
         r, valid, H = self.res[me.name](Z.T, W.T, np.full((1, len(Z)), t), self.kern.k)
         m = self.R[me.name].size
@@ -44,22 +44,23 @@ class ResidualRecorder:
         used = np.ones(len(Z), bool)
         if me.available is not None:
             used = self.kern.use(me.available, Z, t, np.array(me.params, float)) >= 0
-        self.rows[me.name].append((t, r.T.copy(), np.sqrt(s2), valid.ravel() > 0.5, used))
+        self.rows[me.name].append((t, r.T.copy(), np.sqrt(s2), valid.ravel() > 0.5, used, np.asarray(F) > 0.5))
 
-    def update_gain(self, name, Z, W, t, P, H):
-        self._record(name, Z, W, t, P, H)
-        return self.kern.update_gain(name, Z, W, t, P, H)
+    def update_gain(self, name, Z, W, t, P, H, F):
+        self._record(name, Z, W, t, P, F, H)
+        return self.kern.update_gain(name, Z, W, t, P, H, F)
 
-    def update_own(self, name, Z, W, t, P):
-        self._record(name, Z, W, t, P)
-        return self.kern.update_own(name, Z, W, t, P)
+    def update_own(self, name, Z, W, t, P, F):
+        self._record(name, Z, W, t, P, F)
+        return self.kern.update_own(name, Z, W, t, P, F)
 
 
 def residual_histories(cl: ClosedLoop, nominal: Flight, root_seed: int, n: int, own: bool | None = None) -> dict:
     """Residuals of samples 0 … n−1 of the Monte Carlo of ``root_seed``: sensor → {"t" (M,), "r" (M, n, m),
     "sigma" (M, n, m) the gate's σ, "valid", "used" (M, n) the sensor's flag and the filter's use condition
-    (both False once the sample's flight has ended), "accepted" (M, n): every component within the gate}, and
-    "failed" (n,)."""
+    (both False once the sample's flight has ended), "forced" (M, n, m) the gate-recovery rule's forced
+    components (:func:`symascent.fsw.ekf.recovery_force`, the Walker's counts), "accepted" (M, n): every
+    component within the gate or forced — the update's own rule}, and "failed" (n,)."""
     own = (cl.scenario.sensors.monte_carlo_filter == "own") if own is None else bool(own)
     kern = BatchKernels(cl, n, nominal.plan, own=own)
     rec = ResidualRecorder(kern, cl, nominal.plan)
@@ -71,6 +72,7 @@ def residual_histories(cl: ClosedLoop, nominal: Flight, root_seed: int, n: int, 
         R, Sg = np.array([x[1] for x in rows]), np.array([x[2] for x in rows])
         flying = t[:, None] < r.t_meco[None, :]           # a sample's updates end with its flight
         valid, used = np.array([x[3] for x in rows]) & flying, np.array([x[4] for x in rows]) & flying
-        acc = valid & used & np.all(np.abs(R) <= gate * Sg, axis=2)
-        out[name] = {"t": t, "r": R, "sigma": Sg, "valid": valid, "used": used, "accepted": acc}
+        forced = np.array([x[5] for x in rows]) & (valid & used)[:, :, None]
+        acc = valid & used & np.all((np.abs(R) <= gate * Sg) | forced, axis=2)
+        out[name] = {"t": t, "r": R, "sigma": Sg, "valid": valid, "used": used, "forced": forced, "accepted": acc}
     return out

@@ -207,3 +207,16 @@ def nav_error_samples(fl: Flight, data: dict, n_max: int = 30) -> tuple:
         for k, key in (("r", "e_position_m"), ("v", "e_velocity_mps"), ("theta", "e_attitude_deg")):
             out[k][rows, hi] = e[key]
     return t, out
+
+
+def measurement_counts(c: np.ndarray) -> dict:
+    """The measurement counts of an aided Monte Carlo, summed over its samples, from the per-sample counts
+    ``c`` (N, 4) (scheduled, delivered, accepted, forced; :class:`~symascent.montecarlo.batch.BatchResult`):
+    rejected = delivered − accepted (a fix with a component the gate kept out), forced = fixes with a
+    component used without the gate by the gate-recovery rule (``sensors.gate_recovery_after``), and the
+    samples with any of either."""
+    c = np.asarray(c, int).reshape(-1, 4)
+    s = c.sum(axis=0)
+    return {"scheduled": int(s[0]), "delivered": int(s[1]), "accepted": int(s[2]), "rejected": int(s[1] - s[2]),
+            "forced": int(s[3]), "samples_with_rejections": int(np.sum(c[:, 1] > c[:, 2])),
+            "samples_with_forced": int(np.sum(c[:, 3] > 0))}

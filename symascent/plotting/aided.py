@@ -134,7 +134,8 @@ def residuals_figure(schedule: dict, outdir, case: str | None = None, residuals:
             use = r["valid"] & r["used"]
             tt = np.repeat(r["t"][:, None], use.shape[1], axis=1)
             rr = r["r"][:, :, i] * sc
-            ok = use & (np.abs(r["r"][:, :, i]) <= gate_sigma * r["sigma"][:, :, i])
+            forced = r["forced"][:, :, i] if "forced" in r else np.zeros_like(use)   # the gate-recovery rule
+            ok = use & ((np.abs(r["r"][:, :, i]) <= gate_sigma * r["sigma"][:, :, i]) | forced)
             ax.plot(tt[ok], rr[ok], ".", ms=1.5, color="0.45", label="MC residuals (used)")
             ax.plot(tt[use & ~ok], rr[use & ~ok], "x", ms=3, color="tab:red", label="MC residuals (gated out)")
             keep = np.any(use, axis=1)

@@ -131,7 +131,7 @@ def test_nominal_gain_update_applies_the_nominal_gain_to_the_samples_residual(ai
     w0 = np.zeros(NOISE.n)
     r, valid, Hs = (np.asarray(x) for x in cl.residual_function("beacon")(z, w0, op.t, cl.k))
     assert float(valid.ravel()[0]) == 1.0
-    zn, accepted, _ = wrap_all(cl.nominal_gain_update_function("beacon"))(z, w0, op.t, P, H, cl.k)
+    zn, accepted, _, _ = wrap_all(cl.nominal_gain_update_function("beacon"))(z, w0, op.t, P, H, 0, cl.k)
     assert float(accepted[0]) == 1.0
     dx = filter_state(zn) - filter_state(z)
     want = K @ r.ravel()
@@ -144,8 +144,8 @@ def test_nominal_gain_update_applies_the_nominal_gain_to_the_samples_residual(ai
     U = cl.nominal_gain_update_function("beacon")
     zs, dz, ws, dw = (ca.SX.sym(nm, m) for nm, m in (("z", STATE.n), ("dz", STATE.nt), ("w", NOISE.n), ("dw", NOISE.n)))
     Ps, Hs_, ts, ks = ca.SX.sym("P", *P.shape), ca.SX.sym("H", *H.shape), ca.SX.sym("t"), ca.SX.sym("k", len(cl.k))
-    zn_s = U(zs, ws, ts, Ps, Hs_, ks)[0]
-    g = STATE.local(U(STATE.retract(zs, dz), ws + dw, ts, Ps, Hs_, ks)[0], zn_s)
+    zn_s = U(zs, ws, ts, Ps, Hs_, 0, ks)[0]
+    g = STATE.local(U(STATE.retract(zs, dz), ws + dw, ts, Ps, Hs_, 0, ks)[0], zn_s)
     at0 = lambda e: ca.substitute(ca.substitute(e, dz, ca.DM.zeros(STATE.nt)), dw, ca.DM.zeros(NOISE.n))
     J = ca.Function("J", [zs, ws, ts, Ps, Hs_, ks], [at0(ca.jacobian(g, dz)), at0(ca.jacobian(g, dw))])
     A, B = (np.asarray(x) for x in J(fl.z[j], w0, op.t, P, H, cl.k))
@@ -200,7 +200,7 @@ def test_update_jacobian_matches_central_differences_of_the_operation(aided):
     j = updates(fl, "beacon")[60]
     z0, t, P = fl.z[j], fl.ops[j].t, fl.filter_cov.before[j]
     w0 = np.zeros(NOISE.n)
-    zp0 = f(z0, w0, t, P, cl.k)[0]
+    zp0 = f(z0, w0, t, P, 0, cl.k)[0]
     A = res.propagator.ops[j].A
     cols = [STATE.tslice(b).start + c for b in ("r_i", "v_i", "rh_i", "vh_i", "bcn_range_bias", "h_bcn_rate_bias")
             for c in range(STATE.block(b).tsize)]
@@ -212,8 +212,8 @@ def test_update_jacobian_matches_central_differences_of_the_operation(aided):
         h = step[name]
         e = np.zeros(STATE.nt)
         e[c] = h
-        gp = np.asarray(STATE.local(f(np.asarray(STATE.retract(z0, e), float), w0, t, P, cl.k)[0], zp0), float)
-        gm = np.asarray(STATE.local(f(np.asarray(STATE.retract(z0, -e), float), w0, t, P, cl.k)[0], zp0), float)
+        gp = np.asarray(STATE.local(f(np.asarray(STATE.retract(z0, e), float), w0, t, P, 0, cl.k)[0], zp0), float)
+        gm = np.asarray(STATE.local(f(np.asarray(STATE.retract(z0, -e), float), w0, t, P, 0, cl.k)[0], zp0), float)
         col = ((gp - gm) / (2 * h))[act]
         ref = A[:, pos[c]]
         worst = max(worst, float(np.max(np.abs(col - ref)) / np.max(np.abs(ref))))
@@ -315,6 +315,6 @@ def test_own_covariance_of_an_undispersed_sample_is_the_nominal(aided):
     j = max(fl.filter_cov.before)
     op = fl.ops[j]
     want = wrap_all(cl.filter_update_function(op.sensor))(fl.z[j], np.zeros(NOISE.n), op.t, fl.filter_cov.before[j],
-                                                           cl.k)[0]
+                                                           0, cl.k)[0]
     want = want.reshape(AIDED_FILTER.nt, AIDED_FILTER.nt, order="F")
     np.testing.assert_allclose(wk.P[0], want, rtol=0, atol=1e-9 * np.max(np.abs(want)))

@@ -113,10 +113,10 @@ def test_tracker_mounting_and_noise_axes(sc, ap):
 
 def tangent_map(f, x0, P, y, valid, t):
     """δx ↦ x⁺(x0 ⊕ δx) ⊖ x⁺(x0): the update in tangent coordinates (numpy)."""
-    xp0 = np.asarray(f(x0, P, y, valid, t)[0]).ravel()
+    xp0 = np.asarray(f(x0, P, y, valid, t, 0)[0]).ravel()
 
     def g(dx):
-        xp = np.asarray(f(np.asarray(AIDED_FILTER.retract(x0, dx), float), P, y, valid, t)[0]).ravel()
+        xp = np.asarray(f(np.asarray(AIDED_FILTER.retract(x0, dx), float), P, y, valid, t, 0)[0]).ravel()
         return np.asarray(AIDED_FILTER.local(xp, xp0), float)
     return g
 
@@ -133,10 +133,10 @@ def test_ad_update_map_matches_central_differences(sensor, sc, ap):
     t = 95.0
     xt = AIDED_FILTER.unpack(np.asarray(AIDED_FILTER.retract(x0, 0.3 * sig * rng.standard_normal(len(sig))), float))
     y = np.asarray(truth_measurement(sensor, xt, t, sc, ap), float).ravel()
-    assert float(f(x0, P, y, 1.0, t)[2]) == 1.0              # accepted: the gate is not crossed below
+    assert float(f(x0, P, y, 1.0, t, 0)[2]) == 1.0              # accepted: the gate is not crossed below
     xs, dxs = ca.SX.sym("x", AIDED_FILTER.n), ca.SX.sym("dx", AIDED_FILTER.nt)
-    xp0 = f(x0, P, y, 1.0, t)[0]
-    g = AIDED_FILTER.local(f(AIDED_FILTER.retract(xs, dxs), P, y, 1.0, t)[0], xp0)
+    xp0 = f(x0, P, y, 1.0, t, 0)[0]
+    g = AIDED_FILTER.local(f(AIDED_FILTER.retract(xs, dxs), P, y, 1.0, t, 0)[0], xp0)
     J_ad = np.asarray(ca.Function("J", [xs, dxs], [ca.jacobian(g, dxs)])(x0, np.zeros(AIDED_FILTER.nt)))
     gm = tangent_map(f, x0, P, y, 1.0, t)
     worst = 0.0
@@ -165,8 +165,8 @@ def test_zero_residual_jacobian_is_the_linear_update(sensor, sc, ap):
     kind, ny, nr = MEASUREMENTS[sensor]
     xs, dxs, dys = ca.SX.sym("x", AIDED_FILTER.n), ca.SX.sym("dx", AIDED_FILTER.nt), ca.SX.sym("dy", nr)
     y_pert = qt.qmul(qt.qexp(dys), ca.DM(y0)) if kind == "quat" else ca.DM(y0) + dys
-    xp0 = f(x0, P, y0, 1.0, t)[0]
-    g = AIDED_FILTER.local(f(AIDED_FILTER.retract(xs, dxs), P, y_pert, 1.0, t)[0], xp0)
+    xp0 = f(x0, P, y0, 1.0, t, 0)[0]
+    g = AIDED_FILTER.local(f(AIDED_FILTER.retract(xs, dxs), P, y_pert, 1.0, t, 0)[0], xp0)
     J = ca.Function("J", [xs, dxs, dys], [ca.jacobian(g, dxs), ca.jacobian(g, dys)])
     Jx, Jy = (np.asarray(v) for v in J(x0, np.zeros(AIDED_FILTER.nt), np.zeros(nr)))
     R = noise_covariance(sensor, ap)
@@ -213,7 +213,7 @@ def test_residual_gate_rejects_an_injected_outlier(sc, ap):
     k1 = P @ h1.T / ((h1 @ P @ h1.T)[0, 0] + R[1, 1])
     for k_sigma, expect in ((10.0, 0.0), (3.1, 0.0), (2.9, 1.0), (1.0, 1.0)):
         res = np.array([k_sigma * sd[0], 0.5 * sd[1]])
-        xp, Pp, acc, r, _ = f(x0, P, y_pred + res, 1.0, 10.0)
+        xp, Pp, acc, r, _, _ = f(x0, P, y_pred + res, 1.0, 10.0, 0)
         assert float(acc) == expect, k_sigma
         np.testing.assert_allclose(np.asarray(r).ravel(), res, rtol=1e-9, atol=1e-12)
         if expect == 0.0:                        # the range dropped, the range rate used alone
@@ -223,11 +223,11 @@ def test_residual_gate_rejects_an_injected_outlier(sc, ap):
                                        atol=1e-12 * np.max(np.abs(P)))
         else:
             assert np.trace(np.asarray(Pp)) < np.trace(ekf.joseph(P, k1, h1, R[1:2, 1:2]))
-    xp, Pp, acc, _, _ = f(x0, P, y_pred + np.array([10 * sd[0], -10 * sd[1]]), 1.0, 10.0)
+    xp, Pp, acc, _, _, _ = f(x0, P, y_pred + np.array([10 * sd[0], -10 * sd[1]]), 1.0, 10.0, 0)
     assert float(acc) == 0.0
     np.testing.assert_array_equal(np.asarray(xp).ravel(), x0)
     np.testing.assert_array_equal(np.asarray(Pp), P)
-    xp, Pp, acc, _, _ = f(x0, P, y_pred + 0.1 * sd, 0.0, 10.0)
+    xp, Pp, acc, _, _, _ = f(x0, P, y_pred + 0.1 * sd, 0.0, 10.0, 0)
     assert float(acc) == 0.0
     np.testing.assert_array_equal(np.asarray(xp).ravel(), x0)
     np.testing.assert_array_equal(np.asarray(Pp), P)
@@ -269,7 +269,7 @@ def test_update_function_covariance_is_symmetric_psd(sc, ap):
         x0 = flight_like_state(sc, rng)
         P = covariance(rng, AIDED_FILTER.nt, filter_scales())
         y = np.asarray(measurement_function(sensor, ap)(x0, 5.0)[0]).ravel()
-        Pp = np.asarray(f(x0, P, y, 1.0, 5.0)[1])
+        Pp = np.asarray(f(x0, P, y, 1.0, 5.0, 0)[1])
         assert np.max(np.abs(Pp - Pp.T)) <= 1e-13 * np.max(np.abs(Pp))
         ev = np.linalg.eigvalsh(0.5 * (Pp + Pp.T))
         assert ev[0] > -1e-12 * ev[-1]
@@ -386,6 +386,9 @@ def test_each_sensor_switchable_from_the_command_line():
     ("sensors.altimeter.foo", 1.0),
     ("sensors.gate_sigma", 0.0),
     ("sensors.monte_carlo_filter", "both"),
+    ("sensors.gate_recovery_after", -1),
+    ("sensors.gate_recovery_after", 1.5),
+    ("sensors.gate_recovery_after", True),
 ])
 def test_bad_sensor_input_names_the_key(key, value):
     with pytest.raises(ConfigError, match=re.escape(key)):
