@@ -53,20 +53,20 @@ class Recorder:
                               np.sqrt(S[0, 0]), np.sqrt(S[1, 1]), float(valid[b]), float(acc[b]),
                               np.sqrt(np.trace(Pb[:3, :3]))))
 
-    def update(self, name, Z, W, t, P):
-        out = self.kern.update(name, Z, W, t, P)
+    def update(self, name, Z, W, t, P, F):
+        out = self.kern.update(name, Z, W, t, P, F)
         if name == "update_beacon":
             self._record(Z, W, t, P if P is not None else np.zeros(self.kern.P_shape[name]), out[1], out[2])
         return out
 
-    def update_gain(self, name, Z, W, t, P, H):
-        out = self.kern.update_gain(name, Z, W, t, P, H)
+    def update_gain(self, name, Z, W, t, P, H, F):
+        out = self.kern.update_gain(name, Z, W, t, P, H, F)
         if name == "nominal_gain_update_beacon":
             self._record(Z, W, t, P, out[1], out[2], H)
         return out
 
-    def update_own(self, name, Z, W, t, P):
-        out = self.kern.update_own(name, Z, W, t, P)
+    def update_own(self, name, Z, W, t, P, F):
+        out = self.kern.update_own(name, Z, W, t, P, F)
         if name == "update_beacon":
             self._record(Z, W, t, P, out[1], out[2])
         return out

@@ -258,16 +258,16 @@ class ClosedLoop:
         flight software's gated EKF update (:func:`symascent.fsw.filtercov.update_function`) with the filter
         covariance P̂⁻ given (an input: the nominal's for LinCov, the sample's own in the Monte Carlo) and the
         gate-recovery rule's ``force`` (per residual component; zero on the nominal).
-        Returns (z⁺, accepted, P̂⁺, valid, used); the truth and the memory are unchanged."""
+        Returns (z⁺, accepted, P̂⁺, valid, used, passed); the truth and the memory are unchanged."""
         z = STATE.unpack(zv)
         y, valid = self.measurement(z, NOISE.unpack(wv), t, sensor)
         x = filter_state(z)
-        x_plus, P_plus, accepted, _, _, used = self._updates_fsw[sensor](x, P, y, valid, t, force)
-        return STATE.pack(with_filter_state(z, x_plus)), accepted, ca.densify(P_plus), valid, used
+        x_plus, P_plus, accepted, _, _, used, passed = self._updates_fsw[sensor](x, P, y, valid, t, force)
+        return STATE.pack(with_filter_state(z, x_plus)), accepted, ca.densify(P_plus), valid, used, passed
 
     def nominal_gain_update_function(self, sensor: str) -> ca.Function:
-        """``nominal_gain_update_<sensor>``: (z, w, t, P, H, force, k) → (z_next, accepted, valid, used), the
-        same update with the gain (and the gate's S) of the nominal's P̂⁻ and measurement Jacobian H
+        """``nominal_gain_update_<sensor>``: (z, w, t, P, H, force, k) → (z_next, accepted, valid, used, passed),
+        the same update with the gain (and the gate's S) of the nominal's P̂⁻ and measurement Jacobian H
         (:func:`symascent.fsw.filtercov.nominal_gain_update_function`): the Monte Carlo's nominal gains."""
         memo = self.__dict__.setdefault("_gain_maps", {})
         if sensor not in memo:
@@ -277,12 +277,12 @@ class ClosedLoop:
             f = ca.SX.sym("force", self._meas_jac[sensor].size1_out(1))
             z = STATE.unpack(S["z"])
             y, valid = self.measurement(z, NOISE.unpack(S["w"]), S["t"], sensor)
-            x_plus, acc, used = nominal_gain_update_function(sensor, self.ap)(filter_state(z), P, H, y, valid,
-                                                                              S["t"], f)
+            x_plus, acc, used, passed = nominal_gain_update_function(sensor, self.ap)(filter_state(z), P, H, y,
+                                                                                      valid, S["t"], f)
             memo[sensor] = ca.Function(f"nominal_gain_update_{sensor}", [S["z"], S["w"], S["t"], P, H, f, S["k"]],
-                                       [STATE.pack(with_filter_state(z, x_plus)), acc, valid, used],
+                                       [STATE.pack(with_filter_state(z, x_plus)), acc, valid, used, passed],
                                        ["z", "w", "t", "P", "H", "force", "k"],
-                                       ["z_next", "accepted", "valid", "used"])
+                                       ["z_next", "accepted", "valid", "used", "passed"])
         return memo[sensor]
 
     def residual_function(self, sensor: str) -> ca.Function:
@@ -442,8 +442,9 @@ class ClosedLoop:
         }
 
     def update_function(self, sensor: str) -> ca.Function:
-        """``update_<sensor>``: (z, w, t, P, force, k) → (z_next, accepted, valid, used), the measurement-update
-        operation (see :meth:`update_expr`); the Monte Carlo applies it, LinCov its AD Jacobian (force 0)."""
+        """``update_<sensor>``: (z, w, t, P, force, k) → (z_next, accepted, valid, used, passed), the
+        measurement-update operation (see :meth:`update_expr`); the Monte Carlo applies it, LinCov its AD
+        Jacobian (force 0)."""
         return self._update_maps[sensor][0]
 
     def filter_update_function(self, sensor: str) -> ca.Function:
@@ -458,10 +459,10 @@ class ClosedLoop:
         out = {}
         for s in SENSORS:
             f = ca.SX.sym("force", self._meas_jac[s].size1_out(1))
-            zn, acc, Pp, valid, used = self.update_expr(S["z"], S["w"], S["t"], P, s, f)
+            zn, acc, Pp, valid, used, passed = self.update_expr(S["z"], S["w"], S["t"], P, s, f)
             ins, names = [S["z"], S["w"], S["t"], P, f, S["k"]], ["z", "w", "t", "P", "force", "k"]
-            out[s] = (ca.Function(f"update_{s}", ins, [zn, acc, valid, used], names,
-                                  ["z_next", "accepted", "valid", "used"]),
+            out[s] = (ca.Function(f"update_{s}", ins, [zn, acc, valid, used, passed], names,
+                                  ["z_next", "accepted", "valid", "used", "passed"]),
                       ca.Function(f"filter_update_{s}", ins, [Pp], names, ["P_plus"]))
         return out
 

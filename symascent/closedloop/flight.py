@@ -48,6 +48,7 @@ class WalkState:
     reason: list
     marks: dict = field(default_factory=dict)   # transition name -> (B, n) state right after it
     measured: dict = field(default_factory=dict)   # sensor -> (B, 4) counts: scheduled, delivered, accepted, forced
+    #                                                (a component beyond the gate used by the recovery rule)
     rejected: dict = field(default_factory=dict)   # sensor -> (B, m) consecutive rejections per component (FSW memory)
 
 
@@ -316,16 +317,16 @@ class Walker:
             rej = ws.rejected[me.name]
             F = recovery_force(rej, me.recover_after)
             if self.ekf is not None:
-                Zu, acc, valid, used, Pn = self.kern.update_own(me.map, Z, W, t, self.P, F)
+                Zu, acc, valid, used, passed, Pn = self.kern.update_own(me.map, Z, W, t, self.P, F)
                 self.P[use] = Pn[use]
             elif self.gains is not None:
-                Zu, acc, valid, used = self.kern.update_gain("nominal_gain_" + me.map, Z, W, t,
-                                                             *self.gains(me.name, k), F)
+                Zu, acc, valid, used, passed = self.kern.update_gain("nominal_gain_" + me.map, Z, W, t,
+                                                                     *self.gains(me.name, k), F)
             else:
-                Zu, acc, valid, used = self.kern.update(me.map, Z, W, t, None, F)
+                Zu, acc, valid, used, passed = self.kern.update(me.map, Z, W, t, None, F)
             Z[use] = Zu[use]
             delivered = (valid > 0.5) & use
-            forced = delivered & (F > 0.5).any(axis=1)
+            forced = delivered & ((used > 0.5) & ~(passed > 0.5)).any(axis=1)   # used beyond the gate
             ws.measured[me.name][act] += np.stack([np.ones(len(Z), int), delivered, (acc > 0.5) & use,
                                                    forced], axis=1)[act]
             rej[act] = count_rejections(rej, delivered, used)[act]

@@ -42,23 +42,24 @@ class SingleKernels:
         return np.array([float(self.f[name](Z[0], t, p, self.k)[0])])
 
     def update(self, name, Z, W, t, P, F):
-        """A measurement update (z, w, t, P, force) → (z⁺, accepted, valid, used): (Z⁺, accepted (1,),
-        valid (1,), used (1, m)).  P None: a zero filter covariance; F (1, m) the gate-recovery force."""
+        """A measurement update (z, w, t, P, force) → (z⁺, accepted, valid, used, passed): (Z⁺, accepted (1,),
+        valid (1,), used (1, m), passed (1, m)).  P None: a zero filter covariance; F (1, m) the gate-recovery
+        force."""
         P = np.zeros(self.f[name].P_shape) if P is None else P
-        zn, acc, valid, used = self.f[name](Z[0], W[0], t, P, F[0], self.k)
-        return zn[None, :], acc, valid, used[None, :]
+        zn, acc, valid, used, passed = self.f[name](Z[0], W[0], t, P, F[0], self.k)
+        return zn[None, :], acc, valid, used[None, :], passed[None, :]
 
     def update_gain(self, name, Z, W, t, P, H, F):
-        """The nominal-gain update (z, w, t, P, H, force) → (z⁺, accepted, valid, used) with the nominal's
-        P̂⁻ and H."""
-        zn, acc, valid, used = self.f[name](Z[0], W[0], t, P, H, F[0], self.k)
-        return zn[None, :], acc, valid, used[None, :]
+        """The nominal-gain update (z, w, t, P, H, force) → (z⁺, accepted, valid, used, passed) with the
+        nominal's P̂⁻ and H."""
+        zn, acc, valid, used, passed = self.f[name](Z[0], W[0], t, P, H, F[0], self.k)
+        return zn[None, :], acc, valid, used[None, :], passed[None, :]
 
     def update_own(self, name, Z, W, t, P, F):
         """The same update with the sample's own filter covariance P (1, n, n): also returns its P̂⁺."""
-        zn, acc, valid, used = self.f[name](Z[0], W[0], t, P[0], F[0], self.k)
+        zn, acc, valid, used, passed = self.f[name](Z[0], W[0], t, P[0], F[0], self.k)
         (Pp,) = self.f["filter_" + name](Z[0], W[0], t, P[0], F[0], self.k)
-        return zn[None, :], acc, valid, used[None, :], Pp.reshape(P.shape[1:], order="F")[None]
+        return zn[None, :], acc, valid, used[None, :], passed[None, :], Pp.reshape(P.shape[1:], order="F")[None]
 
 
 _WRAPPED: dict = {}
@@ -66,7 +67,7 @@ _WRAPPED: dict = {}
 
 def wrap_all(f):
     """Like :func:`wrap`, for a map with several outputs: numpy in, every output flat (a measurement update's
-    (z⁺, accepted, valid, used); ``.P_shape`` is the shape of its covariance input, the fourth)."""
+    (z⁺, accepted, valid, used, passed); ``.P_shape`` is the shape of its covariance input, the fourth)."""
     from symascent.io.compile import numpy_call
     ins = [f.sx_in(i) if f.is_a("SXFunction") else f.mx_in(i) for i in range(f.n_in())]
     call1 = numpy_call(ca.Function(f.name(), ins, [ca.densify(o) for o in f.call(ins)]))

@@ -56,23 +56,25 @@ def gate(res, S, n_sigma: float):
     return out
 
 
-def gate_mask(res, S, valid, n_sigma: float, force=None) -> list:
-    """The per-component use mask of the residual gate: m_i = valid · [|r_i| ≤ ``n_sigma`` √S_ii or
-    force_i].  ``force`` (per component, 1.0/0.0; None: none) is the gate-recovery rule's forced
-    acceptance (:func:`recovery_force`): a forced component is used whatever its residual (its gate
-    threshold is infinite)."""
-    out = []
+def gate_mask(res, S, valid, n_sigma: float, force=None) -> tuple:
+    """The per-component masks of the residual gate: (used, passed), lists of 1.0/0.0 —
+    passed_i = valid · [|r_i| ≤ ``n_sigma`` √S_ii], the gate's own verdict, and used_i = valid · [passed or
+    force_i], what the update applies.  ``force`` (per component, 1.0/0.0; None: none) is the
+    gate-recovery rule's forced acceptance (:func:`recovery_force`): a forced component is used whatever
+    its residual (its gate threshold is infinite)."""
+    used, passed = [], []
     for i in range(S.shape[0]):
         ok = sm.if_else(res[i] * res[i] <= n_sigma ** 2 * S[i, i], 1.0, 0.0)
+        passed.append(valid * ok)
         if force is not None:
             ok = sm.if_else(force[i] > 0.5, 1.0, ok)
-        out.append(valid * ok)
-    return out
+        used.append(valid * ok)
+    return used, passed
 
 
 def update(P, H, R, res, valid, n_sigma: float, force=None):
     """One gated measurement update: (δx̂ correction K r, P̂⁺, accepted flag, S = H P̂ Hᵀ + R, the
-    per-component use mask m).
+    per-component use mask m, the gate's own per-component verdict without the force).
 
     The gate acts per component: component i is used when |r_i| ≤ ``n_sigma`` √S_ii (or when it is
     forced: ``force``, :func:`gate_mask`), and the update
@@ -82,14 +84,14 @@ def update(P, H, R, res, valid, n_sigma: float, force=None):
     is the usual K = P̂ Hᵀ S⁻¹; with none, K = 0 and P̂⁺ = P̂ exactly.  ``valid`` (1.0/0.0) says whether
     the sensor reported at all.  ``accepted`` is 1.0 when every component was used, else 0.0."""
     S = innovation_covariance(P, H, R)
-    m = gate_mask(res, S, valid, n_sigma, force)
+    m, passed = gate_mask(res, S, valid, n_sigma, force)
     mv = sm.vec(*m)
     M = sm.diag(mv)
     K = sm.mtimes(P, sm.T(H), M, sm.inv(sm.mtimes(M, S, M) + sm.diag(1 - mv)), M)
     accepted = 1.0
     for mi in m:
         accepted = accepted * mi
-    return sm.mtimes(K, res), joseph(P, K, H, R), accepted, S, mv
+    return sm.mtimes(K, res), joseph(P, K, H, R), accepted, S, mv, sm.vec(*passed)
 
 
 def recovery_force(rejected, after: int):

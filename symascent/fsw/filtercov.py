@@ -62,28 +62,29 @@ def measurement_function(sensor: str, ap: AidingParams) -> ca.Function:
 
 def update_function(sensor: str, ap: AidingParams) -> ca.Function:
     """The filter's measurement update of one sensor: (x̂⁻, P̂⁻, ỹ, valid, t, force) → (x̂⁺, P̂⁺, accepted, r,
-    S, used).
+    S, used, passed).
 
     ``valid`` is the sensor's own data-valid flag (1/0); a measurement component beyond the residual gate
     (``sensors.gate_sigma``) is rejected (accepted = 0: with every component rejected x̂ and P̂ unchanged)
     unless ``force`` (per component, 1/0: the gate-recovery rule, ``sensors.gate_recovery_after``) says to
-    use it anyway; ``used`` (per component) is the mask the update applied."""
+    use it anyway; ``used`` (per component) is the mask the update applied, ``passed`` the gate's own
+    verdict (without the force: a forced acceptance is used and not passed)."""
     n, nt, ny, nr = AIDED_FILTER.n, AIDED_FILTER.nt, MEASUREMENTS[sensor][1], MEASUREMENTS[sensor][2]
     x, P, t = ca.SX.sym("x", n), ca.SX.sym("P", nt, nt), ca.SX.sym("t")
     y, valid, force = ca.SX.sym("y", ny), ca.SX.sym("valid"), ca.SX.sym("force", nr)
     y_pred, H = measurement_function(sensor, ap)(x, t)
     res = residual(sensor, y, y_pred)
-    dx, P_plus, acc, S, used = ekf.update(P, H, ca.DM(noise_covariance(sensor, ap)), res, valid, ap.gate_sigma,
-                                          force)
+    dx, P_plus, acc, S, used, passed = ekf.update(P, H, ca.DM(noise_covariance(sensor, ap)), res, valid,
+                                                  ap.gate_sigma, force)
     return ca.Function(f"update_{sensor}", [x, P, y, valid, t, force],
-                       [AIDED_FILTER.retract(x, dx), P_plus, acc, res, S, used],
+                       [AIDED_FILTER.retract(x, dx), P_plus, acc, res, S, used, passed],
                        ["x", "P", "y", "valid", "t", "force"],
-                       ["x_plus", "P_plus", "accepted", "residual", "S", "used"])
+                       ["x_plus", "P_plus", "accepted", "residual", "S", "used", "passed"])
 
 
 def nominal_gain_update_function(sensor: str, ap: AidingParams) -> ca.Function:
     """The same update with the gain of a reference (LinCov's nominal-gain assumption, issue 12):
-    (x̂⁻, P̂⁻, H, ỹ, valid, t, force) → (x̂⁺, accepted, used): the residual from this estimate's own
+    (x̂⁻, P̂⁻, H, ỹ, valid, t, force) → (x̂⁺, accepted, used, passed): the residual from this estimate's own
     prediction, but the gain and the gate's S from the given P̂⁻ and measurement Jacobian H (the nominal's),
     so that the correction is x̂ ⊕ K_nom r — the map whose Jacobian about the nominal is LinCov's update
     map; ``force`` as in :func:`update_function`."""
@@ -93,10 +94,11 @@ def nominal_gain_update_function(sensor: str, ap: AidingParams) -> ca.Function:
     force = ca.SX.sym("force", nr)
     y_pred, _ = measurement_function(sensor, ap)(x, t)
     res = residual(sensor, y, y_pred)
-    dx, _, acc, _, used = ekf.update(P, H, ca.DM(noise_covariance(sensor, ap)), res, valid, ap.gate_sigma, force)
+    dx, _, acc, _, used, passed = ekf.update(P, H, ca.DM(noise_covariance(sensor, ap)), res, valid,
+                                             ap.gate_sigma, force)
     return ca.Function(f"nominal_gain_update_{sensor}", [x, P, H, y, valid, t, force],
-                       [AIDED_FILTER.retract(x, dx), acc, used],
-                       ["x", "P", "H", "y", "valid", "t", "force"], ["x_plus", "accepted", "used"])
+                       [AIDED_FILTER.retract(x, dx), acc, used, passed],
+                       ["x", "P", "H", "y", "valid", "t", "force"], ["x_plus", "accepted", "used", "passed"])
 
 
 #: the process noise of the aided filter: the IMU noises, then one driver per modelled error parameter

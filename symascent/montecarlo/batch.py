@@ -114,31 +114,33 @@ class BatchKernels:
         return m.ravel().copy()
 
     def update(self, name, Z, W, t, P, F):
-        """A measurement update of the batch: (Z⁺, accepted (B,), valid (B,), used (B, m)); P None: zero;
-        F (B, m) the gate-recovery force of every sample."""
+        """A measurement update of the batch: (Z⁺, accepted (B,), valid (B,), used (B, m), passed (B, m));
+        P None: zero; F (B, m) the gate-recovery force of every sample."""
         B = Z.shape[0]
         P = np.zeros(self.P_shape[name]) if P is None else P
-        zn, acc, valid, used = self.batch[name](Z.T, W.T, np.full((1, B), t), P, F.T, self.k)
-        return zn.reshape(B, -1), acc, valid, used.reshape(B, -1)
+        zn, acc, valid, used, passed = self.batch[name](Z.T, W.T, np.full((1, B), t), P, F.T, self.k)
+        return zn.reshape(B, -1), acc, valid, used.reshape(B, -1), passed.reshape(B, -1)
 
     def update_gain(self, name, Z, W, t, P, H, F):
-        """The nominal-gain update of the batch (the nominal's P̂⁻ and H shared): (Z⁺, accepted, valid, used)."""
+        """The nominal-gain update of the batch (the nominal's P̂⁻ and H shared): (Z⁺, accepted, valid, used,
+        passed)."""
         B = Z.shape[0]
-        zn, acc, valid, used = self.batch[name](Z.T, W.T, np.full((1, B), t), P, H, F.T, self.k)
-        return zn.reshape(B, -1), acc, valid, used.reshape(B, -1)
+        zn, acc, valid, used, passed = self.batch[name](Z.T, W.T, np.full((1, B), t), P, H, F.T, self.k)
+        return zn.reshape(B, -1), acc, valid, used.reshape(B, -1), passed.reshape(B, -1)
 
     def update_own(self, name, Z, W, t, P, F):
-        """The update with every sample's own filter covariance P (B, n, n): (Z⁺, accepted, valid, used, P̂⁺)."""
+        """The update with every sample's own filter covariance P (B, n, n): (Z⁺, accepted, valid, used, passed,
+        P̂⁺)."""
         B, n = P.shape[0], P.shape[1]
         Pm = P.transpose(1, 0, 2).reshape(n, B * n)            # [P_1 P_2 … P_B], CasADi's mapped layout
         tt = np.full((1, B), t)
         if not self.own:
             raise ValueError("BatchKernels: built without the per-sample filter's kernels (own=False)")
-        zn, acc, valid, used = self.batch_own[name](Z.T, W.T, tt, Pm, F.T, self.k)
-        used = used.reshape(B, -1).copy()                       # a view of the buffer the next call reuses
+        zn, acc, valid, used, passed = self.batch_own[name](Z.T, W.T, tt, Pm, F.T, self.k)
         (Pp,) = self.batch_own["filter_" + name](Z.T, W.T, tt, Pm, F.T, self.k)
         # column-major n × (B n) flat: P_b[i, j] at (b n + j) n + i
-        return zn.reshape(B, -1), acc, valid, used, Pp.reshape(B, n, n).transpose(0, 2, 1)
+        return (zn.reshape(B, -1), acc, valid, used.reshape(B, -1), passed.reshape(B, -1),
+                Pp.reshape(B, n, n).transpose(0, 2, 1))
 
     def step1(self, mode, z, w, t, h):
         return self.single["step_" + mode](z, w, t, h, self.d, self.k)[0].ravel()
@@ -164,7 +166,7 @@ class BatchResult:
     z_key: np.ndarray            # (B, 5, n) states at the key points (right after their transitions)
     z_hist: np.ndarray           # (B, H, len(HIST_COLS)) HIST_BLOCKS at history_times (aligned after the event)
     measured: dict | None = None   # sensor → (B, 4) counts of measurements: scheduled, delivered, accepted,
-    #                                forced (the gate-recovery rule's forced acceptances)
+    #                                forced (fixes with a component the gate rejected and the recovery rule used)
 
 
 class HistoryObserver:

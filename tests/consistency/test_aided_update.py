@@ -131,7 +131,7 @@ def test_nominal_gain_update_applies_the_nominal_gain_to_the_samples_residual(ai
     w0 = np.zeros(NOISE.n)
     r, valid, Hs = (np.asarray(x) for x in cl.residual_function("beacon")(z, w0, op.t, cl.k))
     assert float(valid.ravel()[0]) == 1.0
-    zn, accepted, _, _ = wrap_all(cl.nominal_gain_update_function("beacon"))(z, w0, op.t, P, H, 0, cl.k)
+    zn, accepted, _, _, _ = wrap_all(cl.nominal_gain_update_function("beacon"))(z, w0, op.t, P, H, 0, cl.k)
     assert float(accepted[0]) == 1.0
     dx = filter_state(zn) - filter_state(z)
     want = K @ r.ravel()

@@ -213,7 +213,7 @@ def test_residual_gate_rejects_an_injected_outlier(sc, ap):
     k1 = P @ h1.T / ((h1 @ P @ h1.T)[0, 0] + R[1, 1])
     for k_sigma, expect in ((10.0, 0.0), (3.1, 0.0), (2.9, 1.0), (1.0, 1.0)):
         res = np.array([k_sigma * sd[0], 0.5 * sd[1]])
-        xp, Pp, acc, r, _, _ = f(x0, P, y_pred + res, 1.0, 10.0, 0)
+        xp, Pp, acc, r, _, _, _ = f(x0, P, y_pred + res, 1.0, 10.0, 0)
         assert float(acc) == expect, k_sigma
         np.testing.assert_allclose(np.asarray(r).ravel(), res, rtol=1e-9, atol=1e-12)
         if expect == 0.0:                        # the range dropped, the range rate used alone
@@ -223,11 +223,11 @@ def test_residual_gate_rejects_an_injected_outlier(sc, ap):
                                        atol=1e-12 * np.max(np.abs(P)))
         else:
             assert np.trace(np.asarray(Pp)) < np.trace(ekf.joseph(P, k1, h1, R[1:2, 1:2]))
-    xp, Pp, acc, _, _, _ = f(x0, P, y_pred + np.array([10 * sd[0], -10 * sd[1]]), 1.0, 10.0, 0)
+    xp, Pp, acc, _, _, _, _ = f(x0, P, y_pred + np.array([10 * sd[0], -10 * sd[1]]), 1.0, 10.0, 0)
     assert float(acc) == 0.0
     np.testing.assert_array_equal(np.asarray(xp).ravel(), x0)
     np.testing.assert_array_equal(np.asarray(Pp), P)
-    xp, Pp, acc, _, _, _ = f(x0, P, y_pred + 0.1 * sd, 0.0, 10.0, 0)
+    xp, Pp, acc, _, _, _, _ = f(x0, P, y_pred + 0.1 * sd, 0.0, 10.0, 0)
     assert float(acc) == 0.0
     np.testing.assert_array_equal(np.asarray(xp).ravel(), x0)
     np.testing.assert_array_equal(np.asarray(Pp), P)

@@ -43,8 +43,9 @@ def state_and_covariance(seed: int = 2):
 
 def test_forced_component_gives_the_ungated_update(ap):
     """A beacon range 10σ off its prediction: force 0 drops it (the range-rate-only update, accepted 0,
-    used (0, 1)); force (1, 0) uses it — the update is exactly the ungated one (K = P̂ Hᵀ S⁻¹ on both
-    components, Joseph P̂⁺), accepted 1, used (1, 1); a forced sensor without data is still not used."""
+    used (0, 1)); force (1, 0) uses it (the gate's own verdict still (0, 1)) — the update is exactly the
+    ungated one (K = P̂ Hᵀ S⁻¹ on both components, Joseph P̂⁺), accepted 1, used (1, 1); a forced sensor
+    without data is still not used."""
     f = update_function("beacon", ap)
     x0, P = state_and_covariance()
     y_pred, H = (np.asarray(v) for v in measurement_function("beacon", ap)(x0, 10.0))
@@ -53,29 +54,31 @@ def test_forced_component_gives_the_ungated_update(ap):
     sd = np.sqrt(np.diag(S))
     res = np.array([10.0 * sd[0], 0.5 * sd[1]])
     y = y_pred.ravel() + res
-    xp, Pp, acc, r, _, used = f(x0, P, y, 1.0, 10.0, np.zeros(2))
+    xp, Pp, acc, r, _, used, passed = f(x0, P, y, 1.0, 10.0, np.zeros(2))
     assert float(acc) == 0.0 and np.asarray(used).ravel().tolist() == [0.0, 1.0]
+    assert np.asarray(passed).ravel().tolist() == [0.0, 1.0]
     h1 = H[1:2]
     k1 = P @ h1.T / S[1, 1]
     np.testing.assert_allclose(np.asarray(xp).ravel(), np.asarray(AIDED_FILTER.retract(x0, (k1 * res[1]).ravel()),
                                                                   float), rtol=1e-12, atol=1e-9)
-    xf, Pf, accf, _, _, usedf = f(x0, P, y, 1.0, 10.0, np.array([1.0, 0.0]))
+    xf, Pf, accf, _, _, usedf, passedf = f(x0, P, y, 1.0, 10.0, np.array([1.0, 0.0]))
     assert float(accf) == 1.0 and np.asarray(usedf).ravel().tolist() == [1.0, 1.0]
+    assert np.asarray(passedf).ravel().tolist() == [0.0, 1.0]          # the gate's verdict: a forced acceptance
     K = P @ H.T @ np.linalg.inv(S)
     np.testing.assert_allclose(np.asarray(xf).ravel(), np.asarray(AIDED_FILTER.retract(x0, K @ res), float),
                                rtol=1e-12, atol=1e-8)
     np.testing.assert_allclose(np.asarray(Pf), ekf.joseph(P, K, H, R), rtol=1e-9, atol=1e-12 * np.max(np.abs(P)))
     # the same update as a gate that lets everything through
-    dx_open, P_open, acc_open, _, _ = ekf.update(P, H, R, res, 1.0, np.inf)
+    dx_open, P_open, acc_open, _, _, _ = ekf.update(P, H, R, res, 1.0, np.inf)
     np.testing.assert_allclose(np.asarray(Pf), P_open, rtol=1e-9, atol=1e-12 * np.max(np.abs(P)))
     assert acc_open == 1.0
     # the numeric ekf.update agrees: force 0 rejects, force 1 uses
-    _, _, a0, _, m0 = ekf.update(P, H, R, res, 1.0, 3.0, np.zeros(2))
-    dx1, _, a1, _, m1 = ekf.update(P, H, R, res, 1.0, 3.0, np.array([1.0, 0.0]))
+    _, _, a0, _, m0, _ = ekf.update(P, H, R, res, 1.0, 3.0, np.zeros(2))
+    dx1, _, a1, _, m1, _ = ekf.update(P, H, R, res, 1.0, 3.0, np.array([1.0, 0.0]))
     assert (a0, list(m0), a1, list(m1)) == (0.0, [0.0, 1.0], 1.0, [1.0, 1.0])
     np.testing.assert_allclose(dx1, dx_open, rtol=1e-12)
     # no data: nothing used, forced or not
-    xn, Pn, accn, _, _, usedn = f(x0, P, y, 0.0, 10.0, np.ones(2))
+    xn, Pn, accn, _, _, usedn, _ = f(x0, P, y, 0.0, 10.0, np.ones(2))
     assert float(accn) == 0.0 and not np.asarray(usedn).any()
     np.testing.assert_array_equal(np.asarray(xn).ravel(), x0)
     np.testing.assert_array_equal(np.asarray(Pn), P)
@@ -100,7 +103,7 @@ def scalar_filter(after: int, offset_sigma: float, n_fix: int, blank=()):
     for k in range(n_fix):
         delivered = k not in blank
         F = ekf.recovery_force(rej, after)
-        dx, Pn, _, _, m = ekf.update(P, H, R, np.array([err]), 1.0 if delivered else 0.0, 3.0, F)
+        dx, Pn, _, _, m, _ = ekf.update(P, H, R, np.array([err]), 1.0 if delivered else 0.0, 3.0, F)
         err -= float(np.asarray(dx).ravel()[0])
         P = Pn if delivered else P
         rej = ekf.count_rejections(rej, delivered, m)
