@@ -147,9 +147,10 @@ DOC = {
                                     "sensor with a residual component rejected by the gate, that component of the "
                                     "next delivered fix is used without the gate (a forced acceptance, counted) and "
                                     "its count restarts; 0: never (a filter whose estimate left the gate stays locked "
-                                    "out). Default 2: two 3σ rejections in a row happen to good data with probability "
-                                    "7e-6 per component, so they say the estimate is off, not the fix (docs/models.md "
-                                    "§3.6)", "whole number ≥ 0"),
+                                    "out). Default 1: an isolated rejection stands, a component is never rejected "
+                                    "twice in a row (with Gaussian residuals a 3σ gate rejects two in a row with "
+                                    "probability 7e-6; the first tracker fixes, at 1 and 2 s, must recover before the "
+                                    "pitch-over's blanking: docs/models.md §3.6)", "whole number ≥ 0"),
     "sensors.star_tracker.enabled": ("star tracker on (attitude fixes for the navigation filter)", "true, false"),
     "sensors.star_tracker.period_s": ("time between star-tracker fixes", "> 0, whole sim.dt_s steps"),
     "sensors.star_tracker.max_rate_dps": ("no fix while the true body rate exceeds this (star smearing; chosen: the "

@@ -69,7 +69,7 @@ class Sensors:
     altimeter: Altimeter = Altimeter()
     gate_sigma: float = 3.0                # residual gate: reject a measurement beyond this many σ of its prediction
     monte_carlo_filter: str = "own"        # Monte Carlo gains: "own" (each sample's P̂) or "nominal" (LinCov's)
-    gate_recovery_after: int = 2           # after this many fixes in a row rejected (per component), use the next
+    gate_recovery_after: int = 1           # after this many fixes in a row rejected (per component), use the next
 
     @property
     def enabled(self) -> tuple:
