@@ -143,6 +143,9 @@ def cmd_montecarlo(args, sc) -> dict:
                   f"relative 95 % half-width {u['worst_rel_half_width']:.4f} at {u['worst_entry']})")
         for k, v in st.insertion_3sigma.items():
             print(f"  insertion 3σ {k:16s} {v:.6g}")
+        for n, c in st.extra.get("measurements", {}).items():
+            print(f"  {n}: {c['delivered']} fixes delivered, {c['rejected']} rejected by the gate, {c['forced']} "
+                  f"forced by the gate recovery ({c['samples_with_forced']} samples)")
     return pub
 
 
