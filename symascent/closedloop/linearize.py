@@ -132,10 +132,10 @@ class Linearization:
                 ca.Function(f"jacs_{name}", [z, t, k], [zn, A, Gt], *names))
 
     def update_jacobian(self, name: str, U: ca.Function) -> ca.Function:
-        """(z_next, A, B) of a measurement update U(z, w, t, P, k) (aided navigation) with P̂⁻ an input held
-        fixed: the tangent Jacobians in the state and the noise (the measurement noise enters through w);
-        memoised by name.  About the nominal (zero residual) A is I − K H on the estimate and K times the
-        sensor's sensitivity on the truth, B is K on the measurement noise."""
+        """(z_next, A, B) of a measurement update U(z, w, t, P, force, k) (aided navigation) with P̂⁻ an input
+        held fixed and no forced component: the tangent Jacobians in the state and the noise (the measurement
+        noise enters through w); memoised by name.  About the nominal (zero residual) A is I − K H on the
+        estimate and K times the sensor's sensitivity on the truth, B is K on the measurement noise."""
         memo = self.__dict__.setdefault("_upd_jac", {})
         if name not in memo:
             memo[name] = _shared(("update", name, U), lambda: self._build_update_jacobian(name, U))
@@ -147,8 +147,9 @@ class Linearization:
         dw = ca.SX.sym("dw", NOISE.n)
         P = ca.SX.sym("P", *U.size_in(3))
         k = S["k"]
-        zn = U(z, w, t, P, k)[0]
-        g = STATE.local(U(STATE.retract(z, dz), w + dw, t, P, k)[0], zn)
+        f0 = ca.DM.zeros(U.size_in(4))            # no gate-recovery force: nothing is rejected on the nominal
+        zn = U(z, w, t, P, f0, k)[0]
+        g = STATE.local(U(STATE.retract(z, dz), w + dw, t, P, f0, k)[0], zn)
         at0 = lambda e: ca.densify(self._zero(self._zero(e, dz), dw))
         return ca.Function(f"jac_{name}", [z, w, t, P, k], [zn, at0(ca.jacobian(g, dz)), at0(ca.jacobian(g, dw))],
                            ["z", "w", "t", "P", "k"], ["z_next", "A", "B"])
