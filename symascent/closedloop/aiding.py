@@ -15,7 +15,7 @@ filter's design priors (``[sensors]``), uncorrelated.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -36,8 +36,16 @@ class FilterCovariances:
     sigma: np.ndarray         # (n_steps + 1, 9) 1σ of (r, v, θ) at each step start and at the end
     P_end: np.ndarray
     P0: np.ndarray | None = None      # P̂(t0)
-    transition: dict | None = None    # (sensor, k) → (Φ, Q): P̂ from the previous update (or t0) to this one
     jacobian: dict | None = None      # (sensor, k) → the nominal's measurement Jacobian H
+    transitions_from: object = field(default=None, repr=False, compare=False)   # () → :attr:`transition`
+
+    @property
+    def transition(self) -> dict:
+        """(sensor, k) → (Φ, Q): P̂ from the previous update (or t0) to this one (what a Monte Carlo sample's
+        own P̂ propagates with).  Computed on first use: only the own-P̂ Monte Carlo needs it."""
+        if "_transition" not in self.__dict__:
+            self.__dict__["_transition"] = self.transitions_from() if self.transitions_from is not None else None
+        return self.__dict__["_transition"]
 
     def at(self, sensor: str, k: int):
         """P̂⁻ of the update of step k (a sample flying past the nominal's end: the nominal's last)."""
@@ -129,22 +137,17 @@ def nominal_filter_covariances(cl: ClosedLoop, fl) -> FilterCovariances:
     P = initial_filter_covariance(cl)
     w0 = np.zeros(NOISE.n)
     P0 = P
-    before, by_step, sig, joseph, trans, jac = {}, {}, [], {}, {}, {}
-    Phi_i, Q_i = np.eye(len(P)), np.zeros_like(P)     # the transition since the last update
+    before, by_step, sig, joseph, jac = {}, {}, [], {}, {}
     for j, op in enumerate(fl.ops):
         if op.kind == "step":
             sig.append(np.sqrt(np.maximum(np.diag(P)[:9], 0)))
             Phi, Gam = step(fl.z[j], op.t, op.h)
-            Qk = (Gam * q) @ Gam.T
-            P = Phi @ P @ Phi.T + Qk
+            P = Phi @ P @ Phi.T + (Gam * q) @ Gam.T
             P = 0.5 * (P + P.T)
-            Phi_i, Q_i = Phi @ Phi_i, Phi @ Q_i @ Phi.T + Qk
         elif op.role == "update":
             before[j] = P
             by_step[(op.sensor, op.k)] = P
-            trans[(op.sensor, op.k)] = (Phi_i, 0.5 * (Q_i + Q_i.T))
             jac[(op.sensor, op.k)] = cl.measurement_jacobian(fl.z[j], op.t, op.sensor)
-            Phi_i, Q_i = np.eye(len(P)), np.zeros_like(P)
             if not op.used:                  # the filter's use condition kept the measurement out
                 continue
             if op.sensor not in joseph:
@@ -153,7 +156,23 @@ def nominal_filter_covariances(cl: ClosedLoop, fl) -> FilterCovariances:
             P = joseph[op.sensor](fl.z[j], w0, op.t, P, f0, cl.k)[0]
             P = 0.5 * (P + P.T)
     sig.append(np.sqrt(np.maximum(np.diag(P)[:9], 0)))
-    return FilterCovariances(before, by_step, np.array(sig), P, P0, trans, jac)
+    return FilterCovariances(before, by_step, np.array(sig), P, P0, jac,
+                             transitions_from=lambda: _filter_transitions(fl, step, q, len(P)))
+
+
+def _filter_transitions(fl, step, q, n: int) -> dict:
+    """(sensor, k) → (Φ, Q) of the filter's design model from the previous update op (or t0) to each update
+    op of the nominal ``fl`` (the same step kernel and noise as :func:`nominal_filter_covariances`)."""
+    trans = {}
+    Phi_i, Q_i = np.eye(n), np.zeros((n, n))
+    for j, op in enumerate(fl.ops):
+        if op.kind == "step":
+            Phi, Gam = step(fl.z[j], op.t, op.h)
+            Phi_i, Q_i = Phi @ Phi_i, Phi @ Q_i @ Phi.T + (Gam * q) @ Gam.T
+        elif op.role == "update":
+            trans[(op.sensor, op.k)] = (Phi_i, 0.5 * (Q_i + Q_i.T))
+            Phi_i, Q_i = np.eye(n), np.zeros((n, n))
+    return trans
 
 
 def nominal_measurements(cl: ClosedLoop, fl) -> dict:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -504,10 +505,7 @@ def fly(cl: ClosedLoop, z0: np.ndarray, noise=None, funcs=None, design=None, rec
     callables returning numpy; by default the plan's CasADi Functions are used."""
     t_wall = time.perf_counter()
     plan = plan or ascent_plan(cl)
-    funcs = dict(funcs or {})
-    funcs.update({m: wrap_all(plan.maps[m]) for me in plan.measurements
-                  for m in (me.map, "filter_" + me.map, "nominal_gain_" + me.map) if m not in funcs})
-    funcs.update({k: wrap(f) for k, f in plan.maps.items() if k not in funcs})
+    funcs = NumericMaps(plan, funcs)
     d = cl.design0() if design is None else np.asarray(design, float)
     w0 = np.zeros((1, NOISE.n))
     nz = (lambda k: w0) if noise is None else (lambda k: np.asarray(noise(k), float).reshape(1, -1))
@@ -547,12 +545,38 @@ def numeric_functions(plan_or_cl, compiled: bool = False) -> dict:
     """Numeric callables (numpy in, numpy out) of a plan's maps, for :func:`fly`."""
     from symascent.io.compile import compile_many
     plan = plan_or_cl if isinstance(plan_or_cl, FlightPlan) else ascent_plan(plan_or_cl)
-    fs = dict(plan.maps)
+    pre = {}
     if compiled:                      # compiled together: one compiler process per core
-        names = [k for k in fs if k.startswith("step_") or k in ("peg_init", "peg_update", "fc_event")]
-        fs.update(zip(names, compile_many([fs[k] for k in names])))
-    multi = {m for me in plan.measurements for m in (me.map, "filter_" + me.map, "nominal_gain_" + me.map)}
-    return {k: (wrap_all(f) if k in multi else wrap(f)) for k, f in fs.items()}
+        names = [k for k in plan.maps if k.startswith("step_") or k in ("peg_init", "peg_update", "fc_event")]
+        pre = dict(zip(names, (wrap(f) for f in compile_many([plan.maps[k] for k in names]))))
+    return NumericMaps(plan, pre)
+
+
+class NumericMaps(Mapping):
+    """Numeric callables (numpy in, numpy out) of a plan's maps by name: ``given`` ones as they are, the others
+    wrapped from the plan's Functions on first use (a measurement's maps with all their outputs), so that a
+    flight builds and wraps only what it evaluates."""
+
+    def __init__(self, plan: FlightPlan, given: Mapping | None = None):
+        self.plan = plan
+        self._f = dict(given._f) if isinstance(given, NumericMaps) else dict(given or {})   # (no wrapping here)
+        self._multi = {m for me in plan.measurements for m in (me.map, "filter_" + me.map, "nominal_gain_" + me.map)}
+
+    def __getitem__(self, name):
+        if name not in self._f:
+            f = self.plan.maps[name]
+            self._f[name] = wrap_all(f) if name in self._multi else wrap(f)
+        return self._f[name]
+
+    def __contains__(self, name) -> bool:
+        return name in self._f or name in self.plan.maps
+
+    def __iter__(self):
+        yield from list(self._f)
+        yield from [k for k in self.plan.maps if k not in self._f]
+
+    def __len__(self) -> int:
+        return len(set(self._f) | set(self.plan.maps))
 
 
 def nominal(cl: ClosedLoop, compiled: bool = False, plan: FlightPlan | None = None) -> Flight:

@@ -52,6 +52,7 @@ them, a ``max_duration_s`` (the Delta III benchmark, :func:`symascent.design.del
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -109,12 +110,44 @@ class Measurement:
     size: int = 1                      # residual components (the force input's and the counters' size)
 
 
+class LazyMaps(Mapping):
+    """A plan's maps by name, some built on first use (``builders``: name → () → Function): a flight builds
+    only the maps its analysis evaluates (the nominal-gain and per-sample-P̂ update maps of an aided plan
+    are a second of graph building that LinCov never uses).  Membership and iteration do not build; plans
+    derived by :meth:`merged` share the lazily built Functions (each is built once)."""
+
+    def __init__(self, built: Mapping, builders: Mapping | None = None, _shared: tuple | None = None):
+        self._built = dict(built)
+        self._builders, self._cache = _shared if _shared is not None else (dict(builders or {}), {})
+
+    def __getitem__(self, name):
+        if name in self._built:
+            return self._built[name]
+        if name not in self._cache:
+            self._cache[name] = self._builders[name]()      # KeyError for an unknown name, as a dict
+        return self._cache[name]
+
+    def __contains__(self, name) -> bool:
+        return name in self._built or name in self._builders
+
+    def __iter__(self):
+        yield from list(self._built)
+        yield from [k for k in list(self._builders) if k not in self._built]
+
+    def __len__(self) -> int:
+        return len(set(self._built) | set(self._builders))
+
+    def merged(self, more: Mapping | None) -> "LazyMaps":
+        """These maps with ``more`` added (replacing same names); the unbuilt ones stay unbuilt, shared."""
+        return LazyMaps(self._built | dict(more or {}), _shared=(self._builders, self._cache))
+
+
 @dataclass(frozen=True)
 class FlightPlan:
     """Phases, transitions and the named maps they use.  Constructing stores; :mod:`flight` walks it."""
     phases: tuple
     transitions: tuple
-    maps: dict = field(compare=False)          # name -> ca.Function
+    maps: Mapping = field(compare=False)       # name -> ca.Function (a dict, or LazyMaps)
     key_points: tuple = ()                     # (key-point name, transition name | "start" | "end")
     dt_s: float = 0.1
     t_max_s: float = 600.0
@@ -241,7 +274,7 @@ class FlightPlan:
         """A plan with one more transition.  With ``split``, the transition ends ``tr.source`` and enters a
         new phase ``split`` that inherits every transition leaving the source (so the rest of the flight is
         unchanged, e.g. a jettison inside powered flight)."""
-        maps = dict(self.maps) | dict(maps or {})
+        maps = (self.maps.merged(maps) if isinstance(self.maps, LazyMaps) else dict(self.maps) | dict(maps or {}))
         phases, trans = list(self.phases), list(self.transitions)
         if split is not None:
             phases.insert(self.phase_index(tr.source) + 1, split)
@@ -280,9 +313,10 @@ def ascent_plan(cl) -> FlightPlan:
                  for s in sc.sensors.enabled)
     maps.update({me.map: cl.update_function(me.name) for me in meas})
     maps.update({me.available: cl.use_function(me.name) for me in meas if me.available is not None})
-    maps.update({"filter_" + me.map: cl.filter_update_function(me.name) for me in meas})   # P̂⁺ (per-sample EKF)
-    maps.update({"nominal_gain_" + me.map: cl.nominal_gain_update_function(me.name) for me in meas})  # LinCov's gains
-    return FlightPlan(phases, trans, maps, kp, sc.sim.dt_s, sc.sim.t_max_s, sc.sim.max_body_rate_dps,
+    # built when a Monte Carlo asks for them: P̂⁺ (per-sample EKF) and the update with LinCov's gains
+    lazy = {"filter_" + me.map: (lambda s=me.name: cl.filter_update_function(s)) for me in meas}
+    lazy.update({"nominal_gain_" + me.map: (lambda s=me.name: cl.nominal_gain_update_function(s)) for me in meas})
+    return FlightPlan(phases, trans, LazyMaps(maps, lazy), kp, sc.sim.dt_s, sc.sim.t_max_s, sc.sim.max_body_rate_dps,
                       closed_loop=True, measurements=meas)
 
 

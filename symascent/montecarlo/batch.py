@@ -56,7 +56,7 @@ class BatchKernels:
         upd = {me.map for me in plan.measurements}
         use = {me.available for me in plan.measurements if me.available is not None}
         gain = {"nominal_gain_" + m for m in upd} if not self.own else set()
-        base = {k: f for k, f in plan.maps.items() if k.startswith("step_") or
+        base = {k: plan.maps[k] for k in plan.maps if k.startswith("step_") or
                 any(k in (t.jump, t.crossing, t.trigger if t.state_index is None else None)
                     for t in plan.transitions) or
                 any(k == ph.call for ph in plan.phases) or
