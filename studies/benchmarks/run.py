@@ -12,6 +12,9 @@ Measured, warm (every case is run once untimed first, so kernels come from the c
 * the grades-only sizing of ``studies/sizing/requirements.toml`` including its verification LinCov (no
   MC), and the sizing with the ACS ω/ζ as design variables (``requirements_design.toml``);
 * the speed-up over the seed's published times (Rose 2012 §7.3: LinCov 357 s, one MC run 740 s);
+* aided navigation (issue 12, unless ``--skip-aided``): LinCov of ``baseline_aided`` and its wall over the
+  baseline's, and the Monte Carlo's time per sample with each sample's own P̂ and with the nominal gains
+  over the baseline's (``--aided-samples``, default 200);
 * the machine's load average at the start and the end.
 
 ``--first-compile`` instead measures the first-ever compile on this machine: with an empty temporary
@@ -80,6 +83,23 @@ def _lincov_split() -> dict:
     return {"wall_s": res.wall_s, **{k: v for k, v in res.timing.items()}}
 
 
+def _aided(n: int, lc_s: float, mc_sample_s: float, counter: _Compiles) -> dict:
+    """LinCov and Monte Carlo of baseline_aided (both filter modes) as ratios to the baseline's walls."""
+    from symascent import montecarlo
+    from symascent.config import load
+    _lincov(["--case", "baseline_aided"], counter)        # warm-up
+    lc = _lincov(["--case", "baseline_aided"], counter)
+    out = {"lincov": lc, "lincov_over_baseline": lc["wall_printed_s"] / lc_s}
+    for mode in ("own", "nominal"):
+        sc = load("baseline_aided", {"sensors.monte_carlo_filter": mode})
+        montecarlo.run(sc, 10, 1)                         # warm-up
+        t0 = time.perf_counter()
+        montecarlo.run(sc, n, 1)
+        per = (time.perf_counter() - t0) / n
+        out[f"montecarlo_{mode}"] = {"samples": n, "s_per_sample": per, "over_baseline": per / mc_sample_s}
+    return out
+
+
 def first_compile(skip_design: bool) -> dict:
     """Cold-cache walls and compiles of a first session's commands (fresh processes, empty cache)."""
     import re
@@ -114,6 +134,8 @@ def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mc-samples", type=int, default=500)
     ap.add_argument("--skip-design", action="store_true", help="skip the sizing with ACS design variables")
+    ap.add_argument("--skip-aided", action="store_true", help="skip the aided-navigation ratios")
+    ap.add_argument("--aided-samples", type=int, default=200)
     ap.add_argument("--first-compile", action="store_true",
                     help="measure the first-ever compile (empty temporary cache) instead")
     a = ap.parse_args(argv)
@@ -145,6 +167,9 @@ def main(argv=None) -> dict:
     table["montecarlo"] = {"samples": a.mc_samples, "wall_s": mc_s, "samples_per_s": a.mc_samples / mc_s,
                            "lincov_over_one_sample": lc_s / (mc_s / a.mc_samples)}
     table["speedup_over_seed"] = {"lincov": SEED_LINCOV_S / lc_s, "mc_sample": SEED_MC_RUN_S / (mc_s / a.mc_samples)}
+
+    if not a.skip_aided:
+        table["aided"] = _aided(a.aided_samples, lc_s, mc_s / a.mc_samples, counter)
 
     req = ROOT / "studies" / "sizing"
     size = ["size", "--no-montecarlo", "--quiet", "--no-plots", "--json"]
