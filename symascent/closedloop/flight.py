@@ -13,14 +13,13 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from symascent.closedloop.assembly import MEM_BLOCKS, NOISE, STATE, ClosedLoop
 from symascent.closedloop.flightplan import EPS_S, FlightPlan, ascent_plan
-from symascent.closedloop.kernels import SingleKernels, wrap, wrap_all
+from symascent.closedloop.kernels import NumericMaps, SingleKernels, wrap
 from symascent.closedloop.oplist import Flight, FlightFailed, Op
 from symascent.fsw.ekf import count_rejections, recovery_force
 from symascent.math import orbit
@@ -550,33 +549,6 @@ def numeric_functions(plan_or_cl, compiled: bool = False) -> dict:
         names = [k for k in plan.maps if k.startswith("step_") or k in ("peg_init", "peg_update", "fc_event")]
         pre = dict(zip(names, (wrap(f) for f in compile_many([plan.maps[k] for k in names]))))
     return NumericMaps(plan, pre)
-
-
-class NumericMaps(Mapping):
-    """Numeric callables (numpy in, numpy out) of a plan's maps by name: ``given`` ones as they are, the others
-    wrapped from the plan's Functions on first use (a measurement's maps with all their outputs), so that a
-    flight builds and wraps only what it evaluates."""
-
-    def __init__(self, plan: FlightPlan, given: Mapping | None = None):
-        self.plan = plan
-        self._f = dict(given._f) if isinstance(given, NumericMaps) else dict(given or {})   # (no wrapping here)
-        self._multi = {m for me in plan.measurements for m in (me.map, "filter_" + me.map, "nominal_gain_" + me.map)}
-
-    def __getitem__(self, name):
-        if name not in self._f:
-            f = self.plan.maps[name]
-            self._f[name] = wrap_all(f) if name in self._multi else wrap(f)
-        return self._f[name]
-
-    def __contains__(self, name) -> bool:
-        return name in self._f or name in self.plan.maps
-
-    def __iter__(self):
-        yield from list(self._f)
-        yield from [k for k in self.plan.maps if k not in self._f]
-
-    def __len__(self) -> int:
-        return len(set(self._f) | set(self.plan.maps))
 
 
 def nominal(cl: ClosedLoop, compiled: bool = False, plan: FlightPlan | None = None) -> Flight:

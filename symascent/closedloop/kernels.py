@@ -2,6 +2,8 @@
 the Monte Carlo's compiled batch kernels are :class:`symascent.montecarlo.batch.BatchKernels`."""
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import casadi as ca
 import numpy as np
 
@@ -98,3 +100,30 @@ def _wrap(f):
     def call(*args):
         return call1(*args)[0].ravel(order="F")
     return call
+
+
+class NumericMaps(Mapping):
+    """Numeric callables (numpy in, numpy out) of a plan's maps by name: ``given`` ones as they are, the others
+    wrapped from the plan's Functions on first use (a measurement's maps with all their outputs), so that a
+    flight builds and wraps only what it evaluates."""
+
+    def __init__(self, plan, given: Mapping | None = None):
+        self.plan = plan
+        self._f = dict(given._f) if isinstance(given, NumericMaps) else dict(given or {})   # (no wrapping here)
+        self._multi = {m for me in plan.measurements for m in (me.map, "filter_" + me.map, "nominal_gain_" + me.map)}
+
+    def __getitem__(self, name):
+        if name not in self._f:
+            f = self.plan.maps[name]
+            self._f[name] = wrap_all(f) if name in self._multi else wrap(f)
+        return self._f[name]
+
+    def __contains__(self, name) -> bool:
+        return name in self._f or name in self.plan.maps
+
+    def __iter__(self):
+        yield from list(self._f)
+        yield from [k for k in self.plan.maps if k not in self._f]
+
+    def __len__(self) -> int:
+        return len(set(self._f) | set(self.plan.maps))
