@@ -16,6 +16,7 @@ filter's design priors (``[sensors]``), uncorrelated.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import casadi as ca
 import numpy as np
@@ -39,13 +40,11 @@ class FilterCovariances:
     jacobian: dict | None = None      # (sensor, k) → the nominal's measurement Jacobian H
     transitions_from: object = field(default=None, repr=False, compare=False)   # () → :attr:`transition`
 
-    @property
-    def transition(self) -> dict:
+    @cached_property
+    def transition(self) -> dict | None:
         """(sensor, k) → (Φ, Q): P̂ from the previous update (or t0) to this one (what a Monte Carlo sample's
         own P̂ propagates with).  Computed on first use: only the own-P̂ Monte Carlo needs it."""
-        if "_transition" not in self.__dict__:
-            self.__dict__["_transition"] = self.transitions_from() if self.transitions_from is not None else None
-        return self.__dict__["_transition"]
+        return self.transitions_from() if self.transitions_from is not None else None
 
     def at(self, sensor: str, k: int):
         """P̂⁻ of the update of step k (a sample flying past the nominal's end: the nominal's last)."""
@@ -138,6 +137,7 @@ def nominal_filter_covariances(cl: ClosedLoop, fl) -> FilterCovariances:
     w0 = np.zeros(NOISE.n)
     P0 = P
     before, by_step, sig, joseph, jac = {}, {}, [], {}, {}
+    no_force = {me.name: np.zeros(me.size) for me in fl.plan.measurements}     # nothing forced on the nominal
     for j, op in enumerate(fl.ops):
         if op.kind == "step":
             sig.append(np.sqrt(np.maximum(np.diag(P)[:9], 0)))
@@ -152,8 +152,7 @@ def nominal_filter_covariances(cl: ClosedLoop, fl) -> FilterCovariances:
                 continue
             if op.sensor not in joseph:
                 joseph[op.sensor] = numpy_call(cl.filter_update_function(op.sensor))
-            f0 = np.zeros(next(me.size for me in fl.plan.measurements if me.name == op.sensor))   # nothing forced
-            P = joseph[op.sensor](fl.z[j], w0, op.t, P, f0, cl.k)[0]
+            P = joseph[op.sensor](fl.z[j], w0, op.t, P, no_force[op.sensor], cl.k)[0]
             P = 0.5 * (P + P.T)
     sig.append(np.sqrt(np.maximum(np.diag(P)[:9], 0)))
     return FilterCovariances(before, by_step, np.array(sig), P, P0, jac,

@@ -26,10 +26,10 @@ component minus a level (``state_index``: Ψ = z[state_index] − params[0]) is 
 after every step, with no map call; the seed's burnout (Ψ = m − m_dry) is one.
 
 A **measurement** (issue 12) is a periodic update of the navigation state by an aiding sensor: its map
-``update_<sensor>(z, w, t, P, force)`` → (z⁺, accepted, valid, used) reads the sensor (truth side, with the noise of the
-step's sample and the sensor's own data-valid flag: geometry, e.g. the beacon's elevation mask, decides
-whether there is a measurement) and applies the flight software's gated EKF update with the filter
-covariance P̂⁻ given.  It is applied at the step starts every ``period_s`` (after the time-triggered
+``update_<sensor>(z, w, t, P, force)`` → (z⁺, accepted, valid, used, passed) reads the sensor (truth side,
+with the noise of the step's sample and the sensor's own data-valid flag: geometry, e.g. the beacon's
+elevation mask, decides whether there is a measurement) and applies the flight software's gated EKF update
+with the filter covariance P̂⁻ given.  It is applied at the step starts every ``period_s`` (after the time-triggered
 transitions, before the guidance call, which then sees the updated estimate) from lift-off to the end of
 the flight, in every phase; each is an operation of the flight (role "update").  A measurement can
 carry a **use condition** ``available(z, t, p, k)``, a margin of the flight software's own state (the
@@ -102,7 +102,7 @@ class Transition:
 class Measurement:
     """A periodic measurement update by one aiding sensor."""
     name: str                          # the sensor, e.g. "star_tracker"
-    map: str                           # update map (z, w, t, P, force) -> (z_next, accepted, valid, used)
+    map: str                           # update map (z, w, t, P, force) -> (z_next, accepted, valid, used, passed)
     period_s: float                    # a whole number of steps; the first one period after lift-off
     available: str | None = None       # use condition: map (z, t, p, k) -> margin; the update applies where ≥ 0
     params: tuple = ()                 # p of ``available`` (e.g. the beacon's minimum range)

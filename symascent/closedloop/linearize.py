@@ -17,11 +17,9 @@ import casadi as ca
 
 from symascent.closedloop.assembly import MODES, NOISE, SOURCES, STATE, ClosedLoop
 
-#: step-Jacobian graphs by the hash of their step map: values are inputs, so every scenario of one structure
-#: in a process (a sweep, a design loop) builds them once
-_STEP_JACS: dict = {}
-#: the other derived Functions (map, update and trigger Jacobians, the rates, the initial map's Jacobian) by
-#: what they derive from (the hashes of their source maps): built once per structure in a process too
+#: the derived Functions (step, map, update and trigger Jacobians, the rates, the initial map's Jacobian) by
+#: what they derive from (the hashes of their source maps): values are inputs, so every scenario of one
+#: structure in a process (a sweep, a design loop) builds each graph once
 _DERIVED: dict = {}
 
 
@@ -65,27 +63,23 @@ class Linearization:
 
     @cached_property
     def _step_jac(self) -> dict:
+        return {m: _shared(("step", m, self.cl.step_function(m)), lambda m=m: self._build_step_jacobian(m))
+                for m in MODES}
+
+    def _build_step_jacobian(self, m: str) -> tuple:
+        """(dense, sparse) Functions of :meth:`step_jacobian` of mode ``m``."""
         S = self._sym
         z, dz, w, t, h, d, k = S["z"], S["dz"], S["w"], S["t"], S["h"], S["d"], S["k"]
-        out = {}
         dw = ca.SX.sym("dw", NOISE.n)
         zref = ca.SX.sym("zref", STATE.n)
-        from symascent.io.compile import function_hash
-        for m in MODES:
-            F = self.cl.step_function(m)
-            key = function_hash(F)               # the structure: another scenario's values share the graph
-            if key in _STEP_JACS:
-                out[m] = _STEP_JACS[key]
-                continue
-            zn = F(z, w, t, h, d, k)
-            g = STATE.local(F(STATE.retract(z, dz), w + dw, t, h, d, k), zref)
-            at0 = lambda e: ca.substitute(self._zero(self._zero(e, dz), dw), zref, zn)
-            A, B = at0(ca.jacobian(g, dz)), at0(ca.jacobian(g, dw))
-            names = (["z", "w", "t", "h", "d", "k"], ["z_next", "A", "B"])
-            out[m] = _STEP_JACS[key] = (
-                ca.Function(f"jac_step_{m}", [z, w, t, h, d, k], [zn, ca.densify(A), ca.densify(B)], *names),
+        F = self.cl.step_function(m)
+        zn = F(z, w, t, h, d, k)
+        g = STATE.local(F(STATE.retract(z, dz), w + dw, t, h, d, k), zref)
+        at0 = lambda e: ca.substitute(self._zero(self._zero(e, dz), dw), zref, zn)
+        A, B = at0(ca.jacobian(g, dz)), at0(ca.jacobian(g, dw))
+        names = (["z", "w", "t", "h", "d", "k"], ["z_next", "A", "B"])
+        return (ca.Function(f"jac_step_{m}", [z, w, t, h, d, k], [zn, ca.densify(A), ca.densify(B)], *names),
                 ca.Function(f"jacs_step_{m}", [z, w, t, h, d, k], [zn, A, B], *names))
-        return out
 
     def compiled_step_jacobians(self, call_maps: dict | None = None) -> dict:
         """mode → the compiled step-Jacobian kernel, and with ``call_maps`` (name → discrete map E(z, t, k) of a
@@ -112,12 +106,10 @@ class Linearization:
         return {name: self.map_jacobian(name, self.cl.events[name]) for name in ("peg_init", "peg_update", "fc_event")}
 
     def map_jacobian(self, name: str, E: ca.Function, sparse: bool = False) -> ca.Function:
-        """(z_next, A, G_t) of a discrete map E(z, t, k), G_t = ∂(·)/∂t, in tangent coordinates (memoised by
-        name); inputs (z, t, k).  ``sparse``: A in its structural sparsity (function ``jacs_<name>``)."""
-        memo = self.__dict__.setdefault("_map_jac", {})
-        if name not in memo:
-            memo[name] = _shared(("map", name, E), lambda: self._build_map_jacobian(name, E))
-        return memo[name][1 if sparse else 0]
+        """(z_next, A, G_t) of a discrete map E(z, t, k), G_t = ∂(·)/∂t, in tangent coordinates (built once per
+        name and graph of E in a process); inputs (z, t, k).  ``sparse``: A in its structural sparsity
+        (function ``jacs_<name>``)."""
+        return _shared(("map", name, E), lambda: self._build_map_jacobian(name, E))[1 if sparse else 0]
 
     def _build_map_jacobian(self, name: str, E: ca.Function) -> tuple:
         S = self._sym
@@ -134,12 +126,10 @@ class Linearization:
     def update_jacobian(self, name: str, U: ca.Function) -> ca.Function:
         """(z_next, A, B) of a measurement update U(z, w, t, P, force, k) (aided navigation) with P̂⁻ an input
         held fixed and no forced component: the tangent Jacobians in the state and the noise (the measurement
-        noise enters through w); memoised by name.  About the nominal (zero residual) A is I − K H on the
-        estimate and K times the sensor's sensitivity on the truth, B is K on the measurement noise."""
-        memo = self.__dict__.setdefault("_upd_jac", {})
-        if name not in memo:
-            memo[name] = _shared(("update", name, U), lambda: self._build_update_jacobian(name, U))
-        return memo[name]
+        noise enters through w); built once per name and graph of U.  About the nominal (zero residual) A is
+        I − K H on the estimate and K times the sensor's sensitivity on the truth, B is K on the measurement
+        noise."""
+        return _shared(("update", name, U), lambda: self._build_update_jacobian(name, U))
 
     def _build_update_jacobian(self, name: str, U: ca.Function) -> ca.Function:
         S = self._sym
@@ -155,11 +145,9 @@ class Linearization:
                            ["z", "w", "t", "P", "k"], ["z_next", "A", "B"])
 
     def trigger_gradient(self, name: str, psi: ca.Function) -> ca.Function:
-        """Ψ, ∂Ψ/∂δz, ∂Ψ/∂t and ∂Ψ/∂p of a trigger Ψ(z, t, p, k) (memoised by name); inputs (z, t, p, k)."""
-        memo = self.__dict__.setdefault("_trig_grad", {})
-        if name not in memo:
-            memo[name] = _shared(("trigger", name, psi), lambda: self._build_trigger_gradient(name, psi))
-        return memo[name]
+        """Ψ, ∂Ψ/∂δz, ∂Ψ/∂t and ∂Ψ/∂p of a trigger Ψ(z, t, p, k) (built once per name and graph); inputs
+        (z, t, p, k)."""
+        return _shared(("trigger", name, psi), lambda: self._build_trigger_gradient(name, psi))
 
     def _build_trigger_gradient(self, name: str, psi: ca.Function) -> ca.Function:
         S = self._sym

@@ -57,29 +57,27 @@ class LinOp:
 
     def __init__(self, A: np.ndarray, B: np.ndarray | None = None, event: str = "",
                  dpsi: np.ndarray | None = None, psidot: float = 0.0):
-        self.B, self.event, self.dpsi, self.psidot = B, event, dpsi, psidot
-        self.lam = A.diagonal().copy()
-        self.rows = np.flatnonzero(np.count_nonzero(A, axis=1) > (self.lam != 0))
-        self.AR = A[self.rows]
-        self.lam_off = self.lam.copy()                  # the diagonal of the rows outside ``rows``
-        self.lam_off[self.rows] = 0.0
-        off = np.ones(len(self.lam), bool)
-        off[self.rows] = False
-        self.unit = bool(np.all(self.lam[off] == 1.0))  # those rows are the identity's
+        lam = A.diagonal().copy()
+        rows = np.flatnonzero(np.count_nonzero(A, axis=1) > (lam != 0))
+        self._set(lam, rows, A[rows], B)
+        self.event, self.dpsi, self.psidot = event, dpsi, psidot
 
     @classmethod
     def compact(cls, lam: np.ndarray, rows: np.ndarray, AR: np.ndarray, B: np.ndarray | None = None) -> LinOp:
         """From the compact form itself (``rows`` may be a superset of the rows with an off-diagonal entry:
         a diagonal row among them gives the same products exactly)."""
         op = cls.__new__(cls)
-        op.B, op.event, op.dpsi, op.psidot = B, "", None, 0.0
-        op.lam, op.rows, op.AR = lam, rows, AR
-        op.lam_off = lam.copy()
-        op.lam_off[rows] = 0.0
+        op._set(lam, rows, AR, B)
+        op.event, op.dpsi, op.psidot = "", None, 0.0
+        return op
+
+    def _set(self, lam, rows, AR, B) -> None:
+        self.lam, self.rows, self.AR, self.B = lam, rows, AR, B
+        self.lam_off = lam.copy()                       # the diagonal of the rows outside ``rows``
+        self.lam_off[rows] = 0.0
         off = np.ones(len(lam), bool)
         off[rows] = False
-        op.unit = bool(np.all(lam[off] == 1.0))
-        return op
+        self.unit = bool(np.all(lam[off] == 1.0))       # those rows are the identity's
 
     @property
     def A(self) -> np.ndarray:
@@ -104,6 +102,18 @@ class LinOp:
         return self.dpsi / abs(self.psidot)
 
 
+def _dense_index(sp, rows: np.ndarray, cols: np.ndarray, shape: tuple) -> np.ndarray:
+    """Flat gather indices into a padded nonzero buffer (:func:`symascent.io.compile.numpy_views` with
+    ``sparse``) that lay the entries of sparsity ``sp`` out densely in ``shape``: entry k of the buffer goes to
+    (rows[r_k], cols[c_k]) (−1: not gathered); every other position points at the trailing zero."""
+    r, c = (np.array(x, int) for x in sp.get_triplet())
+    r, c = rows[r], cols[c]
+    keep = (r >= 0) & (c >= 0)
+    idx = np.full(shape, sp.nnz())
+    idx[r[keep], c[keep]] = np.flatnonzero(keep)
+    return idx.ravel()
+
+
 class SparseGather:
     """Calls a compiled kernel whose A (output 1) and B (output ``b_out``) are sparse and returns the
     :class:`LinOp` of its operation on the active coordinates ``act``: ``rows`` are the rows with a
@@ -118,26 +128,17 @@ class SparseGather:
         pos[act] = np.arange(na)
         spA = f.sparsity_out(1)
         r, c = (pos[np.array(x, int)] for x in spA.get_triplet())
-        k = np.flatnonzero((r >= 0) & (c >= 0))
-        r, c = r[k], c[k]
-        off = r != c
-        self.rows = np.unique(r[off])
-        rowpos = np.full(na, -1)
-        rowpos[self.rows] = np.arange(len(self.rows))
-        iAR = np.full((len(self.rows), na), spA.nnz())
-        sel = rowpos[r] >= 0
-        iAR[rowpos[r[sel]], c[sel]] = k[sel]
-        self.iAR = iAR.ravel()
+        self.rows = np.unique(r[(r >= 0) & (c >= 0) & (r != c)])
+        to_row = np.full(len(pos), -1)                   # a coordinate's row in A[rows]
+        to_row[act[self.rows]] = np.arange(len(self.rows))
+        self.iAR = _dense_index(spA, to_row, pos, (len(self.rows), na))
+        diag = np.flatnonzero((r >= 0) & (r == c))        # structural diagonal entries (others: zero)
         self.ilam = np.full(na, spA.nnz())
-        self.ilam[r[~off]] = k[~off]
+        self.ilam[r[diag]] = diag
         if b_out is not None:
             spB = f.sparsity_out(b_out)
-            rb, cb = (np.array(x, int) for x in spB.get_triplet())
-            rb = pos[rb]
-            kb = np.flatnonzero(rb >= 0)
-            iB = np.full((na, spB.size2()), spB.nnz())
-            iB[rb[kb], cb[kb]] = kb
-            self.iB, self.nw = iB.ravel(), spB.size2()
+            self.nw = spB.size2()
+            self.iB = _dense_index(spB, pos, np.arange(self.nw), (na, self.nw))
 
     def __call__(self, *args) -> LinOp:
         outs = self.call(*args)
@@ -156,19 +157,15 @@ class RowGather:
         from symascent.io.compile import numpy_views
         self.call, self.b_out = numpy_views(f, sparse=True), b_out
         sp = f.sparsity_out(0)
-        r, c = (np.array(x, int) for x in sp.get_triplet())
-        self.rows = np.unique(r)
-        rowpos = np.full(sp.size1(), -1)
-        rowpos[self.rows] = np.arange(len(self.rows))
-        idx = np.full((len(self.rows), sp.size2()), sp.nnz())
-        idx[rowpos[r], c] = np.arange(sp.nnz())
-        self.idx, self.m = idx.ravel(), sp.size2()
+        self.rows = np.unique(np.array(sp.get_triplet()[0], int))
+        to_row = np.full(sp.size1(), -1)
+        to_row[self.rows] = np.arange(len(self.rows))
+        self.m = sp.size2()
+        self.idx = _dense_index(sp, to_row, np.arange(self.m), (len(self.rows), self.m))
         if b_out is not None:
             spB = f.sparsity_out(b_out)
-            rb, cb = (np.array(x, int) for x in spB.get_triplet())
-            iB = np.full((spB.size1(), spB.size2()), spB.nnz())
-            iB[rb, cb] = np.arange(spB.nnz())
-            self.iB, self.shapeB = iB.ravel(), spB.shape
+            self.shapeB = spB.shape
+            self.iB = _dense_index(spB, np.arange(spB.size1()), np.arange(spB.size2()), spB.shape)
 
     def __call__(self, *args) -> tuple:
         outs = self.call(*args)
