@@ -115,6 +115,11 @@ def _external(name: str, so: Path) -> ca.Function:
     return _LOADED[so]
 
 
+def library_of(f: ca.Function) -> Path | None:
+    """The cached library a compiled kernel was loaded from (None: not a compiled kernel of this cache)."""
+    return next((so for so, g in _LOADED.items() if g is f), None)
+
+
 def _compile_all(todo: dict, d: Path, cc: str, flags: list[str], jobs: int) -> None:
     tag = f"{os.getpid()}_{threading.get_ident()}"
     srcs = {}

@@ -11,7 +11,8 @@ from symascent.closedloop.assembly import STATE, ClosedLoop
 from symascent.closedloop.flight import Flight, Walker
 from symascent.closedloop.flightplan import EPS_S, FlightPlan, ascent_plan
 from symascent.closedloop.outputs import KEY_POINTS
-from symascent.io.compile import compile_many, numpy_call, numpy_views
+from symascent.io.cmap import serial_map
+from symascent.io.compile import compile_many, numpy_call
 from symascent.montecarlo.sampling import NoiseStream
 
 HIST_EVERY_S = 1.0   # history spacing in the quiet middle of the flight (plots); key points are exact
@@ -63,8 +64,10 @@ class BatchKernels:
                 k in upd or k in use or k in gain or (self.own and k in {"filter_" + m for m in upd})}
         compiled = dict(zip(base, compile_many(list(base.values()))))
         self.single = {k: numpy_call(f) for k, f in compiled.items()}
-        # a serial map: for kernels this small (1–3 µs per sample-step) CasADi's thread map costs
-        # 4–7x more than it saves; parallelism comes from --workers / Dask instead.  Inputs the whole batch
+        # a serial map, its loop in C (:func:`symascent.io.cmap.serial_map`: CasADi's own serial map costs
+        # ~0.2 µs a sample, 1.6x the crossing kernel's whole call); for kernels this small (1–3 µs per
+        # sample-step) CasADi's thread map costs 4–7x more than it saves; parallelism comes from --workers /
+        # Dask instead.  Inputs the whole batch
         # shares are not repeated: k (always the last), the design vector d of a step, the trigger
         # parameters p of a crossing, a measurement update's filter covariance (input 3, the nominal's
         # P̂⁻) with the nominal gains.  Outputs are read from the kernels' own buffers (no copy)
@@ -76,10 +79,10 @@ class BatchKernels:
                     self._kind(name, plan))
             shared = {"step": [4, 5], "crossing": [1, 2], "update": [3, 5], "use": [2, 3],
                       "gain": [3, 4, 6]}.get(kind, [f.n_in() - 1])
-            self.batch[name] = numpy_views(f.map(f.name() + "_map", "serial", B, shared, []))
+            self.batch[name] = serial_map(f, B, shared)
         self.P_shape = {k: f.size_in(3) for k, f in compiled.items() if k in upd}
         # the per-sample filter (own covariance): the update and its P̂⁺ with P mapped over the batch
-        self.batch_own = {k: numpy_views(f.map(f.name() + "_own", "serial", B, [5], []))
+        self.batch_own = {k: serial_map(f, B, [5])
                           for k, f in compiled.items() if self.own and (k in upd or k.startswith("filter_"))}
         self.d = cl.design0()
         self.k = cl.k

@@ -1,0 +1,127 @@
+"""A compiled kernel mapped serially over a batch, the loop in C.
+
+CasADi's serial ``Function.map`` of a compiled (external) kernel calls the kernel once per sample from its
+virtual machine, which costs ~0.2 µs a sample: for the Monte Carlo's 500-sample batches and three kernel
+calls a step (step map, guidance call, crossing time) that is ~1 s of a 9 s run, more than the crossing
+kernel's own arithmetic.  :func:`serial_map` runs the same loop in a small C driver compiled once per
+machine (cached like the kernels): for sample b it points each mapped input and output at its column b
+(shared inputs at the one copy) and calls the kernel's generated C function, exactly what CasADi's map does,
+so the results are bit-identical (tests/unit/test_cmap.py).  A kernel that is not compiled (no compiler, the
+virtual-machine fallback) or has sparse inputs or outputs gets CasADi's own map instead.
+"""
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import subprocess
+import threading
+
+import casadi as ca
+import numpy as np
+
+from symascent.io import compile as _compile
+
+_DRIVER_C = r"""
+typedef long long casadi_int;
+typedef double casadi_real;
+typedef int (*kernel_t)(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+
+/* Sample b: input i at in[i] + b in_stride[i] (stride 0: shared), output i at out[i] + b out_stride[i]. */
+int symascent_serial_map(kernel_t f, int n_in, int n_out, const casadi_real** in, const long long* in_stride,
+                         casadi_real** out, const long long* out_stride, const casadi_real** arg,
+                         casadi_real** res, casadi_int* iw, casadi_real* w, int mem, long long B) {
+  for (long long b = 0; b < B; ++b) {
+    for (int i = 0; i < n_in; ++i) arg[i] = in[i] + b * in_stride[i];
+    for (int i = 0; i < n_out; ++i) res[i] = out[i] + b * out_stride[i];
+    int flag = f(arg, res, iw, w, mem);
+    if (flag) return flag;
+  }
+  return 0;
+}
+"""
+
+_lock = threading.Lock()
+_DRIVER = None
+
+
+def _driver():
+    """The compiled driver (``ctypes`` function), built once into the kernel cache; None without a compiler."""
+    global _DRIVER
+    with _lock:
+        if _DRIVER is not None:
+            return _DRIVER or None
+        cc = _compile.compiler()
+        if cc is None or os.environ.get("SYMASCENT_NO_COMPILE"):
+            _DRIVER = False
+            return None
+        flags = _compile.CFLAGS
+        h = hashlib.sha256((_DRIVER_C + " ".join(flags)).encode()).hexdigest()[:20]
+        so = _compile.cache_dir() / f"serial_map_{h}.so"
+        if not so.exists():
+            tag = f"{os.getpid()}_{threading.get_ident()}"
+            src = so.with_name(f"serial_map_{h}.{tag}.c")
+            tmp = so.with_name(f"serial_map_{h}.{tag}.so")
+            src.write_text(_DRIVER_C)
+            proc = subprocess.run([cc, *flags, str(src), "-o", str(tmp)], capture_output=True)
+            src.unlink(missing_ok=True)
+            if proc.returncode != 0:
+                tmp.unlink(missing_ok=True)
+                _DRIVER = False
+                return None
+            os.replace(tmp, so)
+        fn = ctypes.CDLL(str(so)).symascent_serial_map
+        fn.restype = ctypes.c_int
+        P = ctypes.c_void_p
+        fn.argtypes = [P, ctypes.c_int, ctypes.c_int, P, P, P, P, P, P, P, P, ctypes.c_int, ctypes.c_longlong]
+        _DRIVER = fn
+        return fn
+
+
+def serial_map(f: ca.Function, B: int, shared=()):
+    """``call(*args) -> list of flat output buffers`` of ``f`` mapped over B samples, the interface of
+    :func:`symascent.io.compile.numpy_views` on ``f.map(name, "serial", B, shared, [])``: a mapped input is
+    (n_i × B) (or anything whose column-major ravel is), a ``shared`` input is f's own shape; output i is
+    the column-major (nnz_i × B) buffer, valid until the next call."""
+    so = _compile.library_of(f)
+    dense = all(f.nnz_in(i) == f.numel_in(i) for i in range(f.n_in())) and \
+        all(f.nnz_out(i) == f.numel_out(i) for i in range(f.n_out()))
+    drv = _driver() if so is not None and dense else None
+    if drv is None:
+        return _compile.numpy_views(f.map(f.name() + "_map", "serial", B, list(shared), []))
+    lib = ctypes.CDLL(str(so))
+    name = f.name()
+    sz = [ctypes.c_longlong() for _ in range(4)]
+    if lib[name + "_work"](*(ctypes.byref(s) for s in sz)) != 0:
+        raise RuntimeError(f"serial_map: {name}_work failed")
+    sz_arg, sz_res, sz_iw, sz_w = (s.value for s in sz)
+    shared = set(int(i) for i in shared)
+    n_in, n_out = f.n_in(), f.n_out()
+    ins = [np.zeros(f.numel_in(i) * (1 if i in shared else B)) for i in range(n_in)]
+    outs = [np.zeros(f.nnz_out(i) * B) for i in range(n_out)]
+    in_stride = np.array([0 if i in shared else f.numel_in(i) for i in range(n_in)], np.int64)
+    out_stride = np.array([f.nnz_out(i) for i in range(n_out)], np.int64)
+    in_ptr = np.array([a.ctypes.data for a in ins], np.uintp)
+    out_ptr = np.array([a.ctypes.data for a in outs], np.uintp)
+    arg = np.zeros(max(sz_arg, n_in), np.uintp)
+    res = np.zeros(max(sz_res, n_out), np.uintp)
+    iw = np.zeros(max(sz_iw, 1), np.int64)
+    w = np.zeros(max(sz_w, 1))
+    kernel = ctypes.cast(lib[name], ctypes.c_void_p).value
+    checkout = getattr(lib, name + "_checkout", None)
+    mem = int(checkout()) if checkout is not None else 0
+    cargs = (kernel, n_in, n_out, in_ptr.ctypes.data, in_stride.ctypes.data, out_ptr.ctypes.data,
+             out_stride.ctypes.data, arg.ctypes.data, res.ctypes.data, iw.ctypes.data, w.ctypes.data, mem, B)
+
+    def call(*args):
+        if len(args) != n_in:
+            raise TypeError(f"{name}: {len(args)} arguments given, {n_in} expected")
+        for a, x in zip(ins, args):
+            a[:] = np.asarray(x, dtype=float).ravel(order="F")   # CasADi is column-major
+        flag = drv(*cargs)
+        if flag:
+            raise RuntimeError(f"{name}: the compiled kernel returned {flag}")
+        return outs
+
+    call.keepalive = (f, lib, ins, outs, in_stride, out_stride, in_ptr, out_ptr, arg, res, iw, w)
+    return call
