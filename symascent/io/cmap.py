@@ -78,17 +78,21 @@ def _driver():
         return fn
 
 
-def serial_map(f: ca.Function, B: int, shared=()):
+def serial_map(f: ca.Function, B: int, shared=(), sparse: bool = False):
     """``call(*args) -> list of flat output buffers`` of ``f`` mapped over B samples, the interface of
     :func:`symascent.io.compile.numpy_views` on ``f.map(name, "serial", B, shared, [])``: a mapped input is
     (n_i × B) (or anything whose column-major ravel is), a ``shared`` input is f's own shape; output i is
-    the column-major (nnz_i × B) buffer, valid until the next call."""
+    the (nnz_i · B) buffer, sample b's nonzeros at b·nnz_i (column-major for a dense output), valid until
+    the next call.  ``sparse`` as for numpy_views: outputs may be sparse, each buffer ends in one zero."""
     so = _compile.library_of(f)
-    dense = all(f.nnz_in(i) == f.numel_in(i) for i in range(f.n_in())) and \
-        all(f.nnz_out(i) == f.numel_out(i) for i in range(f.n_out()))
-    drv = _driver() if so is not None and dense else None
+    dense_in = all(f.nnz_in(i) == f.numel_in(i) for i in range(f.n_in()))
+    drv = _driver() if so is not None and dense_in else None
     if drv is None:
-        return _compile.numpy_views(f.map(f.name() + "_map", "serial", B, list(shared), []))
+        return _compile.numpy_views(f.map(f.name() + "_map", "serial", B, list(shared), []), sparse=sparse)
+    if not sparse:
+        for i in range(f.n_out()):
+            if f.nnz_out(i) != f.numel_out(i):
+                raise ValueError(f"serial_map: output {i} of {f.name()} is not dense")
     lib = ctypes.CDLL(str(so))
     name = f.name()
     sz = [ctypes.c_longlong() for _ in range(4)]
@@ -98,7 +102,7 @@ def serial_map(f: ca.Function, B: int, shared=()):
     shared = set(int(i) for i in shared)
     n_in, n_out = f.n_in(), f.n_out()
     ins = [np.zeros(f.numel_in(i) * (1 if i in shared else B)) for i in range(n_in)]
-    outs = [np.zeros(f.nnz_out(i) * B) for i in range(n_out)]
+    outs = [np.zeros(f.nnz_out(i) * B + (1 if sparse else 0)) for i in range(n_out)]
     in_stride = np.array([0 if i in shared else f.numel_in(i) for i in range(n_in)], np.int64)
     out_stride = np.array([f.nnz_out(i) for i in range(n_out)], np.int64)
     in_ptr = np.array([a.ctypes.data for a in ins], np.uintp)

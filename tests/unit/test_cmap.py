@@ -47,3 +47,17 @@ def test_serial_map_falls_back_to_casadi_map_for_an_uncompiled_function():
     got = cmap.serial_map(f, B, [2])(X, U, K)
     want = numpy_views(f.map("m", "serial", B, [2], []))(X, U, K)
     assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+
+
+@pytest.mark.skipif(compiler() is None, reason="no C compiler")
+def test_serial_map_sparse_outputs_as_numpy_views():
+    x = ca.SX.sym("x", 3)
+    J = ca.jacobian(ca.vertcat(x[0] * x[1], ca.sin(x[2]), x[0]), x)          # structurally sparse
+    (f,) = compile_many([ca.Function("cmap_test_sparse", [x], [J])])
+    B = 6
+    X = np.random.default_rng(2).standard_normal((3, B))
+    want = numpy_views(f.map("m", "serial", B, [], []), sparse=True)(X)[0]
+    got = cmap.serial_map(f, B, [], sparse=True)(X)[0]
+    assert got.shape == want.shape == (f.nnz_out(0) * B + 1,) and np.array_equal(got, want)
+    with pytest.raises(ValueError, match="not dense"):
+        cmap.serial_map(f, B)
