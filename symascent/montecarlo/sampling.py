@@ -73,37 +73,53 @@ class NoiseStream:
     """The noise of a batch of samples, drawn lazily in blocks of steps: row k is exactly row k of
     :func:`draw`'s ``noise`` for each sample (NumPy's Generator fills normals sequentially, so drawing a
     prefix of the stream block by block gives the same numbers), but only the steps a flight reaches are
-    drawn and no (K, B, nw) array is built.  ``stream(k)`` → (B, NOISE.n); k must not decrease below the
-    current block (the walk only moves forward)."""
+    drawn and no (K, B, nw) array is built.  ``stream(k)`` → (B, NOISE.n), valid until the next call; k
+    must not decrease below the current block (the walk only moves forward).
+
+    A block keeps the seed's channels and the aiding sensors' apart, (B, n, ·) each, so that every sample's
+    normals are drawn straight into their contiguous rows (``out=``) and scaled by √Q in place: the same
+    numbers x·√q as :func:`draw`, without a temporary and a strided copy per sample (~25 % of the drawing
+    time); a step's row is assembled from the two, the off aiding columns zero."""
 
     def __init__(self, sc, root_seed: int, indices, block: int = 256):
         self.K = max_steps(sc)
         self.block = block
-        self.sq = np.sqrt(noise_variances(sc))
-        self.sc = sc
+        sq = np.sqrt(noise_variances(sc))
+        self.sq_base, self.sq_aid = sq[_BASE_WS], sq[_AID_W]
+        self.aiding = bool(sc.sensors.enabled)
         self.rngs, src = [], []
         for i in indices:
             rng, rng_aid = _streams(root_seed, int(i))
             src.append(_sources(sc, rng, rng_aid))
             self.rngs.append((rng, rng_aid))
         self.sources = np.array(src).reshape(len(self.rngs), SOURCES.n)
+        self.row = np.zeros((len(self.rngs), NOISE.n))
+        self.row[:, _AID_W] = 0.0 * self.sq_aid           # the off aiding sensors' columns: 0·√q
         self.k0 = 0
-        self.buf = self._draw(0)
+        self.base, self.aid = self._draw(0)
 
-    def _draw(self, k0: int) -> np.ndarray:
-        """The next block, (B, n, nw): each sample's rows drawn in place, contiguous."""
+    def _draw(self, k0: int) -> tuple:
+        """The next block: the seed's channels (B, n, ·) and the aiding sensors' (or None while off)."""
         n = min(self.block, self.K - k0)
-        out = np.empty((len(self.rngs), n, NOISE.n))
+        B = len(self.rngs)
+        base = np.empty((B, n, len(_BASE_W)))
+        aid = np.empty((B, n, len(_AID_W))) if self.aiding else None
         for b, (rng, rng_aid) in enumerate(self.rngs):
-            _noise_into(self.sc, rng, rng_aid, out[b])
-            out[b] *= self.sq
-        return out
+            rng.standard_normal(out=base[b])
+            base[b] *= self.sq_base
+            if aid is not None:
+                rng_aid.standard_normal(out=aid[b])
+                aid[b] *= self.sq_aid
+        return base, aid
 
     def __call__(self, k: int) -> np.ndarray:
         k = min(k, self.K - 1)
         if k < self.k0:
             raise ValueError(f"NoiseStream: step {k} is before the current block (from {self.k0})")
-        while k >= self.k0 + self.buf.shape[1]:
-            self.k0 += self.buf.shape[1]
-            self.buf = self._draw(self.k0)
-        return self.buf[:, k - self.k0]
+        while k >= self.k0 + self.base.shape[1]:
+            self.k0 += self.base.shape[1]
+            self.base, self.aid = self._draw(self.k0)
+        self.row[:, _BASE_WS] = self.base[:, k - self.k0]
+        if self.aid is not None:
+            self.row[:, _AID_W] = self.aid[:, k - self.k0]
+        return self.row
