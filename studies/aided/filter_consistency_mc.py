@@ -1,7 +1,7 @@
 """Issue 12 filter consistency, Monte Carlo side: the sample covariance of the navigation error against the
 onboard filter's own P̂.
 
-    python3 studies/aided/filter_consistency_mc.py [-n 500] [--seed 1] [--filter own|nominal]
+    python3 studies/aided/filter_consistency_mc.py [-n 500] [--seed 1] [--filter own|nominal] [--set K=V]
 
 ``baseline_aided`` is the consistent case: its filter models every error that enters its navigation error
 (IMU, star tracker and beacon errors; the thruster, slosh and mass-property errors enter the dynamics,
@@ -39,8 +39,11 @@ def main(argv=None) -> dict:
     ap.add_argument("-n", type=int, default=500)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--filter", choices=("own", "nominal"), default="own")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="scenario override (repeatable), e.g. sensors.gate_sigma=1000 to take the gate out")
     a = ap.parse_args(argv)
-    sc = load("baseline_aided", {"sensors.monte_carlo_filter": a.filter})
+    from symascent.cli.delta3 import parse_overrides
+    sc = load("baseline_aided", {"sensors.monte_carlo_filter": a.filter, **parse_overrides(a.set)})
     cl = ClosedLoop(sc)
     fl = simulate.nominal(cl, compiled=True)
     data = run(sc, a.n, a.seed)

@@ -307,7 +307,9 @@ class Walker:
                 self._rec(Op(me.map, t, k=k, role="update", sensor=me.name, used=bool(use[0])), Z[0])
             if self.ekf is not None:                 # the sample's own P̂: propagate it to now, update it
                 tr = self.ekf.transition.get((me.name, k))
-                if tr is not None:
+                if tr is not None and act.all():        # (no fancy-indexed copies of the B P̂s: same numbers)
+                    self.P = tr[0] @ self.P @ tr[0].T + tr[1]
+                elif tr is not None:
                     self.P[act] = tr[0] @ self.P[act] @ tr[0].T + tr[1]
             if not use.any():
                 ws.measured[me.name][act, 0] += 1
