@@ -138,14 +138,18 @@ class Walker:
         self._measurements(k, t, Z, Wk, act)
         self._calls(k, t, Z, act)
         t_cross = self._crossings(t, t_end, Z, act)
-        Znew = Z.copy()
         special = self._due_inside(t, t_end, t_cross, act)
-        for i, ph in enumerate(plan.phases):
-            sel = (ws.phase == i) & act & ~special
-            if sel.all():                          # the whole batch in one phase (most steps): no masking
-                Znew[:] = kern.step(ph.mode, Z, Wk, t, np.full(len(Z), plan.dt_s))
-            elif sel.any():
-                Znew[sel] = kern.step(ph.mode, Z, Wk, t, np.full(len(Z), plan.dt_s))[sel]
+        H = np.full(len(Z), plan.dt_s)
+        i0 = ws.phase[0]
+        if (ws.phase == i0).all() and act.all() and not special.any():
+            # the whole batch in one phase (most steps): no masking, one copy of the kernel's output
+            Znew = np.array(kern.step(plan.phases[i0].mode, Z, Wk, t, H))
+        else:
+            Znew = Z.copy()
+            for i, ph in enumerate(plan.phases):
+                sel = (ws.phase == i) & act & ~special
+                if sel.any():
+                    Znew[sel] = kern.step(ph.mode, Z, Wk, t, H)[sel]
         # generic state triggers without a closed form: a sign change over the full step
         if self.generic.any():
             for b in np.where(act & ~special & self.generic[ws.phase])[0]:

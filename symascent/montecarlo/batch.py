@@ -185,6 +185,7 @@ class HistoryObserver:
         self.hist_times = history_times(nominal.t_end, self.t_nom_ev, plan.dt_s)
         self.post = self.hist_times > self.t_nom_ev
         self.post_idx = np.where(self.post)[0]
+        self.post_off = self.hist_times[self.post_idx] - self.t_nom_ev     # increasing
         self.k_of = {int(round(th / plan.dt_s)): hi for hi, th in enumerate(self.hist_times) if not self.post[hi]}
         self.z_hist = np.full((B, len(self.hist_times), len(HIST_COLS)), np.nan)
 
@@ -200,7 +201,13 @@ class HistoryObserver:
         if not live.any():
             return
         last = len(self.hist_times) - 1
-        for hi in self.post_idx:                 # the batch at once (the same arithmetic per sample)
+        # only the history points whose sample times t_ev + offset can fall in (t, t_end] for some live
+        # sample (a margin on the bounds; the exact test below decides)
+        tev = t_ev[live]
+        off = self.post_off
+        lo = np.searchsorted(off, t - tev.max() - 1e-9, side="left")
+        hi_end = np.searchsorted(off, t_end + EPS_S - tev.min() + 1e-9, side="right")
+        for hi in self.post_idx[lo:hi_end]:      # the batch at once (the same arithmetic per sample)
             ts = t_ev + (self.hist_times[hi] - self.t_nom_ev)
             sel = live & (t < ts) & (ts <= t_end + EPS_S) & np.isnan(self.z_hist[:, hi, 0])
             if not sel.any():
