@@ -63,6 +63,7 @@ def _driver():
             src = so.with_name(f"serial_map_{h}.{tag}.c")
             tmp = so.with_name(f"serial_map_{h}.{tag}.so")
             src.write_text(_DRIVER_C)
+            _compile.log.info("symascent: compiling the serial-map driver (%s) ...", so.name)
             proc = subprocess.run([cc, *flags, str(src), "-o", str(tmp)], capture_output=True)
             src.unlink(missing_ok=True)
             if proc.returncode != 0:
