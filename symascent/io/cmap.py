@@ -16,6 +16,7 @@ import hashlib
 import os
 import subprocess
 import threading
+import warnings
 
 import casadi as ca
 import numpy as np
@@ -68,6 +69,8 @@ def _driver():
             src.unlink(missing_ok=True)
             if proc.returncode != 0:
                 tmp.unlink(missing_ok=True)
+                warnings.warn(f"symascent: compiling the serial-map driver failed ({proc.stderr.decode()[:200]}); "
+                              "using CasADi's map (slower)")
                 _DRIVER = False
                 return None
             os.replace(tmp, so)
