@@ -138,6 +138,11 @@ def nominal_filter_covariances(cl: ClosedLoop, fl) -> FilterCovariances:
     P0 = P
     before, by_step, sig, joseph, jac = {}, {}, [], {}, {}
     no_force = {me.name: np.zeros(me.size) for me in fl.plan.measurements}     # nothing forced on the nominal
+    for me in fl.plan.measurements:            # every update's H in one evaluation per sensor
+        js = [j for j, op in enumerate(fl.ops) if op.role == "update" and op.sensor == me.name]
+        if js:
+            Hs = cl.measurement_jacobians(fl.z[js], [fl.ops[j].t for j in js], me.name)
+            jac.update({(me.name, fl.ops[j].k): H for j, H in zip(js, Hs)})
     for j, op in enumerate(fl.ops):
         if op.kind == "step":
             sig.append(np.sqrt(np.maximum(np.diag(P)[:9], 0)))
@@ -147,7 +152,6 @@ def nominal_filter_covariances(cl: ClosedLoop, fl) -> FilterCovariances:
         elif op.role == "update":
             before[j] = P
             by_step[(op.sensor, op.k)] = P
-            jac[(op.sensor, op.k)] = cl.measurement_jacobian(fl.z[j], op.t, op.sensor)
             if not op.used:                  # the filter's use condition kept the measurement out
                 continue
             if op.sensor not in joseph:

@@ -303,7 +303,17 @@ class ClosedLoop:
 
     def measurement_jacobian(self, z: np.ndarray, t: float, sensor: str) -> np.ndarray:
         """H of a sensor at the navigated state of the numeric state z (the filter's tangent coordinates)."""
-        return np.asarray(self._meas_jac[sensor](np.asarray(filter_state(STATE.unpack(z)), float).ravel(), t)[1])
+        return self.measurement_jacobians(np.asarray(z, float)[None], [t], sensor)[0]
+
+    def measurement_jacobians(self, Z: np.ndarray, ts, sensor: str) -> np.ndarray:
+        """H (N, m, n) of a sensor at the navigated states of the numeric states Z (N, n) at times ts: one
+        mapped evaluation (the same Function per column, so the same numbers as one call each)."""
+        f = self._meas_jac[sensor]
+        X = np.array([np.asarray(filter_state(STATE.unpack(z)), float).ravel() for z in Z]).T
+        N = X.shape[1]
+        H = np.asarray(f.map(N)(X, np.asarray(ts, float).reshape(1, N))[1])       # m × (N n), blocks by column
+        m, n = f.size_out(1)
+        return H.reshape(m, N, n).transpose(1, 0, 2)
 
     @cached_property
     def _meas_jac(self) -> dict:
