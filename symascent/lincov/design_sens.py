@@ -19,10 +19,11 @@ shaping matrix, the burn-time row and the output rows are differentiated once, a
 MECO.  Initial sources and Q do not depend on d.
 
 Cost per evaluation (baseline, kernels cached): a nominal flight, one forward tangent sweep, one
-backward sweep with one Jacobian and one Jacobian-derivative kernel call per step and direction
-(~0.5 ms each).  The op schedule is the nominal's at d: the result is the exact derivative of the
-piecewise-smooth 3σ(d) on the current schedule (the fine-count event stays in its step for small
-changes of d).
+backward sweep with one Jacobian kernel call per step and the Jacobian-derivative kernels of every step
+and direction, evaluated in chunks of steps by a map of the compiled kernel
+(:mod:`symascent.lincov.tangent_batch`).  The op schedule is the nominal's at d: the result is the exact
+derivative of the piecewise-smooth 3σ(d) on the current schedule (the fine-count event stays in its step
+for small changes of d).
 """
 from __future__ import annotations
 
@@ -41,6 +42,7 @@ from symascent.closedloop.linearize import Linearization
 from symascent.closedloop.sources import noise_variances, source_variances
 from symascent.lincov import budget
 from symascent.lincov.engine import Propagator, RowGather
+from symascent.lincov.tangent_batch import BatchedKernel, SweepTangents
 
 #: design variables: name → (scenario key, index into the map's design vector d or None)
 DESIGN_VARIABLES = {"omega_acs_radps": ("control.natural_freq_radps", 0),
@@ -129,11 +131,12 @@ class DesignSensitivity:
         k = len(modes)
         # compiled[:k], the engine's (sparse) step Jacobians, are compiled here with the rest (its Propagator
         # loads them); the tangents' outputs are sparse too (A's structure: ~12 % of its entries)
-        out = {"tan": {m: RowGather(f, b_out=1) for m, f in zip(modes, compiled[k:2 * k])},
+        # the tangents run for every step and periodic call: mapped over chunks of them (tangent_batch)
+        out = {"tan": {m: BatchedKernel(f, shared=("d", "k"), b_out=1) for m, f in zip(modes, compiled[k:2 * k])},
                "jvp": {m: numpy_call(f) for m, f in zip(modes, compiled[2 * k:3 * k])},
                "step": {m: f for m, f in zip(modes, compiled[3 * k:4 * k])}}
         out["ev_tan"] = {"peg_init": RowGather(self._tangent_event("peg_init")),
-                         "peg_update": RowGather(compiled[-1])}
+                         "peg_update": BatchedKernel(compiled[-1], shared=("k",))}
         out["ev_jvp"] = {n: numpy_call(self._jvp_event(n)) for n in ("peg_init", "peg_update")}
         return out
 
@@ -281,24 +284,12 @@ class DesignSensitivity:
         inject.setdefault(ev_op, []).extend(
             (c, ev_p["rho"], ev_p["drho"]) for c in range(len(rows_meco), len(rows_meco) + len(rows_ev)))
 
-        kv = self.cl.k
+        tans = self._sweep_tangents(ops, Z, Zd, seeds, d, dd_cols, nd)
 
         def tangent(j, lop):
-            op = ops[j]
-            if op.role == "step":
-                tdot, hdot = seeds[j]
-                out = []
-                for p in range(nd):
-                    if not (np.any(Zd[j][:, p]) or tdot[p] or hdot[p] or np.any(dd_cols[p])):
-                        out.append(None)                 # Ȧ = Ḃ = 0 along this direction here
-                        continue
-                    dA, dB = K["tan"][op.mode](Z[j], op.t, op.h, d, Zd[j][:, p], tdot[p], hdot[p], dd_cols[p], kv)
-                    out.append((dA, dB))
-                return out
-            if op.role in ("call", "jump"):
-                return [(K["ev_tan"][op.kind](Z[j], op.t, Zd[j][:, p], kv)[0], None) if np.any(Zd[j][:, p]) else None
-                        for p in range(nd)]
-            return [(ev_p["dS"][p], None) for p in range(nd)]
+            if ops[j].role == "event":
+                return [(ev_p["dS"][p], None) for p in range(nd)]
+            return tans.at(j)
 
         Lam, nwc, dLam, dnwc = eng.adjoint(inject, len(rows_meco) + len(rows_ev), Q, tangent=tangent, nd=nd)
         timing["backward_s"] = time.perf_counter() - t1
@@ -306,6 +297,47 @@ class DesignSensitivity:
         V, dV, groups = self._grouped(Lam, nwc, dLam, dnwc, [r[0] for r in rows_meco] + rows_ev, nd)
         return Sensitivity(list(self.outputs), groups, list(self.design[:nd]), vals, V, dV,
                            time.perf_counter() - t_wall, timing)
+
+    def _sweep_tangents(self, ops, Z, Zd, seeds, d, dd_cols, nd) -> SweepTangents:
+        """(Ȧ, Ḃ) of every step and (Ȧ, None) of every guidance call or jump per direction for the tangent
+        sweep, None where the map does not move along a direction (Ż, ṫ, ḣ and ḋ zero there).  The compiled
+        kernels' items are queued for chunked evaluation (:mod:`symascent.lincov.tangent_batch`); a kernel
+        without a compiled version (the once-only PEG initialisation) is called here."""
+        K, kv = self._kernels, self.cl.k
+        out = SweepTangents(len(ops), nd)
+        if nd == 0:
+            return out
+        moves = np.any(Zd[:-1, :, :nd] != 0, axis=1)                       # (ops, directions)
+        d_moves = np.array([np.any(c) for c in dd_cols])
+        tdot, hdot = np.zeros((len(ops), nd)), np.zeros((len(ops), nd))
+        for j, s in enumerate(seeds):
+            if s is not None:
+                tdot[j], hdot[j] = s[0][:nd], s[1][:nd]
+        step_moves = moves | (tdot != 0) | (hdot != 0) | d_moves[None, :]
+        dD = np.array(dd_cols)                                              # (directions, design)
+        t = np.array([op.t for op in ops])
+        h = np.array([op.h for op in ops])
+        by_kernel: dict = {}
+        for j, op in enumerate(ops):
+            if op.role == "step":
+                by_kernel.setdefault(("step", op.mode), []).append(j)
+            elif op.role in ("call", "jump"):
+                by_kernel.setdefault(("event", op.kind), []).append(j)
+        for (role, kind), js in by_kernel.items():
+            js = np.array(js)
+            at, pp = np.nonzero((step_moves if role == "step" else moves)[js])
+            jj = js[at]
+            if role == "step":
+                out.queue(K["tan"][kind], jj, pp, lambda a, b: {
+                    "z": Z[a], "t": t[a], "h": h[a], "dz": Zd[a, :, b], "dt": tdot[a, b], "dh": hdot[a, b],
+                    "dd": dD[b]}, {"d": d, "k": kv})
+            elif isinstance(K["ev_tan"][kind], BatchedKernel):
+                out.queue(K["ev_tan"][kind], jj, pp, lambda a, b: {"z": Z[a], "t": t[a], "dz": Zd[a, :, b]},
+                          {"k": kv})
+            else:
+                for j, p in zip(jj.tolist(), pp.tolist()):
+                    out.put(j, p, (K["ev_tan"][kind](Z[j], t[j], Zd[j][:, p], kv)[0], None))
+        return out
 
     def _grouped(self, Lam, nwc, dLam, dnwc, col_owner, nd):
         """V[output, group] and ∂V/∂d from the adjoint columns: initial sources through G0, noise channels."""
