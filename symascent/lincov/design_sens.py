@@ -118,25 +118,35 @@ class DesignSensitivity:
 
     @cached_property
     def _kernels(self) -> dict:
-        """Compiled: step Jacobians, their forward derivative along one direction, the nominal's
-        forward tangent (JVP) for all design directions; and the numeric flight functions."""
-        from symascent.io.compile import compile_many, numpy_call
+        """Compiled: the step Jacobians' forward derivative along one direction, the nominal's forward tangent
+        (JVP) for all design directions, the PEG call's Jacobian derivative; and the numeric flight functions.
+
+        The derived kernels are loaded from a warm cache without building their graphs (~3 s of graph
+        building and hashing a process otherwise): :func:`symascent.io.compile.compile_derived_many` keys
+        each by the hash of the map it derives from, the active coordinates and the source of the code that
+        derives it.  The engine's step Jacobians are loaded (or compiled) by its Propagator the same way."""
+        import sys
+
+        from symascent.io.compile import compile_derived_many, compile_many, function_hash, numpy_call, source_hash
+        from symascent.math import layout, quaternion, smath
         modes = ("vr", "po", "peg", "fc")
-        jac = [self.lin.sparse_step_jacobian(m) for m in modes]
-        tan = [self._tangent_jacobian(m) for m in modes]
-        jvp = [self._jvp_step(m) for m in modes]
-        steps = [self.cl.step_function(m) for m in modes]
-        # the PEG call's tangent runs every step and direction (0.18 ms a call in the virtual machine): compiled
-        compiled = compile_many(jac + tan + jvp + steps + [self._tangent_event("peg_update")])
+        code = source_hash(sys.modules[__name__], sys.modules[Linearization.__module__], layout, quaternion, smath)
+        key = lambda f: [function_hash(f), code, self.act.tobytes().hex()]          # noqa: E731
+        steps = {m: self.cl.step_function(m) for m in modes}
+        upd = self.cl.events["peg_update"]
+        specs = ([(f"tan_jac_step_{m}", key(f), lambda m=m: self._tangent_jacobian(m)) for m, f in steps.items()]
+                 + [(f"jvp_step_{m}", key(f), lambda m=m: self._jvp_step(m)) for m, f in steps.items()]
+                 # the PEG call's tangent runs every step and direction (0.18 ms a call in the virtual machine)
+                 + [("tan_peg_update", key(upd), lambda: self._tangent_event("peg_update"))])
+        derived = compile_derived_many(specs)
         k = len(modes)
-        # compiled[:k], the engine's (sparse) step Jacobians, are compiled here with the rest (its Propagator
-        # loads them); the tangents' outputs are sparse too (A's structure: ~12 % of its entries)
-        # the tangents run for every step and periodic call: mapped over chunks of them (tangent_batch)
-        out = {"tan": {m: BatchedKernel(f, shared=("d", "k"), b_out=1) for m, f in zip(modes, compiled[k:2 * k])},
-               "jvp": {m: numpy_call(f) for m, f in zip(modes, compiled[2 * k:3 * k])},
-               "step": {m: f for m, f in zip(modes, compiled[3 * k:4 * k])}}
+        # the tangents' outputs are sparse (A's structure: ~12 % of its entries); they run for every step and
+        # periodic call: mapped over chunks of them (tangent_batch)
+        out = {"tan": {m: BatchedKernel(f, shared=("d", "k"), b_out=1) for m, f in zip(modes, derived[:k])},
+               "jvp": {m: numpy_call(f) for m, f in zip(modes, derived[k:2 * k])},
+               "step": dict(zip(modes, compile_many(list(steps.values()))))}
         out["ev_tan"] = {"peg_init": RowGather(self._tangent_event("peg_init")),
-                         "peg_update": BatchedKernel(compiled[-1], shared=("k",))}
+                         "peg_update": BatchedKernel(derived[-1], shared=("k",))}
         out["ev_jvp"] = {n: numpy_call(self._jvp_event(n)) for n in ("peg_init", "peg_update")}
         return out
 
