@@ -215,9 +215,10 @@ class DesignSensitivity:
         dz, dt, dd, eps = ca.SX.sym("dz", STATE.nt), ca.SX.sym("dt"), ca.SX.sym("dd", len(DESIGN)), ca.SX.sym("eps")
         act = [int(i) for i in self.act]
         k = self.cl.k_sym
+        fc_jac = lin.map_jacobian("fc_event", self.cl.events["fc_event"])    # (not lin.events: builds all three)
 
         def pieces(zz, tt, ddd):
-            _, G, Gt = lin.events["fc_event"](zz, tt, k)
+            _, G, Gt = fc_jac(zz, tt, k)
             f = lin.rate(zz, tt, ddd, k)[2]
             _, dpsi, dpsi_dt, _ = lin.psi_gradient(zz, tt, self.sc.profile.fine_count_s, k)
             dpsi = ca.reshape(dpsi, STATE.nt, 1)[act]

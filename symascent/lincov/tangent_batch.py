@@ -6,12 +6,13 @@ operation and direction (~6,000 steps and guidance calls, two directions) costs 
 as much again in Python: the argument copies into CasADi's buffer, the trigger, the gather of the sparse
 output.  Here the kernel is evaluated for a chunk of operations at once through CasADi's serial map of the
 same compiled Function (``Function.map``: the map calls the compiled code in a loop; nothing new is
-compiled), and the chunk's outputs are gathered by one ``take`` each.  Every element of the map is the same
-compiled call on the same inputs, so the results are bit-identical to the per-operation calls.
+compiled), and the chunk's nonzeros are scattered into dense answers by one assignment per output.  Every
+element of the map is the same compiled call on the same inputs, so the results are bit-identical to the
+per-operation calls.
 
 The sweep runs from the last operation to the first, so each kernel's items are queued in that order and a
-chunk is evaluated when the sweep first reaches one of its operations; only the pending chunks are kept
-(a few MB) rather than every operation's dense Ȧ (~100 kB each).
+chunk is evaluated when the sweep first reaches one of its operations; only two chunks per kernel are kept
+rather than every operation's dense Ȧ and Ḃ (~170 kB each).
 """
 from __future__ import annotations
 
@@ -22,8 +23,8 @@ from symascent.io.compile import numpy_views
 from symascent.lincov.engine import RowGather
 
 #: operations×directions evaluated per map call: large enough that the per-call Python is small (~2 µs an
-#: item), small enough that a kernel's two dense answer buffers stay ~22 MB
-CHUNK = 64
+#: item), small enough that a kernel's two dense answer buffers stay ~11 MB (16–128 measured: within noise)
+CHUNK = 32
 #: map sizes are rounded up to a multiple of this (the padding repeats the last item), so a few mapped
 #: Functions serve every schedule
 ROUND = 16
@@ -109,6 +110,7 @@ class SweepTangents:
     the chunks that reach down to j first (the sweep asks in decreasing j)."""
 
     def __init__(self, nops: int, nd: int):
+        assert nd < CHUNK, "a chunk spans more than one operation (the answer buffers' validity)"
         self.nd, self.chunk = nd, CHUNK
         self.out: list = [None] * nops
         self.queues: list = []
