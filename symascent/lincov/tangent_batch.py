@@ -47,6 +47,7 @@ class BatchedKernel:
     def __init__(self, f: ca.Function, shared: tuple[str, ...], b_out: int | None = None):
         self.f, self.b_out = f, b_out
         self.shared = [f.index_in(n) for n in shared]
+        self.names = [f.name_in(i) for i in range(f.n_in())]
         g = RowGather(f, b_out=b_out)                    # the single kernel's layout of the answers
         self.rows, self.full = g.rows, len(g.rows) == f.size1_out(0)
         self.shapes = [(len(g.rows), g.m)] + ([g.shapeB] if b_out is not None else [])
@@ -82,8 +83,7 @@ class BatchedKernel:
         assert n <= CHUNK, "at most CHUNK items a call"
         size = -(-n // ROUND) * ROUND
         args = []
-        for i in range(self.f.n_in()):
-            name = self.f.name_in(i)
+        for i, name in enumerate(self.names):
             if i in self.shared:
                 args.append(shared[name])
                 continue
