@@ -296,10 +296,13 @@ class Propagator:
             return self._adjoint(inject, m, Q, tangent, nd)
 
     def _adjoint(self, inject, m, Q, tangent, nd):
+        # Λ (m rows) and the tangents Λ̇ (nd × m rows) are carried stacked in one array S, so that every map
+        # is pulled back (and every noise input multiplied) once for all of them (row by row the same
+        # products as separate ones)
         na = len(self.act)
-        Lam = np.zeros((m, na))
+        S = np.zeros(((1 + nd) * m, na))
+        Lam, dLam = S[:m], S[m:].reshape(nd, m, na)          # views into S
         nwc = np.zeros((m, NOISE.n))
-        dLam = np.zeros((nd, m, na))
         dnwc = np.zeros((nd, m, NOISE.n))
         ops = self.ops
         for j in range(len(ops), -1, -1):
@@ -314,18 +317,19 @@ class Propagator:
             tans = tangent(j - 1, lop) if tangent is not None else [None] * nd
             live = [p for p in range(nd) if tans[p] is not None]
             if lop.B is not None:
-                b = Lam @ lop.B
+                bs = S @ lop.B                                # [λB; λ̇B] of every direction at once
+                b = bs[:m]
                 if nd:
-                    db = (dLam.reshape(nd * m, na) @ lop.B).reshape(nd, m, -1)      # all directions at once
+                    db = bs[m:].reshape(nd, m, -1)
                     for p in live:
                         db[p] += Lam @ tans[p][1]
                     dnwc += 2 * b * db * Q
                 nwc += b ** 2 * Q
-            if nd:
-                dLam = lop.pullback(dLam.reshape(nd * m, na)).reshape(nd, m, na)
-                for p in live:
-                    dLam[p] += _times(Lam, tans[p][0])
-            Lam = lop.pullback(Lam)
+            extra = [(p, _times(Lam, tans[p][0])) for p in live]     # λ Ȧ with the λ before this map
+            S = lop.pullback(S)
+            Lam, dLam = S[:m], S[m:].reshape(nd, m, na)
+            for p, e in extra:
+                dLam[p] += e
         if tangent is None and nd == 0:
             return Lam, nwc
         return Lam, nwc, dLam, dnwc
