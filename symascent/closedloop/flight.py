@@ -107,6 +107,10 @@ class Walker:
         # per phase: its time-triggered exits, and whether a trigger without a closed form leaves it
         self.timed = {i: [tr for tr in plan.leaving(ph.name) if not tr.state_triggered]
                       for i, ph in enumerate(plan.phases)}
+        self.timed = {i: trs for i, trs in self.timed.items() if trs}      # the phases that have any
+        # time-triggered transitions into another phase, by source phase (those _grid_transitions applies)
+        self.grid = {i: [tr for tr in trs if tr.target is not None] for i, trs in self.timed.items()}
+        self.grid = {i: trs for i, trs in self.grid.items() if trs}
         self.generic = np.array([any(tr.state_triggered and tr.crossing is None for tr in plan.leaving(ph.name))
                                  for ph in plan.phases])
         end = plan.end.name
@@ -260,13 +264,11 @@ class Walker:
         plan, ws = self.plan, self.ws
         for _ in range(len(plan.transitions)):
             fired = False
-            for i, ph in enumerate(plan.phases):
+            for i, trs in self.grid.items():       # (phase order; the others have none to apply)
                 sel = (ws.phase == i) & act
                 if not sel.any():
                     continue
-                for tr in plan.leaving(ph.name):
-                    if tr.state_triggered or tr.target is None:
-                        continue
+                for tr in trs:
                     if tr.at_s is not None:
                         due = sel if abs(tr.at_s - t) < _EPS else np.zeros_like(sel)
                     else:
