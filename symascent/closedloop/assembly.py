@@ -107,6 +107,21 @@ _ODE = Layout([Block("r_i", 3), Block("v_i", 3), Block("q_ib", 4), Block("omega_
                Block("rh_i", 3), Block("vh_i", 3), Block("qh_ib", 4), Block("dv_i", 3)])
 
 
+class _PerSensor(dict):
+    """Sensor name → a Function of that sensor, built on first lookup (``build(name)``): a plan builds the
+    graphs of the sensors it flies only.  A name that is not a sensor is a KeyError, as in a dict."""
+
+    def __init__(self, build):
+        super().__init__()
+        self._build = build
+
+    def __missing__(self, name):
+        if name not in SENSORS:
+            raise KeyError(name)
+        value = self[name] = self._build(name)
+        return value
+
+
 @dataclass(frozen=True)
 class ClosedLoop:
     """Symbolic closed-loop model of one scenario.  Construction stores; properties build lazily."""
@@ -316,8 +331,8 @@ class ClosedLoop:
         return H.reshape(m, N, n).transpose(1, 0, 2)
 
     @cached_property
-    def _meas_jac(self) -> dict:
-        return {s: measurement_function(s, self.ap) for s in SENSORS}
+    def _meas_jac(self) -> "_PerSensor":
+        return _PerSensor(lambda s: measurement_function(s, self.ap))
 
     def use_function(self, sensor: str) -> ca.Function:
         """``use_<sensor>``: (z, t, p, k) → margin, the flight software's condition for using the sensor's
@@ -341,8 +356,8 @@ class ClosedLoop:
         return fsw_residual(sensor, y, y_pred), valid, x
 
     @cached_property
-    def _updates_fsw(self) -> dict:
-        return {s: update_function(s, self.ap) for s in SENSORS}
+    def _updates_fsw(self) -> "_PerSensor":
+        return _PerSensor(lambda s: update_function(s, self.ap))
 
     def _peg_outputs(self, z: dict, mem: peg.PegMemory, out, t):
         lam, ldot, K, T = out
@@ -464,18 +479,20 @@ class ClosedLoop:
         return self._update_maps[sensor][1]
 
     @cached_property
-    def _update_maps(self) -> dict:
+    def _update_maps(self) -> "_PerSensor":
+        return _PerSensor(self._build_update_maps)
+
+    def _build_update_maps(self, s: str) -> tuple:
+        """(update_<s>, filter_update_<s>) of one sensor (the Joseph form's graph is most of an aided plan's
+        building: only the sensors a plan flies build theirs)."""
         S = self._sym
         P = ca.SX.sym("P", AIDED_FILTER.nt, AIDED_FILTER.nt)
-        out = {}
-        for s in SENSORS:
-            f = ca.SX.sym("force", self._meas_jac[s].size1_out(1))
-            zn, acc, Pp, valid, used, passed = self.update_expr(S["z"], S["w"], S["t"], P, s, f)
-            ins, names = [S["z"], S["w"], S["t"], P, f, S["k"]], ["z", "w", "t", "P", "force", "k"]
-            out[s] = (ca.Function(f"update_{s}", ins, [zn, acc, valid, used, passed], names,
-                                  ["z_next", "accepted", "valid", "used", "passed"]),
-                      ca.Function(f"filter_update_{s}", ins, [Pp], names, ["P_plus"]))
-        return out
+        f = ca.SX.sym("force", self._meas_jac[s].size1_out(1))
+        zn, acc, Pp, valid, used, passed = self.update_expr(S["z"], S["w"], S["t"], P, s, f)
+        ins, names = [S["z"], S["w"], S["t"], P, f, S["k"]], ["z", "w", "t", "P", "force", "k"]
+        return (ca.Function(f"update_{s}", ins, [zn, acc, valid, used, passed], names,
+                            ["z_next", "accepted", "valid", "used", "passed"]),
+                ca.Function(f"filter_update_{s}", ins, [Pp], names, ["P_plus"]))
 
     @cached_property
     def initial(self) -> ca.Function:
