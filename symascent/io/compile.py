@@ -257,3 +257,41 @@ def source_hash(*modules) -> str:
     for m in modules:
         h.update(Path(m.__file__).read_bytes())
     return h.hexdigest()[:20]
+
+
+_MAPS: dict = {}
+
+
+def numpy_map(f: ca.Function, n: int):
+    """Evaluate f n times in one call: ``f.map(n, "serial")`` (CasADi's loop over the loaded — e.g. compiled —
+    Function: no code is generated) through zero-copy buffers, for loops whose per-call Python/NumPy
+    overhead exceeds the kernel's own time.  ``call(*args)``: each argument either per evaluation, an
+    (n × numel_in) array (row e: evaluation e's input, column-major), or one value shared by all (numel_in
+    entries, repeated).  Returns the output nonzero buffers as (n × nnz_out) arrays (row e: evaluation e's
+    nonzeros in ``f.sparsity_out(i)`` order), valid until the next call."""
+    key = (id(f), n)
+    if key not in _MAPS or _MAPS[key][0] is not f:
+        _MAPS[key] = (f, f.map(n, "serial"))         # ~6 ms to build: once per process
+    fm = _MAPS[key][1]
+    buf, trigger = fm.buffer()
+    ins = [np.zeros((n, f.numel_in(i))) for i in range(f.n_in())]
+    outs = [np.zeros((n, f.nnz_out(i))) for i in range(f.n_out())]
+    for i, a in enumerate(ins):
+        buf.set_arg(i, memoryview(a.reshape(-1)))
+    for i, a in enumerate(outs):
+        buf.set_res(i, memoryview(a.reshape(-1)))
+
+    def call(*args):
+        if len(args) != len(ins):
+            raise TypeError(f"{f.name()}: {len(args)} arguments given, {len(ins)} expected")
+        for a, x in zip(ins, args):
+            x = np.asarray(x, dtype=float)
+            if x.size == a.shape[1] and n > 1:
+                a[:] = x.ravel(order="F")              # shared: every evaluation's copy
+            else:
+                a[:] = x.reshape(n, a.shape[1])
+        trigger()
+        return outs
+
+    call.keepalive = (fm, buf, trigger, ins, outs)   # the buffer points into these
+    return call

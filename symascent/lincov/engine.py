@@ -22,7 +22,7 @@ import numpy as np
 from symascent.closedloop.assembly import AID, MODES, NOISE, SENSOR_BLOCKS, STATE, ClosedLoop
 from symascent.closedloop.linearize import Linearization
 from symascent.fsw.errormodel import NAV_MODELED
-from symascent.lincov.factor import Factor, Structure, StructuredOp
+from symascent.lincov.factor import Factor, Structure, structured_ops
 
 
 def active_coordinates(sensors: tuple = ()) -> np.ndarray:
@@ -51,9 +51,11 @@ class LinOp:
     diagonal row's product is λ·x exactly, its zeros add nothing).  Only that compact form is kept (a
     dense A is ~100 kB an operation, thousands of operations); :attr:`A` rebuilds it exactly.
     ``B`` (na × nw) is a step's noise input; ``event`` the transition name of a state-triggered event,
-    ``dpsi`` its ∂Ψ/∂δz⁻ (active coordinates) and ``psidot`` Ψ̇."""
+    ``dpsi`` its ∂Ψ/∂δz⁻ (active coordinates) and ``psidot`` Ψ̇.  ``group``: ``(batch, i)`` when the op's
+    arrays are row i of an :class:`OpBatch`'s (so the block form can be built for the whole batch at once),
+    else None."""
 
-    __slots__ = ("B", "event", "dpsi", "psidot", "lam", "rows", "AR", "lam_off", "unit")
+    __slots__ = ("_B", "event", "dpsi", "psidot", "lam", "rows", "_AR", "lam_off", "unit", "group")
 
     def __init__(self, A: np.ndarray, B: np.ndarray | None = None, event: str = "",
                  dpsi: np.ndarray | None = None, psidot: float = 0.0):
@@ -72,12 +74,28 @@ class LinOp:
         return op
 
     def _set(self, lam, rows, AR, B) -> None:
-        self.lam, self.rows, self.AR, self.B = lam, rows, AR, B
+        self.lam, self.rows, self._AR, self._B, self.group = lam, rows, AR, B, None
         self.lam_off = lam.copy()                       # the diagonal of the rows outside ``rows``
         self.lam_off[rows] = 0.0
         off = np.ones(len(lam), bool)
         off[rows] = False
         self.unit = bool(np.all(lam[off] == 1.0))       # those rows are the identity's
+
+    @property
+    def AR(self) -> np.ndarray:
+        """A[rows] (|rows| × na).  An op of an :class:`OpBatch` takes it from the batch's (built there for all
+        its ops on first use: the forward sweep gathers its blocks from the nonzeros directly)."""
+        if self._AR is None:
+            self._AR = self.group[0].AR[self.group[1]]
+        return self._AR
+
+    @property
+    def B(self) -> np.ndarray | None:
+        """The noise input (na × nw), or None.  An op of an :class:`OpBatch` densifies it from the batch's
+        nonzero buffer on first use (the forward sweep reads the buffer itself; the adjoint sweep needs B)."""
+        if self._B is None and self.group is not None and self.group[0].Bnz is not None:
+            self._B = self.group[0].dense_B(self.group[1])
+        return self._B
 
     @property
     def A(self) -> np.ndarray:
@@ -102,6 +120,50 @@ class LinOp:
         return self.dpsi / abs(self.psidot)
 
 
+class OpBatch:
+    """The compact maps of n operations with the same ``rows`` (the steps of one mode, the calls of one
+    guidance map): ``lam`` (n × na); A's nonzeros ``Anz`` (n × (nnz + 1), a trailing zero) with ``iAR`` the
+    flat (|rows| × na) gather of A[rows] from a row; for steps the noise inputs' nonzeros ``Bnz`` likewise
+    with ``iB`` the gather of a dense (na × nw) B (None: no noise).  Built by batched kernel evaluations
+    (:meth:`SparseGather.batch`); its :meth:`linops` are views into these arrays, and the block form of the
+    sweep is gathered from the nonzeros for all n at once (:func:`symascent.lincov.factor.structured_ops`)
+    — per op, either costs ~20–40 µs of Python/NumPy overhead, thousands of times a flight.  The dense
+    A[rows] (:attr:`AR`, for the adjoint sweep) and B (:meth:`dense_B`) are built only when asked for:
+    every step's B is 0.25 GB and ~0.15 s of memory traffic the forward sweep does not need."""
+
+    def __init__(self, lam: np.ndarray, rows: np.ndarray, Anz: np.ndarray, iAR: np.ndarray,
+                 Bnz: np.ndarray | None = None, iB: np.ndarray | None = None, nw: int = 0):
+        self.lam, self.rows, self.Anz, self.iAR, self.Bnz, self.iB, self.nw = lam, rows, Anz, iAR, Bnz, iB, nw
+        self.lam_off = lam.copy()                       # as LinOp._set, for every op at once
+        self.lam_off[:, rows] = 0.0
+        off = np.ones(lam.shape[1], bool)
+        off[rows] = False
+        self.unit = np.all(lam[:, off] == 1.0, axis=1)
+
+    def __len__(self) -> int:
+        return len(self.lam)
+
+    def linops(self) -> list:
+        """One :class:`LinOp` per op (views into the batch's arrays)."""
+        out = []
+        for i in range(len(self)):
+            op = LinOp.__new__(LinOp)
+            op.lam, op.rows, op._AR, op._B = self.lam[i], self.rows, None, None
+            op.lam_off, op.unit, op.group = self.lam_off[i], bool(self.unit[i]), (self, i)
+            op.event, op.dpsi, op.psidot = "", None, 0.0
+            out.append(op)
+        return out
+
+    @cached_property
+    def AR(self) -> np.ndarray:
+        """A[rows] of every op (n × |rows| × na)."""
+        return self.Anz.take(self.iAR, axis=1).reshape(len(self.lam), len(self.rows), -1)
+
+    def dense_B(self, i: int) -> np.ndarray:
+        """Op i's noise input, dense (na × nw)."""
+        return self.Bnz[i].take(self.iB).reshape(-1, self.nw)
+
+
 def _dense_index(sp, rows: np.ndarray, cols: np.ndarray, shape: tuple) -> np.ndarray:
     """Flat gather indices into a padded nonzero buffer (:func:`symascent.io.compile.numpy_views` with
     ``sparse``) that lay the entries of sparsity ``sp`` out densely in ``shape``: entry k of the buffer goes to
@@ -120,10 +182,13 @@ class SparseGather:
     structural off-diagonal entry, and every block is one ``take`` from the nonzero buffers (structural
     zeros point at the buffers' trailing zero)."""
 
+    CHUNK = 256     # evaluations a batched call (its output buffers ~5 MB; the per-call overhead amortised)
+
     def __init__(self, f, act: np.ndarray, b_out: int | None = None):
         from symascent.io.compile import numpy_views
-        self.call, self.b_out = numpy_views(f, sparse=True), b_out
-        na = len(act)
+        self.f, self.call, self.b_out = f, numpy_views(f, sparse=True), b_out
+        self.maps = {}
+        na = self.na = len(act)
         pos = np.full(f.size1_out(1), -1)
         pos[act] = np.arange(na)
         spA = f.sparsity_out(1)
@@ -145,6 +210,29 @@ class SparseGather:
         A = outs[1]
         B = None if self.b_out is None else outs[self.b_out].take(self.iB).reshape(-1, self.nw)
         return LinOp.compact(A.take(self.ilam), self.rows, A.take(self.iAR).reshape(len(self.rows), -1), B)
+
+    def batch(self, n: int, *args) -> OpBatch:
+        """The maps of n operations by batched evaluations of the kernel (:func:`symascent.io.compile.numpy_map`,
+        :attr:`CHUNK` at a time): each argument per operation (n × numel_in) or shared; the same
+        gathers as :meth:`__call__`, over the rows of the batch's nonzero buffers (bit-identical)."""
+        from symascent.io.compile import numpy_map
+        f, na = self.f, self.na
+        lam, Anz = np.empty((n, na)), np.zeros((n, f.nnz_out(1) + 1))
+        Bnz = None if self.b_out is None else np.zeros((n, f.nnz_out(self.b_out) + 1))
+        per = [np.asarray(a, float).size == n * f.numel_in(i) and n > 1 for i, a in enumerate(args)]
+        for e0 in range(0, n, self.CHUNK):
+            m = min(self.CHUNK, n - e0)
+            if m not in self.maps:
+                self.maps[m] = numpy_map(f, m)
+            outs = self.maps[m](*[np.asarray(a, float).reshape(n, -1)[e0:e0 + m] if p else a
+                                  for a, p in zip(args, per)])
+            Anz[e0:e0 + m, :-1] = outs[1]
+            if Bnz is not None:
+                Bnz[e0:e0 + m, :-1] = outs[self.b_out]
+        Anz.take(self.ilam, axis=1, out=lam)
+        if Bnz is None:
+            return OpBatch(lam, self.rows, Anz, self.iAR)
+        return OpBatch(lam, self.rows, Anz, self.iAR, Bnz, self.iB, self.nw)
 
 
 class RowGather:
@@ -217,12 +305,26 @@ class Propagator:
         # the compiled steps and periodic calls write A and B in their structural sparsity: their LinOps are
         # gathered straight into the compact form (no scan of a dense A for its off-diagonal rows)
         gathers = {key: SparseGather(f, act, b_out=2 if ":" not in key else None) for key, f in jf.items()}
-        maps = {}
+        # the steps of each mode and the calls of each periodic map in one batched kernel evaluation each:
+        # their inputs are all known from the nominal
+        groups: dict = {}
         for j, op in enumerate(fl.ops):
             if op.role == "step":
-                out[j] = gathers[op.mode](fl.z[j], w0, op.t, op.h, self.d, self.k)
+                groups.setdefault(op.mode, []).append(j)
             elif op.role == "call" and op.kind in kinds:
-                out[j] = gathers["call:" + op.kind](fl.z[j], op.t, self.k)
+                groups.setdefault("call:" + op.kind, []).append(j)
+        for key, js in groups.items():
+            ts = [fl.ops[j].t for j in js]
+            if ":" in key:
+                args = (fl.z[js], ts, self.k)
+            else:
+                args = (fl.z[js], w0, ts, [fl.ops[j].h for j in js], self.d, self.k)
+            for j, lop in zip(js, gathers[key].batch(len(js), *args).linops()):
+                out[j] = lop
+        maps = {}
+        for j, op in enumerate(fl.ops):
+            if out[j] is not None:
+                continue
             elif op.role == "update" and not op.used:     # the filter's use condition kept it out
                 out[j] = LinOp(np.eye(na))
             elif op.role == "update":         # a measurement: its gain from the nominal P̂⁻ (zero residual)
@@ -275,10 +377,10 @@ class Propagator:
         Returns the final factor."""
         st = Structure(self.ops, L, Q)
         F = Factor.from_dense(L, st.cmask)
-        for j, lop in enumerate(self.ops):
+        for j, (lop, sop) in enumerate(zip(self.ops, structured_ops(self.ops, st))):
             if visit is not None:
                 visit(j, F, lop)
-            StructuredOp(lop, st).apply(F)
+            sop.apply(F)
         if visit is not None:
             visit(len(self.ops), F, None)
         return F

@@ -26,11 +26,19 @@ from scipy.linalg.lapack import dgeqrf as _geqrf
 
 
 def noise_reach(ops, nzq: np.ndarray) -> np.ndarray:
-    """(n_a × len(nzq)) booleans: noise channel ``nzq[k]`` reaches coordinate i in some op."""
+    """(n_a × len(nzq)) booleans: noise channel ``nzq[k]`` reaches coordinate i in some op.  The ops of a
+    batch (``lop.group``, :class:`symascent.lincov.engine.OpBatch`) are read off its nonzero buffer at once."""
     hit = None
+    batches = {}
     for lop in ops:
-        if lop.B is not None:
+        if lop.group is not None:
+            batches[id(lop.group[0])] = lop.group[0]
+        elif lop.B is not None:
             h = lop.B[:, nzq] != 0
+            hit = h if hit is None else hit | h
+    for b in batches.values():
+        if b.Bnz is not None:
+            h = np.any(b.Bnz != 0, axis=0)[b.iB].reshape(-1, b.nw)[:, nzq]
             hit = h if hit is None else hit | h
     return hit if hit is not None else np.zeros((len(ops[0].lam) if ops else 0, len(nzq)), bool)
 
@@ -162,7 +170,31 @@ class Structure:
 
 def ops_noise_width(ops) -> int:
     """The number of noise channels of the flight's steps (columns of B)."""
-    return next(lop.B.shape[1] for lop in ops if lop.B is not None)
+    for lop in ops:
+        if lop.group is not None and lop.group[0].Bnz is not None:
+            return lop.group[0].nw
+        if lop.B is not None:
+            return lop.B.shape[1]
+    raise StopIteration("no step with a noise input")
+
+
+def structured_ops(ops, st: Structure) -> list:
+    """The :class:`StructuredOp` of every op; those of one batch (``lop.group``) built together by fancy
+    indexing over its stacked arrays (:meth:`StructuredOp.batch`; per op the construction is ~20 µs of
+    NumPy call overhead)."""
+    out: list = [None] * len(ops)
+    batches = {}
+    for j, lop in enumerate(ops):
+        if lop.group is None:
+            out[j] = StructuredOp(lop, st)
+        else:
+            batches.setdefault(id(lop.group[0]), (lop.group[0], [], []))
+            batches[id(lop.group[0])][1].append(j)
+            batches[id(lop.group[0])][2].append(lop.group[1])
+    for b, js, idx in batches.values():
+        for j, so in zip(js, StructuredOp.batch(b, np.array(idx), st)):
+            out[j] = so
+    return out
 
 
 class StructuredOp:
@@ -187,6 +219,7 @@ class StructuredOp:
             self.unit_x = bool(np.all(tmp == 1.0))
         self.noise = lop.B is not None
         if self.noise:
+            # (StructuredOp.batch: the same gathers and products, for a whole batch)
             B = lop.B
             self.q = np.zeros(len(st.c))
             self.q[st.own] = B.take(st.q_at) * st.q_scale
@@ -195,6 +228,48 @@ class StructuredOp:
             if st.coupled:
                 self.Bxc = np.zeros((nx, len(st.c)))
                 self.Bxc[:, st.own] = (B.take(st.bxc_at).reshape(nx, len(st.own)) * st.q_scale)
+
+    @classmethod
+    def batch(cls, b, idx: np.ndarray, st: Structure) -> list:
+        """The StructuredOps of ops ``idx`` of an :class:`~symascent.lincov.engine.OpBatch` ``b``: the blocks of
+        :meth:`__init__` (the same entries and products, so the same numbers) for all at once, each op's
+        arrays views into the batch's."""
+        n, nx = len(idx), st.nx
+        whole = n == len(b.lam) and np.array_equal(idx, np.arange(n))
+        rows = (lambda a: a) if whole else (lambda a: a[idx])        # no copy of a whole batch's arrays
+        lam = np.take(rows(b.lam), st.perm, axis=1)
+        lam_x, lam_c = lam[:, :nx], lam[:, nx:]
+        rx = st.pos_x[b.rows]
+        # A's rows with their columns permuted, gathered from the nonzeros straight into the layout of
+        # __init__'s fancy-indexed ``AR[:, perm]`` (column by column: BLAS rounds a product with the
+        # transposed layout differently)
+        iARt = b.iAR.reshape(len(b.rows), -1)[:, st.perm].T.ravel()
+        ARt = rows(b.Anz).take(iARt, axis=1).reshape(n, len(st.perm), len(b.rows))
+        tmp = lam_x.copy()
+        tmp[:, rx] = 1.0
+        unit_x = b.unit[idx] | np.all(tmp == 1.0, axis=1)
+        noise = b.Bnz is not None
+        if noise:
+            Bnz = rows(b.Bnz)
+            q = np.zeros((n, len(st.c)))
+            q[:, st.own] = Bnz.take(b.iB[st.q_at], axis=1) * st.q_scale
+            Bxo = (Bnz.take(b.iB[st.bxo_at], axis=1) * st.bxo_scale).reshape(n, nx, st.nxo)
+            if st.coupled:
+                Bxc = np.zeros((n, nx, len(st.c)))
+                Bxc[:, :, st.own] = (Bnz.take(b.iB[st.bxc_at], axis=1).reshape(n, nx, len(st.own)) * st.q_scale)
+        ARx, ARc = np.swapaxes(ARt[:, :nx], 1, 2), np.swapaxes(ARt[:, nx:], 1, 2)
+        cols = [list(lam_x), list(lam_c), list(ARx), list(ARc), unit_x.tolist()]
+        if noise:
+            cols += [list(q), list(Bxo), list(Bxc) if st.coupled else [None] * n]
+        out = []
+        for parts in zip(*cols):
+            so = cls.__new__(cls)
+            so.nx, so.rx, so.noise = nx, rx, noise
+            so.lam_x, so.lam_c, so.ARx, so.ARc, so.unit_x = parts[:5]
+            if noise:
+                so.q, so.Bxo, so.Bxc = parts[5:]
+            out.append(so)
+        return out
 
     def apply(self, F: Factor) -> None:
         """Carry F across this operation, in place (F's arrays are overwritten or replaced)."""
