@@ -295,3 +295,23 @@ def numpy_map(f: ca.Function, n: int):
 
     call.keepalive = (fm, buf, trigger, ins, outs)   # the buffer points into these
     return call
+
+
+def numpy_map_rows(f: ca.Function, n: int, *args, chunk: int = 256, trailing_zero: bool = False) -> list:
+    """f evaluated n times by :func:`numpy_map`, ``chunk`` evaluations a call (its buffers stay small):
+    each argument per evaluation (n × numel_in) or shared (numel_in).  Returns per output a new
+    (n × nnz_out) array of the evaluations' nonzeros; ``trailing_zero``: with one more column of zeros (a
+    gather index for structural zeros, as :func:`numpy_views` with ``sparse``)."""
+    per = [n > 1 and np.asarray(a, float).size == n * f.numel_in(i) for i, a in enumerate(args)]
+    args = [np.asarray(a, float).reshape(n, -1) if p else a for a, p in zip(args, per)]
+    pad = 1 if trailing_zero else 0
+    res = [np.zeros((n, f.nnz_out(i) + pad)) for i in range(f.n_out())]
+    calls: dict = {}
+    for e0 in range(0, n, chunk):
+        m = min(chunk, n - e0)
+        if m not in calls:
+            calls[m] = numpy_map(f, m)
+        outs = calls[m](*[a[e0:e0 + m] if p else a for a, p in zip(args, per)])
+        for r, o in zip(res, outs):
+            r[e0:e0 + m, :o.shape[1]] = o
+    return res

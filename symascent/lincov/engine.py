@@ -182,13 +182,10 @@ class SparseGather:
     structural off-diagonal entry, and every block is one ``take`` from the nonzero buffers (structural
     zeros point at the buffers' trailing zero)."""
 
-    CHUNK = 256     # evaluations a batched call (its output buffers ~5 MB; the per-call overhead amortised)
-
     def __init__(self, f, act: np.ndarray, b_out: int | None = None):
         from symascent.io.compile import numpy_views
         self.f, self.call, self.b_out = f, numpy_views(f, sparse=True), b_out
-        self.maps = {}
-        na = self.na = len(act)
+        na = len(act)
         pos = np.full(f.size1_out(1), -1)
         pos[act] = np.arange(na)
         spA = f.sparsity_out(1)
@@ -212,27 +209,16 @@ class SparseGather:
         return LinOp.compact(A.take(self.ilam), self.rows, A.take(self.iAR).reshape(len(self.rows), -1), B)
 
     def batch(self, n: int, *args) -> OpBatch:
-        """The maps of n operations by batched evaluations of the kernel (:func:`symascent.io.compile.numpy_map`,
-        :attr:`CHUNK` at a time): each argument per operation (n × numel_in) or shared; the same
-        gathers as :meth:`__call__`, over the rows of the batch's nonzero buffers (bit-identical)."""
-        from symascent.io.compile import numpy_map
-        f, na = self.f, self.na
-        lam, Anz = np.empty((n, na)), np.zeros((n, f.nnz_out(1) + 1))
-        Bnz = None if self.b_out is None else np.zeros((n, f.nnz_out(self.b_out) + 1))
-        per = [np.asarray(a, float).size == n * f.numel_in(i) and n > 1 for i, a in enumerate(args)]
-        for e0 in range(0, n, self.CHUNK):
-            m = min(self.CHUNK, n - e0)
-            if m not in self.maps:
-                self.maps[m] = numpy_map(f, m)
-            outs = self.maps[m](*[np.asarray(a, float).reshape(n, -1)[e0:e0 + m] if p else a
-                                  for a, p in zip(args, per)])
-            Anz[e0:e0 + m, :-1] = outs[1]
-            if Bnz is not None:
-                Bnz[e0:e0 + m, :-1] = outs[self.b_out]
-        Anz.take(self.ilam, axis=1, out=lam)
-        if Bnz is None:
+        """The maps of n operations by batched evaluations of the kernel (:func:`symascent.io.compile.numpy_map_rows`):
+        each argument per operation (n × numel_in) or shared; the same gathers as :meth:`__call__`, over
+        the rows of the nonzero buffers (bit-identical)."""
+        from symascent.io.compile import numpy_map_rows
+        outs = numpy_map_rows(self.f, n, *args, trailing_zero=True)
+        Anz = outs[1]
+        lam = Anz.take(self.ilam, axis=1)
+        if self.b_out is None:
             return OpBatch(lam, self.rows, Anz, self.iAR)
-        return OpBatch(lam, self.rows, Anz, self.iAR, Bnz, self.iB, self.nw)
+        return OpBatch(lam, self.rows, Anz, self.iAR, outs[self.b_out], self.iB, self.nw)
 
 
 class RowGather:
