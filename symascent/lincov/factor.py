@@ -200,7 +200,8 @@ def structured_ops(ops, st: Structure) -> list:
 class StructuredOp:
     """One operation's map restricted to the block form: λ on the parameters, A's x rows (only those with
     an off-diagonal entry multiplied, the others scaled by λ) split into their x and c columns, and for a
-    step its noise: each parameter's own channel q (1σ) with its x column, the other channels' x rows."""
+    step its noise: each parameter's own channel q (1σ) with its x column, the other channels' x rows.
+    ``ARc`` None: those rows have no entry in the parameters' columns (built by :meth:`batch`)."""
 
     __slots__ = ("lam_c", "lam_x", "rx", "ARc", "ARx", "unit_x", "noise", "q", "Bxo", "Bxc", "nx")
 
@@ -243,8 +244,13 @@ class StructuredOp:
         # A's rows with their columns permuted, gathered from the nonzeros straight into the layout of
         # __init__'s fancy-indexed ``AR[:, perm]`` (column by column: BLAS rounds a product with the
         # transposed layout differently)
-        iARt = b.iAR.reshape(len(b.rows), -1)[:, st.perm].T.ravel()
-        ARt = rows(b.Anz).take(iARt, axis=1).reshape(n, len(st.perm), len(b.rows))
+        # (a batch whose rows have no structural entry in the parameters' columns, a guidance call's: ARc None,
+        # its zero product skipped — the same numbers)
+        nnz = b.Anz.shape[1] - 1
+        iARt = b.iAR.reshape(len(b.rows), -1)[:, st.perm].T
+        with_c = bool(np.any(iARt[nx:] != nnz))
+        iARt = iARt if with_c else iARt[:nx]
+        ARt = rows(b.Anz).take(iARt.ravel(), axis=1).reshape(n, len(iARt), len(b.rows))
         tmp = lam_x.copy()
         tmp[:, rx] = 1.0
         unit_x = b.unit[idx] | np.all(tmp == 1.0, axis=1)
@@ -257,8 +263,9 @@ class StructuredOp:
             if st.coupled:
                 Bxc = np.zeros((n, nx, len(st.c)))
                 Bxc[:, :, st.own] = (Bnz.take(b.iB[st.bxc_at], axis=1).reshape(n, nx, len(st.own)) * st.q_scale)
-        ARx, ARc = np.swapaxes(ARt[:, :nx], 1, 2), np.swapaxes(ARt[:, nx:], 1, 2)
-        cols = [list(lam_x), list(lam_c), list(ARx), list(ARc), unit_x.tolist()]
+        ARx = np.swapaxes(ARt[:, :nx], 1, 2)
+        ARc = list(np.swapaxes(ARt[:, nx:], 1, 2)) if with_c else [None] * n
+        cols = [list(lam_x), list(lam_c), list(ARx), ARc, unit_x.tolist()]
         if noise:
             cols += [list(q), list(Bxo), list(Bxc) if st.coupled else [None] * n]
         out = []
@@ -276,7 +283,7 @@ class StructuredOp:
         s = self.lam_c * F.s
         Lc, Lx = F.Lc, F.Lx
         if len(self.rx):
-            Tc = self.ARc * F.s + self.ARx @ Lc
+            Tc = self.ARx @ Lc if self.ARc is None else self.ARc * F.s + self.ARx @ Lc
             Tx = self.ARx @ Lx
         if not self.unit_x:
             Lc *= self.lam_x[:, None]
@@ -299,7 +306,7 @@ class StructuredOp:
             else:
                 extra = Lc * -sn
                 Lc *= cs
-            M = np.hstack([Lx, extra, self.Bxo])
+            M = np.concatenate((Lx, extra, self.Bxo), axis=1)
             nx = self.nx
             if M.shape[1] > nx + extra.shape[1] + self.Bxo.shape[1]:     # grown by two steps' noise
                 qr = _geqrf(M.T, overwrite_a=True)[0]
