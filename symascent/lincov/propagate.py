@@ -150,15 +150,14 @@ def _run(cl, flight, lin) -> LinCovResult:
     if rec.min_eig < -1e-9:
         warnings.warn(f"lincov: augmented covariance lost positive semi-definiteness "
                       f"(min eigenvalue / max = {rec.min_eig:.3g})")
-    Dd = np.sqrt(np.maximum(np.array(rec.disp), 0))
-    Nn = np.sqrt(np.maximum(np.array(rec.nav), 0))
+    Dd, Nn, Oo = (np.sqrt(np.maximum(v, 0)) for v in rec.histories())
     off, sig_disp = 0, {}
     for b in DISP_KEYS:
         k = 1 if b == "m" else 3
         sig_disp[b] = Dd[:, off:off + k]
         off += k
     sig_nav = {"r": Nn[:, 0:3], "v": Nn[:, 3:6], "theta": Nn[:, 6:9]}
-    res = LinCovResult(np.array(rec.times), sig_disp, sig_nav, sig_filter, np.sqrt(np.maximum(np.array(rec.out), 0)),
+    res = LinCovResult(np.array(rec.times), sig_disp, sig_nav, sig_filter, Oo,
                        rec.key, 0.0, rec.key["t_meco"]["C"], fl, eng, G0[act], S0, Q,
                        event_sigma_s=rec.event_sigma, min_eig_rel=rec.min_eig, timing=timing, output_rows=H_all,
                        closed_loop=cl)
@@ -170,13 +169,19 @@ def _run(cl, flight, lin) -> LinCovResult:
 
 class _Recorder:
     """What LinCov keeps of the forward sweep: 1σ histories at step starts, key-point factors, event-time
-    sigmas and the PSD check (after every event and every 200th operation)."""
+    sigmas and the PSD check (after every event and every 200th operation).  A step's navigation errors
+    E C Eᵀ and outputs H_n C H_nᵀ are one :meth:`~symascent.lincov.factor.Factor.variances_split` of the
+    stacked rows [E; H_n] (the same numbers as two calls, at half the per-step overhead).  The
+    dispersions stay :meth:`~symascent.lincov.factor.Factor.variances`: as selected rows [S; E; H_n] they
+    differ by an ulp (a row sum over a column-major L_x runs in another order)."""
 
     def __init__(self, fl, E, H_all, act, steps):
         self.fl, self.E, self.H_all, self.act = fl, E, H_all, act
         self.step_pos = {int(j): n for n, j in enumerate(steps)}
-        self.kidx = fl.key_index()
-        self.times, self.disp, self.nav, self.out = [], [], [], []
+        self.at_key: dict = {}
+        for name, idx in fl.key_index().items():
+            self.at_key.setdefault(idx, []).append(name)
+        self.times, self.disp, self.rows = [], [], []
         self.key, self.event_sigma = {}, {}
         self.min_eig = np.inf
         pos = {int(i): n for n, i in enumerate(act)}
@@ -185,6 +190,10 @@ class _Recorder:
         self.split = None
         self.prev = None
 
+    def histories(self) -> tuple:
+        """The variances at the step starts: dispersions, navigation errors, outputs (K × ·)."""
+        return (np.array(self.disp),) + tuple(np.split(np.array(self.rows), [len(self.E)], axis=1))
+
     def visit(self, j, F, lop):
         fl = self.fl
         if self.prev is not None and (self.prev[1].event or self.prev[0] % 200 == 0):
@@ -192,8 +201,8 @@ class _Recorder:
             C = L @ L.T
             ev = np.linalg.eigvalsh(0.5 * (C + C.T))
             self.min_eig = min(self.min_eig, ev[0] / max(ev[-1], 1e-300))
-        for name, idx in self.kidx.items():
-            if idx == j and name not in self.key:
+        for name in self.at_key.get(j, ()):
+            if name not in self.key:
                 L = F.dense()
                 C = L @ L.T
                 nt = STATE.nt
@@ -202,16 +211,18 @@ class _Recorder:
                 Lf = np.zeros((nt, L.shape[1]))
                 Lf[self.act] = L
                 self.key[name] = {"time_s": fl.key_time(name), "C": Cf, "L": Lf}
-        if j in self.step_pos:
-            n = self.step_pos[j]
+        n = self.step_pos.get(j)
+        if n is not None:
             self.times.append(fl.ops[j].t if j < len(fl.ops) else fl.t_end)
-            if self.split is None:                   # E and H by the factor's parameter / other columns, once
-                self.split = (self.E[:, F.c], self.E[:, F.x], self.H_all[:, :, F.c], self.H_all[:, :, F.x])
-            Ec, Ex, Hc, Hx = self.split
-            dC = F.variances()
-            self.disp.append(dC[self.disp_all])
-            self.nav.append(F.variances_split(Ec, Ex))
-            self.out.append(F.variances_split(Hc[n], Hx[n]))
+            if self.split is None:                   # the rows by the factor's parameter / other columns, once
+                k = len(self.E)                      # E's rows, then H_n's
+                Mc, Mx = np.zeros((k + self.H_all.shape[1], len(F.c))), np.zeros((k + self.H_all.shape[1], len(F.x)))
+                Mc[:k], Mx[:k] = self.E[:, F.c], self.E[:, F.x]
+                self.split = (Mc, Mx, self.H_all[:, :, F.c], self.H_all[:, :, F.x], k)
+            Mc, Mx, Hc, Hx, k = self.split
+            Mc[k:], Mx[k:] = Hc[n], Hx[n]
+            self.disp.append(F.variances()[self.disp_all])
+            self.rows.append(F.variances_split(Mc, Mx))
         if lop is not None and lop.event:
             self.event_sigma[lop.event] = float(np.sqrt(F.variances_of(lop.dpsi[None])[0])) / abs(lop.psidot)
         self.prev = (j, lop) if lop is not None else None
