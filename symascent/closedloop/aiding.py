@@ -111,6 +111,12 @@ def filter_step_kernel(cl: ClosedLoop, cov_function, modeled: list, name: str):
     """(z, t, h) → (Φ̂, Γ) of one step of a filter design model (``cov_function``, estimating the blocks
     ``modeled``), fed by the measurements the flight computer sees at the step start.  The parameters
     enter symbolically: one compiled kernel per structure.  Used by the unaided and the aided P̂."""
+    call = numpy_call(filter_step_function(cl, cov_function, modeled, name))
+    return lambda z, t, h: call(z, t, h, cl.k)
+
+
+def filter_step_function(cl: ClosedLoop, cov_function, modeled: list, name: str) -> ca.Function:
+    """The compiled Function (z, t, h, k) → (Φ̂, Γ) behind :func:`filter_step_kernel` (for batched evaluation)."""
     sym = cl.sym
     f = cov_function(sym.fp.mu_m3ps2, sym.taus, sym.dt, cl.k_sym)
     zs, ts, hs = ca.SX.sym("z", STATE.n), ca.SX.sym("t"), ca.SX.sym("h")
@@ -118,8 +124,7 @@ def filter_step_kernel(cl: ClosedLoop, cov_function, modeled: list, name: str):
     u = STATE.unpack(zs)
     x = ca.vertcat(u["rh_i"], u["vh_i"], u["qh_ib"], *[u["h_" + n] for n in modeled])
     _, Phi, Gam = f(x, acc, gyr, hs, cl.k_sym)
-    call = numpy_call(maybe_compile(ca.Function(name, [zs, ts, hs, cl.k_sym], [Phi, Gam])))
-    return lambda z, t, h: call(z, t, h, cl.k)
+    return maybe_compile(ca.Function(name, [zs, ts, hs, cl.k_sym], [Phi, Gam]))
 
 
 def _step_function(cl: ClosedLoop):
