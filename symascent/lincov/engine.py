@@ -177,14 +177,13 @@ def _dense_index(sp, rows: np.ndarray, cols: np.ndarray, shape: tuple) -> np.nda
 
 
 class SparseGather:
-    """Calls a compiled kernel whose A (output 1) and B (output ``b_out``) are sparse and returns the
-    :class:`LinOp` of its operation on the active coordinates ``act``: ``rows`` are the rows with a
-    structural off-diagonal entry, and every block is one ``take`` from the nonzero buffers (structural
-    zeros point at the buffers' trailing zero)."""
+    """Evaluates a compiled kernel whose A (output 1) and B (output ``b_out``) are sparse for a batch of
+    operations and returns their :class:`OpBatch` on the active coordinates ``act``: ``rows`` are the rows
+    with a structural off-diagonal entry, and every block is one ``take`` from the nonzero buffers
+    (structural zeros point at the buffers' trailing zero)."""
 
     def __init__(self, f, act: np.ndarray, b_out: int | None = None):
-        from symascent.io.compile import numpy_views
-        self.f, self.call, self.b_out = f, numpy_views(f, sparse=True), b_out
+        self.f, self.b_out = f, b_out
         na = len(act)
         pos = np.full(f.size1_out(1), -1)
         pos[act] = np.arange(na)
@@ -202,16 +201,10 @@ class SparseGather:
             self.nw = spB.size2()
             self.iB = _dense_index(spB, pos, np.arange(self.nw), (na, self.nw))
 
-    def __call__(self, *args) -> LinOp:
-        outs = self.call(*args)
-        A = outs[1]
-        B = None if self.b_out is None else outs[self.b_out].take(self.iB).reshape(-1, self.nw)
-        return LinOp.compact(A.take(self.ilam), self.rows, A.take(self.iAR).reshape(len(self.rows), -1), B)
-
     def batch(self, n: int, *args) -> OpBatch:
-        """The maps of n operations by batched evaluations of the kernel (:func:`symascent.io.compile.numpy_map_rows`):
-        each argument per operation (n × numel_in) or shared; the same gathers as :meth:`__call__`, over
-        the rows of the nonzero buffers (bit-identical)."""
+        """The maps of n operations by batched evaluations of the kernel (:func:`symascent.io.compile.numpy_map_rows`;
+        one call an operation costs ~40 µs of Python/NumPy overhead against the kernel's ~15 µs): each
+        argument per operation (n × numel_in) or shared."""
         from symascent.io.compile import numpy_map_rows
         outs = numpy_map_rows(self.f, n, *args, trailing_zero=True)
         Anz = outs[1]
