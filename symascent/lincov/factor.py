@@ -111,6 +111,14 @@ class Factor:
         out[self.x] = (self.Lc * self.Lc).sum(axis=1) + (self.Lx * self.Lx).sum(axis=1)
         return out
 
+    def variances_x(self, ix: np.ndarray) -> np.ndarray:
+        """diag C at the other coordinates ``x[ix]``: :meth:`variances` of a few rows, the same numbers (each
+        row's sum of squares runs in the order of L_x's own layout, column-major after a QR)."""
+        Lc, Lx = self.Lc[ix], self.Lx[ix]
+        if not self.Lx.flags.c_contiguous:
+            Lx = np.asfortranarray(Lx)
+        return (Lc * Lc).sum(axis=1) + (Lx * Lx).sum(axis=1)
+
     def left(self, M: np.ndarray) -> tuple:
         """M L as its two column blocks (M (r × n_a)): (M_c diag(s) + M_x L_c, M_x L_x)."""
         Mx = M[:, self.x]

@@ -171,9 +171,9 @@ class _Recorder:
     """What LinCov keeps of the forward sweep: 1σ histories at step starts, key-point factors, event-time
     sigmas and the PSD check (after every event and every 200th operation).  A step's navigation errors
     E C Eᵀ and outputs H_n C H_nᵀ are one :meth:`~symascent.lincov.factor.Factor.variances_split` of the
-    stacked rows [E; H_n] (the same numbers as two calls, at half the per-step overhead).  The
-    dispersions stay :meth:`~symascent.lincov.factor.Factor.variances`: as selected rows [S; E; H_n] they
-    differ by an ulp (a row sum over a column-major L_x runs in another order)."""
+    stacked rows [E; H_n] (the same numbers as two calls, at half the per-step overhead), the
+    dispersions :meth:`~symascent.lincov.factor.Factor.variances_x` of their rows only (as selected rows
+    of that stack they would differ by an ulp: a row sum over a column-major L_x runs in another order)."""
 
     def __init__(self, fl, E, H_all, act, steps):
         self.fl, self.E, self.H_all, self.act = fl, E, H_all, act
@@ -218,10 +218,14 @@ class _Recorder:
                 k = len(self.E)                      # E's rows, then H_n's
                 Mc, Mx = np.zeros((k + self.H_all.shape[1], len(F.c))), np.zeros((k + self.H_all.shape[1], len(F.x)))
                 Mc[:k], Mx[:k] = self.E[:, F.c], self.E[:, F.x]
-                self.split = (Mc, Mx, self.H_all[:, :, F.c], self.H_all[:, :, F.x], k)
-            Mc, Mx, Hc, Hx, k = self.split
+                pos_x = np.full(len(self.act), -1)
+                pos_x[F.x] = np.arange(len(F.x))
+                ix = pos_x[self.disp_all]
+                ix = ix if np.all(ix >= 0) else None       # (a dispersion coordinate among the parameters)
+                self.split = (Mc, Mx, self.H_all[:, :, F.c], self.H_all[:, :, F.x], k, ix)
+            Mc, Mx, Hc, Hx, k, ix = self.split
             Mc[k:], Mx[k:] = Hc[n], Hx[n]
-            self.disp.append(F.variances()[self.disp_all])
+            self.disp.append(F.variances()[self.disp_all] if ix is None else F.variances_x(ix))
             self.rows.append(F.variances_split(Mc, Mx))
         if lop is not None and lop.event:
             self.event_sigma[lop.event] = float(np.sqrt(F.variances_of(lop.dpsi[None])[0])) / abs(lop.psidot)
