@@ -203,7 +203,7 @@ class SparseGather:
 
     def batch(self, n: int, *args) -> OpBatch:
         """The maps of n operations by batched evaluations of the kernel (:func:`symascent.io.compile.numpy_map_rows`;
-        one call an operation costs ~40 µs of Python/NumPy overhead against the kernel's ~15 µs): each
+        one call an operation adds ~25 µs of Python/NumPy overhead to a step kernel's ~15 µs): each
         argument per operation (n × numel_in) or shared."""
         from symascent.io.compile import numpy_map_rows
         outs = numpy_map_rows(self.f, n, *args, trailing_zero=True)
