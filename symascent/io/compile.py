@@ -271,7 +271,7 @@ def numpy_map(f: ca.Function, n: int):
     nonzeros in ``f.sparsity_out(i)`` order), valid until the next call."""
     key = (id(f), n)
     if key not in _MAPS or _MAPS[key][0] is not f:
-        _MAPS[key] = (f, f.map(n, "serial"))         # ~6 ms to build: once per process
+        _MAPS[key] = (f, f.map(n, "serial"))         # built once a process (its cost grows with n)
     fm = _MAPS[key][1]
     buf, trigger = fm.buffer()
     ins = [np.zeros((n, f.numel_in(i))) for i in range(f.n_in())]
@@ -297,8 +297,9 @@ def numpy_map(f: ca.Function, n: int):
     return call
 
 
-def numpy_map_rows(f: ca.Function, n: int, *args, chunk: int = 256, trailing_zero: bool = False) -> list:
-    """f evaluated n times by :func:`numpy_map`, ``chunk`` evaluations a call (its buffers stay small):
+def numpy_map_rows(f: ca.Function, n: int, *args, chunk: int = 32, trailing_zero: bool = False) -> list:
+    """f evaluated n times by :func:`numpy_map`, ``chunk`` evaluations a call (its buffers stay in cache, and
+    building the map costs ~0.1 ms an evaluation for a step Jacobian, once a process: 30 ms at 256):
     each argument per evaluation (n × numel_in) or shared (numel_in).  Returns per output a new
     (n × nnz_out) array of the evaluations' nonzeros; ``trailing_zero``: with one more column of zeros (a
     gather index for structural zeros, as :func:`numpy_views` with ``sparse``)."""
