@@ -356,7 +356,7 @@ class Propagator:
         Returns the final factor."""
         st = Structure(self.ops, L, Q)
         F = Factor.from_dense(L, st.cmask)
-        for j, (lop, sop) in enumerate(zip(self.ops, structured_ops(self.ops, st))):
+        for j, (lop, sop) in enumerate(zip(self.ops, structured_ops(self.ops, st, window=256))):
             if visit is not None:
                 visit(j, F, lop)
             sop.apply(F)

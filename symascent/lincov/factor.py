@@ -186,23 +186,31 @@ def ops_noise_width(ops) -> int:
     raise StopIteration("no step with a noise input")
 
 
-def structured_ops(ops, st: Structure) -> list:
-    """The :class:`StructuredOp` of every op; those of one batch (``lop.group``) built together by fancy
-    indexing over its stacked arrays (:meth:`StructuredOp.batch`; per op the construction is ~20 µs of
-    NumPy call overhead)."""
-    out: list = [None] * len(ops)
-    batches = {}
-    for j, lop in enumerate(ops):
-        if lop.group is None:
-            out[j] = StructuredOp(lop, st)
-        else:
-            batches.setdefault(id(lop.group[0]), (lop.group[0], [], []))
-            batches[id(lop.group[0])][1].append(j)
-            batches[id(lop.group[0])][2].append(lop.group[1])
-    for b, js, idx in batches.values():
-        for j, so in zip(js, StructuredOp.batch(b, np.array(idx), st)):
-            out[j] = so
-    return out
+def structured_ops(ops, st: Structure, window: int | None = None):
+    """The :class:`StructuredOp` of every op, in order (an iterator); those of one batch (``lop.group``) built
+    together by fancy indexing over its stacked arrays (:meth:`StructuredOp.batch`; per op the construction
+    is ~20 µs of NumPy call overhead), ``window`` ops at a time (default: all) as a sweep consumes them —
+    a window's blocks are still in cache when applied and its memory is reused (a whole flight's blocks
+    are ~0.1 GB of fresh pages every sweep)."""
+    window = window or max(len(ops), 1)
+    for w0 in range(0, len(ops), window):
+        part = ops[w0:w0 + window]
+        out: list = [None] * len(part)
+        runs: dict = {}
+        for p, lop in enumerate(part):
+            if lop.group is None:
+                out[p] = StructuredOp(lop, st)
+            else:
+                runs.setdefault(id(lop.group[0]), (lop.group[0], [], []))
+                runs[id(lop.group[0])][1].append(p)
+                runs[id(lop.group[0])][2].append(lop.group[1])
+        for b, ps, idx in runs.values():
+            idx = np.array(idx)
+            if np.array_equal(idx, np.arange(idx[0], idx[0] + len(idx))):
+                idx = slice(int(idx[0]), int(idx[0]) + len(idx))          # a run of the batch: views, no copies
+            for p, so in zip(ps, StructuredOp.batch(b, idx, st)):
+                out[p] = so
+        yield from out
 
 
 class StructuredOp:
@@ -239,13 +247,12 @@ class StructuredOp:
                 self.Bxc[:, st.own] = (B.take(st.bxc_at).reshape(nx, len(st.own)) * st.q_scale)
 
     @classmethod
-    def batch(cls, b, idx: np.ndarray, st: Structure) -> list:
-        """The StructuredOps of ops ``idx`` of an :class:`~symascent.lincov.engine.OpBatch` ``b``: the blocks of
-        :meth:`__init__` (the same entries and products, so the same numbers) for all at once, each op's
-        arrays views into the batch's."""
-        n, nx = len(idx), st.nx
-        whole = n == len(b.lam) and np.array_equal(idx, np.arange(n))
-        rows = (lambda a: a) if whole else (lambda a: a[idx])        # no copy of a whole batch's arrays
+    def batch(cls, b, idx, st: Structure) -> list:
+        """The StructuredOps of ops ``idx`` (indices or a slice) of an :class:`~symascent.lincov.engine.OpBatch`
+        ``b``: the blocks of :meth:`__init__` (the same entries and products, so the same numbers) for all at
+        once, each op's arrays views into arrays of the batch's size."""
+        n, nx = len(b.lam[idx]), st.nx
+        rows = (lambda a: a[idx])                                      # (a slice: views)
         lam = np.take(rows(b.lam), st.perm, axis=1)
         lam_x, lam_c = lam[:, :nx], lam[:, nx:]
         rx = st.pos_x[b.rows]
@@ -261,7 +268,7 @@ class StructuredOp:
         ARt = rows(b.Anz).take(iARt.ravel(), axis=1).reshape(n, len(iARt), len(b.rows))
         tmp = lam_x.copy()
         tmp[:, rx] = 1.0
-        unit_x = b.unit[idx] | np.all(tmp == 1.0, axis=1)
+        unit_x = rows(b.unit) | np.all(tmp == 1.0, axis=1)
         noise = b.Bnz is not None
         if noise:
             Bnz = rows(b.Bnz)

@@ -63,13 +63,13 @@ def test_op_batch_gives_the_single_evaluation_maps_and_sweep():
     assert np.array_equal(noise_reach(ops, np.arange(NW)), noise_reach(ref, np.arange(NW)))
     st = Structure(ops, L0, Q)
     sweeps = []
-    for sops in (structured_ops(ops, st), [StructuredOp(r, st) for r in ref]):
+    for sops in (structured_ops(ops, st, window=7), [StructuredOp(r, st) for r in ref]):
         F = Factor.from_dense(L0, st.cmask)
         for so in sops:
             so.apply(F)
         sweeps.append(F)
     for name in StructuredOp.__slots__:
-        a, b = getattr(structured_ops(ops, st)[0], name, None), getattr(StructuredOp(ref[0], st), name, None)
+        a, b = getattr(next(structured_ops(ops, st)), name, None), getattr(StructuredOp(ref[0], st), name, None)
         if isinstance(a, np.ndarray):
             assert np.array_equal(a, b) and a.strides == b.strides, name
     a, b = sweeps
