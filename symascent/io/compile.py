@@ -262,3 +262,62 @@ def source_hash(*modules) -> str:
     for m in modules:
         h.update(Path(m.__file__).read_bytes())
     return h.hexdigest()[:20]
+
+
+_MAPS: dict = {}
+
+
+def numpy_map(f: ca.Function, n: int):
+    """Evaluate f n times in one call: ``f.map(n, "serial")`` (CasADi's loop over the loaded — e.g. compiled —
+    Function: no code is generated) through zero-copy buffers, for loops whose per-call Python/NumPy
+    overhead exceeds the kernel's own time.  ``call(*args)``: each argument either per evaluation, an
+    (n × numel_in) array (row e: evaluation e's input, column-major), or one value shared by all (numel_in
+    entries, repeated).  Returns the output nonzero buffers as (n × nnz_out) arrays (row e: evaluation e's
+    nonzeros in ``f.sparsity_out(i)`` order), valid until the next call."""
+    key = (id(f), n)
+    if key not in _MAPS or _MAPS[key][0] is not f:
+        _MAPS[key] = (f, f.map(n, "serial"))         # built once a process (its cost grows with n)
+    fm = _MAPS[key][1]
+    buf, trigger = fm.buffer()
+    ins = [np.zeros((n, f.numel_in(i))) for i in range(f.n_in())]
+    outs = [np.zeros((n, f.nnz_out(i))) for i in range(f.n_out())]
+    for i, a in enumerate(ins):
+        buf.set_arg(i, memoryview(a.reshape(-1)))
+    for i, a in enumerate(outs):
+        buf.set_res(i, memoryview(a.reshape(-1)))
+
+    def call(*args):
+        if len(args) != len(ins):
+            raise TypeError(f"{f.name()}: {len(args)} arguments given, {len(ins)} expected")
+        for a, x in zip(ins, args):
+            x = np.asarray(x, dtype=float)
+            if x.size == a.shape[1] and n > 1:
+                a[:] = x.ravel(order="F")              # shared: every evaluation's copy
+            else:
+                a[:] = x.reshape(n, a.shape[1])
+        trigger()
+        return outs
+
+    call.keepalive = (fm, buf, trigger, ins, outs)   # the buffer points into these
+    return call
+
+
+def numpy_map_rows(f: ca.Function, n: int, *args, chunk: int = 32, trailing_zero: bool = False) -> list:
+    """f evaluated n times by :func:`numpy_map`, ``chunk`` evaluations a call (its buffers stay in cache, and
+    building the map costs ~0.1 ms an evaluation for a step Jacobian, once a process: 30 ms at 256):
+    each argument per evaluation (n × numel_in) or shared (numel_in).  Returns per output a new
+    (n × nnz_out) array of the evaluations' nonzeros; ``trailing_zero``: with one more column of zeros (a
+    gather index for structural zeros, as :func:`numpy_views` with ``sparse``)."""
+    per = [n > 1 and np.asarray(a, float).size == n * f.numel_in(i) for i, a in enumerate(args)]
+    args = [np.asarray(a, float).reshape(n, -1) if p else a for a, p in zip(args, per)]
+    pad = 1 if trailing_zero else 0
+    res = [np.zeros((n, f.nnz_out(i) + pad)) for i in range(f.n_out())]
+    calls: dict = {}
+    for e0 in range(0, n, chunk):
+        m = min(chunk, n - e0)
+        if m not in calls:
+            calls[m] = numpy_map(f, m)
+        outs = calls[m](*[a[e0:e0 + m] if p else a for a, p in zip(args, per)])
+        for r, o in zip(res, outs):
+            r[e0:e0 + m, :o.shape[1]] = o
+    return res

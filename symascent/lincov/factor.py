@@ -26,11 +26,19 @@ from scipy.linalg.lapack import dgeqrf as _geqrf
 
 
 def noise_reach(ops, nzq: np.ndarray) -> np.ndarray:
-    """(n_a × len(nzq)) booleans: noise channel ``nzq[k]`` reaches coordinate i in some op."""
+    """(n_a × len(nzq)) booleans: noise channel ``nzq[k]`` reaches coordinate i in some op.  The ops of a
+    batch (``lop.group``, :class:`symascent.lincov.engine.OpBatch`) are read off its nonzero buffer at once."""
     hit = None
+    batches = {}
     for lop in ops:
-        if lop.B is not None:
+        if lop.group is not None:
+            batches[id(lop.group[0])] = lop.group[0]
+        elif lop.B is not None:
             h = lop.B[:, nzq] != 0
+            hit = h if hit is None else hit | h
+    for b in batches.values():
+        if b.Bnz is not None:
+            h = np.any(b.Bnz != 0, axis=0)[b.iB].reshape(-1, b.nw)[:, nzq]
             hit = h if hit is None else hit | h
     return hit if hit is not None else np.zeros((len(ops[0].lam) if ops else 0, len(nzq)), bool)
 
@@ -103,6 +111,14 @@ class Factor:
         out[self.x] = (self.Lc * self.Lc).sum(axis=1) + (self.Lx * self.Lx).sum(axis=1)
         return out
 
+    def variances_x(self, ix: np.ndarray) -> np.ndarray:
+        """diag C at the other coordinates ``x[ix]``: :meth:`variances` of a few rows, the same numbers (each
+        row's sum of squares runs in the order of L_x's own layout, column-major after a QR)."""
+        Lc, Lx = self.Lc[ix], self.Lx[ix]
+        if not self.Lx.flags.c_contiguous:
+            Lx = np.asfortranarray(Lx)
+        return (Lc * Lc).sum(axis=1) + (Lx * Lx).sum(axis=1)
+
     def left(self, M: np.ndarray) -> tuple:
         """M L as its two column blocks (M (r × n_a)): (M_c diag(s) + M_x L_c, M_x L_x)."""
         Mx = M[:, self.x]
@@ -162,13 +178,46 @@ class Structure:
 
 def ops_noise_width(ops) -> int:
     """The number of noise channels of the flight's steps (columns of B)."""
-    return next(lop.B.shape[1] for lop in ops if lop.B is not None)
+    for lop in ops:
+        if lop.group is not None and lop.group[0].Bnz is not None:
+            return lop.group[0].nw
+        if lop.B is not None:
+            return lop.B.shape[1]
+    raise StopIteration("no step with a noise input")
+
+
+def structured_ops(ops, st: Structure, window: int | None = None):
+    """The :class:`StructuredOp` of every op, in order (an iterator); those of one batch (``lop.group``) built
+    together by fancy indexing over its stacked arrays (:meth:`StructuredOp.batch`; per op the construction
+    is ~20 µs of NumPy call overhead), ``window`` ops at a time (default: all) as a sweep consumes them —
+    a window's blocks are still in cache when applied and its memory is reused (a whole flight's blocks
+    are ~0.1 GB of fresh pages every sweep)."""
+    window = window or max(len(ops), 1)
+    for w0 in range(0, len(ops), window):
+        part = ops[w0:w0 + window]
+        out: list = [None] * len(part)
+        runs: dict = {}
+        for p, lop in enumerate(part):
+            if lop.group is None:
+                out[p] = StructuredOp(lop, st)
+            else:
+                runs.setdefault(id(lop.group[0]), (lop.group[0], [], []))
+                runs[id(lop.group[0])][1].append(p)
+                runs[id(lop.group[0])][2].append(lop.group[1])
+        for b, ps, idx in runs.values():
+            idx = np.array(idx)
+            if np.array_equal(idx, np.arange(idx[0], idx[0] + len(idx))):
+                idx = slice(int(idx[0]), int(idx[0]) + len(idx))          # a run of the batch: views, no copies
+            for p, so in zip(ps, StructuredOp.batch(b, idx, st)):
+                out[p] = so
+        yield from out
 
 
 class StructuredOp:
     """One operation's map restricted to the block form: λ on the parameters, A's x rows (only those with
     an off-diagonal entry multiplied, the others scaled by λ) split into their x and c columns, and for a
-    step its noise: each parameter's own channel q (1σ) with its x column, the other channels' x rows."""
+    step its noise: each parameter's own channel q (1σ) with its x column, the other channels' x rows.
+    ``ARc`` None: those rows have no entry in the parameters' columns (built by :meth:`batch`)."""
 
     __slots__ = ("lam_c", "lam_x", "rx", "ARc", "ARx", "unit_x", "noise", "q", "Bxo", "Bxc", "nx")
 
@@ -187,6 +236,7 @@ class StructuredOp:
             self.unit_x = bool(np.all(tmp == 1.0))
         self.noise = lop.B is not None
         if self.noise:
+            # (StructuredOp.batch: the same gathers and products, for a whole batch)
             B = lop.B
             self.q = np.zeros(len(st.c))
             self.q[st.own] = B.take(st.q_at) * st.q_scale
@@ -196,12 +246,59 @@ class StructuredOp:
                 self.Bxc = np.zeros((nx, len(st.c)))
                 self.Bxc[:, st.own] = (B.take(st.bxc_at).reshape(nx, len(st.own)) * st.q_scale)
 
+    @classmethod
+    def batch(cls, b, idx, st: Structure) -> list:
+        """The StructuredOps of ops ``idx`` (indices or a slice) of an :class:`~symascent.lincov.engine.OpBatch`
+        ``b``: the blocks of :meth:`__init__` (the same entries and products, so the same numbers) for all at
+        once, each op's arrays views into arrays of the batch's size."""
+        n, nx = len(b.lam[idx]), st.nx
+        rows = (lambda a: a[idx])                                      # (a slice: views)
+        lam = np.take(rows(b.lam), st.perm, axis=1)
+        lam_x, lam_c = lam[:, :nx], lam[:, nx:]
+        rx = st.pos_x[b.rows]
+        # A's rows with their columns permuted, gathered from the nonzeros straight into the layout of
+        # __init__'s fancy-indexed ``AR[:, perm]`` (column by column: BLAS rounds a product with the
+        # transposed layout differently)
+        # (a batch whose rows have no structural entry in the parameters' columns, a guidance call's: ARc None,
+        # its zero product skipped — the same numbers)
+        nnz = b.Anz.shape[1] - 1
+        iARt = b.iAR.reshape(len(b.rows), -1)[:, st.perm].T
+        with_c = bool(np.any(iARt[nx:] != nnz))
+        iARt = iARt if with_c else iARt[:nx]
+        ARt = rows(b.Anz).take(iARt.ravel(), axis=1).reshape(n, len(iARt), len(b.rows))
+        tmp = lam_x.copy()
+        tmp[:, rx] = 1.0
+        unit_x = rows(b.unit) | np.all(tmp == 1.0, axis=1)
+        noise = b.Bnz is not None
+        if noise:
+            Bnz = rows(b.Bnz)
+            q = np.zeros((n, len(st.c)))
+            q[:, st.own] = Bnz.take(b.iB[st.q_at], axis=1) * st.q_scale
+            Bxo = (Bnz.take(b.iB[st.bxo_at], axis=1) * st.bxo_scale).reshape(n, nx, st.nxo)
+            if st.coupled:
+                Bxc = np.zeros((n, nx, len(st.c)))
+                Bxc[:, :, st.own] = (Bnz.take(b.iB[st.bxc_at], axis=1).reshape(n, nx, len(st.own)) * st.q_scale)
+        ARx = np.swapaxes(ARt[:, :nx], 1, 2)
+        ARc = list(np.swapaxes(ARt[:, nx:], 1, 2)) if with_c else [None] * n
+        cols = [list(lam_x), list(lam_c), list(ARx), ARc, unit_x.tolist()]
+        if noise:
+            cols += [list(q), list(Bxo), list(Bxc) if st.coupled else [None] * n]
+        out = []
+        for parts in zip(*cols):
+            so = cls.__new__(cls)
+            so.nx, so.rx, so.noise = nx, rx, noise
+            so.lam_x, so.lam_c, so.ARx, so.ARc, so.unit_x = parts[:5]
+            if noise:
+                so.q, so.Bxo, so.Bxc = parts[5:]
+            out.append(so)
+        return out
+
     def apply(self, F: Factor) -> None:
         """Carry F across this operation, in place (F's arrays are overwritten or replaced)."""
         s = self.lam_c * F.s
         Lc, Lx = F.Lc, F.Lx
         if len(self.rx):
-            Tc = self.ARc * F.s + self.ARx @ Lc
+            Tc = self.ARx @ Lc if self.ARc is None else self.ARc * F.s + self.ARx @ Lc
             Tx = self.ARx @ Lx
         if not self.unit_x:
             Lc *= self.lam_x[:, None]
@@ -224,7 +321,7 @@ class StructuredOp:
             else:
                 extra = Lc * -sn
                 Lc *= cs
-            M = np.hstack([Lx, extra, self.Bxo])
+            M = np.concatenate((Lx, extra, self.Bxo), axis=1)
             nx = self.nx
             if M.shape[1] > nx + extra.shape[1] + self.Bxo.shape[1]:     # grown by two steps' noise
                 qr = _geqrf(M.T, overwrite_a=True)[0]
