@@ -127,10 +127,35 @@ def filter_step_function(cl: ClosedLoop, cov_function, modeled: list, name: str)
     return maybe_compile(ca.Function(name, [zs, ts, hs, cl.k_sym], [Phi, Gam]))
 
 
-def _step_function(cl: ClosedLoop):
+#: steps of a batched filter-kernel call: its outputs (~0.6 MB) stay in cache (256: slower than a call a step)
+FILTER_CHUNK = 16
+
+
+def filter_step_terms(f: ca.Function, fl, k: np.ndarray, q: np.ndarray):
+    """(op index, Φ̂, Γ Q Γᵀ) of every step of the nominal ``fl``, in order, from the compiled filter step
+    kernel ``f`` (:func:`filter_step_function`) evaluated :data:`FILTER_CHUNK` steps a call, and Γ Q Γᵀ of
+    those steps in one stacked product: the same products as a call a step (each Φ̂ in numpy_call's
+    row-major layout: BLAS rounds the transposed one differently), without ~15 µs of call overhead a step."""
+    from symascent.io.compile import numpy_map
+    js = [j for j, op in enumerate(fl.ops) if op.kind == "step"]
+    Z, T, Hs = fl.z[js], np.array([fl.ops[j].t for j in js]), np.array([fl.ops[j].h for j in js])
+    (rp, cp), (rg, cg) = f.size_out(0), f.size_out(1)
+    calls: dict = {}
+    for e0 in range(0, len(js), FILTER_CHUNK):
+        m = min(FILTER_CHUNK, len(js) - e0)
+        if m not in calls:
+            calls[m] = numpy_map(f, m)
+        Phis, Gams = calls[m](Z[e0:e0 + m], T[e0:e0 + m], Hs[e0:e0 + m], k)
+        Gam = np.ascontiguousarray(Gams.reshape(m, cg, rg).transpose(0, 2, 1))
+        GQG = np.matmul(Gam * q, np.swapaxes(Gam, 1, 2))
+        for i, Phi in enumerate(Phis.reshape(m, cp, rp)):
+            yield js[e0 + i], Phi.T.copy(), GQG[i]
+
+
+def _step_function(cl: ClosedLoop) -> ca.Function:
     """The aided filter's step (the filter's τ of the aiding errors are the truth's: the same keys)."""
-    return filter_step_kernel(cl, aided_filter_covariance_function, NAV_MODELED + AIDING_MODELED,
-                              "aided_filter_cov_step")
+    return filter_step_function(cl, aided_filter_covariance_function, NAV_MODELED + AIDING_MODELED,
+                                "aided_filter_cov_step")
 
 
 def nominal_filter_covariances(cl: ClosedLoop, fl) -> FilterCovariances:
@@ -148,11 +173,12 @@ def nominal_filter_covariances(cl: ClosedLoop, fl) -> FilterCovariances:
         if js:
             Hs = cl.measurement_jacobians(fl.z[js], [fl.ops[j].t for j in js], me.name)
             jac.update({(me.name, fl.ops[j].k): H for j, H in zip(js, Hs)})
+    terms = filter_step_terms(step, fl, cl.k, q)
     for j, op in enumerate(fl.ops):
         if op.kind == "step":
             sig.append(np.sqrt(np.maximum(np.diag(P)[:9], 0)))
-            Phi, Gam = step(fl.z[j], op.t, op.h)
-            P = Phi @ P @ Phi.T + (Gam * q) @ Gam.T
+            js, Phi, GQG = next(terms)
+            P = Phi @ P @ Phi.T + GQG
             P = 0.5 * (P + P.T)
         elif op.role == "update":
             before[j] = P
@@ -165,18 +191,19 @@ def nominal_filter_covariances(cl: ClosedLoop, fl) -> FilterCovariances:
             P = 0.5 * (P + P.T)
     sig.append(np.sqrt(np.maximum(np.diag(P)[:9], 0)))
     return FilterCovariances(before, by_step, np.array(sig), P, P0, jac,
-                             transitions_from=lambda: _filter_transitions(fl, step, q, len(P)))
+                             transitions_from=lambda: _filter_transitions(fl, step, cl.k, q, len(P)))
 
 
-def _filter_transitions(fl, step, q, n: int) -> dict:
+def _filter_transitions(fl, step: ca.Function, k: np.ndarray, q, n: int) -> dict:
     """(sensor, k) → (Φ, Q) of the filter's design model from the previous update op (or t0) to each update
     op of the nominal ``fl`` (the same step kernel and noise as :func:`nominal_filter_covariances`)."""
     trans = {}
     Phi_i, Q_i = np.eye(n), np.zeros((n, n))
+    terms = filter_step_terms(step, fl, k, q)
     for j, op in enumerate(fl.ops):
         if op.kind == "step":
-            Phi, Gam = step(fl.z[j], op.t, op.h)
-            Phi_i, Q_i = Phi @ Phi_i, Phi @ Q_i @ Phi.T + (Gam * q) @ Gam.T
+            _, Phi, GQG = next(terms)
+            Phi_i, Q_i = Phi @ Phi_i, Phi @ Q_i @ Phi.T + GQG
         elif op.role == "update":
             trans[(op.sensor, op.k)] = (Phi_i, 0.5 * (Q_i + Q_i.T))
             Phi_i, Q_i = np.eye(n), np.zeros((n, n))
