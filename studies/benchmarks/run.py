@@ -4,7 +4,8 @@
 
 Measured, warm (every case is run once untimed first, so kernels come from the compile cache):
 
-* ``symascent lincov --case baseline --json`` — the wall it prints, and the split of LinCov's time;
+* ``symascent lincov --case baseline --json`` — the wall it prints, and the split of LinCov's time; the
+  same in three fresh processes (as from a shell: the graphs a warm process holds are built again);
 * LinCov on high_cost, low_cost and a changed-value scenario (site, azimuth, vehicle, target, profile,
   gains, slosh frequency), with the number of kernels compiled for it (0: values are kernel inputs);
 * a serial Monte Carlo of ``--mc-samples`` baseline samples: wall, samples per second, and LinCov's
@@ -83,6 +84,21 @@ def _lincov_split() -> dict:
     return {"wall_s": res.wall_s, **{k: v for k, v in res.timing.items()}}
 
 
+def _lincov_fresh(runs: int = 3) -> dict:
+    """``symascent lincov --case baseline --json`` in fresh processes (warm cache), as from a shell: the wall
+    it prints (which then also builds the graphs a warm process already holds) and the process's wall
+    (with Python start-up and imports)."""
+    import subprocess
+    printed, proc = [], []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        run = subprocess.run([sys.executable, "-m", "symascent", "lincov", "--case", "baseline", "--json", "--quiet"],
+                             capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)}, check=True)
+        proc.append(time.perf_counter() - t0)
+        printed.append(json.loads(run.stdout)["wall_s"])
+    return {"wall_printed_s": printed, "process_wall_s": proc}
+
+
 def _aided(n: int, lc_s: float, mc_sample_s: float, counter: _Compiles) -> dict:
     """LinCov and Monte Carlo of baseline_aided (both filter modes) as ratios to the baseline's walls."""
     from symascent import montecarlo
@@ -155,6 +171,7 @@ def main(argv=None) -> dict:
     table["first_run_kernels_compiled"] = counter.n
     table["lincov"] = {name: _lincov(args, counter) for name, args in cases.items()}
     table["lincov_split_s"] = _lincov_split()
+    table["lincov_fresh_process"] = _lincov_fresh()
 
     from symascent import montecarlo
     from symascent.config import load
