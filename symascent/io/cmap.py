@@ -133,3 +133,56 @@ def serial_map(f: ca.Function, B: int, shared=(), sparse: bool = False):
 
     call.keepalive = (f, lib, ins, outs, in_stride, out_stride, in_ptr, out_ptr, arg, res, iw, w)
     return call
+
+
+def evaluate_rows(f: ca.Function, n: int, args, pad: int = 0) -> list | None:
+    """``f`` evaluated n times in one call of the C driver, straight from and into row arrays: each argument
+    per evaluation ((n × numel_in) in any shape whose C-order rows are the evaluations' column-major inputs)
+    or shared (numel_in entries).  Returns per output a new (n × (nnz_out + pad)) array, row e evaluation e's
+    nonzeros (the ``pad`` trailing columns zero), or None when ``f`` is not a compiled kernel of the cache
+    (or has sparse inputs, or no driver): the caller evaluates it another way.  The same compiled call per
+    evaluation as CasADi's map, so the same numbers; no chunking and no copies of the inputs or outputs."""
+    so = _compile.library_of(f)
+    if so is None or not all(f.nnz_in(i) == f.numel_in(i) for i in range(f.n_in())):
+        return None
+    drv = _driver()
+    if drv is None:
+        return None
+    lib = ctypes.CDLL(str(so))
+    name = f.name()
+    sz = [ctypes.c_longlong() for _ in range(4)]
+    if lib[name + "_work"](*(ctypes.byref(s) for s in sz)) != 0:
+        raise RuntimeError(f"evaluate_rows: {name}_work failed")
+    sz_arg, sz_res, sz_iw, sz_w = (s.value for s in sz)
+    n_in, n_out = f.n_in(), f.n_out()
+    if len(args) != n_in:
+        raise TypeError(f"{name}: {len(args)} arguments given, {n_in} expected")
+    ins, in_stride = [], []
+    for i, a in enumerate(args):
+        x = np.asarray(a, dtype=float)
+        per = n > 1 and x.size == n * f.numel_in(i)
+        if per:                                   # row e: evaluation e's input
+            x = np.ascontiguousarray(x.reshape(n, -1))
+        elif x.size == f.numel_in(i):             # shared: CasADi's column-major order
+            x = np.ascontiguousarray(x.ravel(order="F"))
+        else:
+            raise ValueError(f"{name}: input {i} has {x.size} entries, not {f.numel_in(i)} or {n} × that")
+        ins.append(x)
+        in_stride.append(f.numel_in(i) if per else 0)
+    outs = [np.zeros((n, f.nnz_out(i) + pad)) for i in range(n_out)]
+    in_ptr = np.array([a.ctypes.data for a in ins], np.uintp)
+    out_ptr = np.array([a.ctypes.data for a in outs], np.uintp)
+    in_st = np.array(in_stride, np.int64)
+    out_st = np.array([f.nnz_out(i) + pad for i in range(n_out)], np.int64)
+    arg = np.zeros(max(sz_arg, n_in), np.uintp)
+    res = np.zeros(max(sz_res, n_out), np.uintp)
+    iw = np.zeros(max(sz_iw, 1), np.int64)
+    w = np.zeros(max(sz_w, 1))
+    checkout = getattr(lib, name + "_checkout", None)
+    mem = int(checkout()) if checkout is not None else 0
+    flag = drv(ctypes.cast(lib[name], ctypes.c_void_p).value, n_in, n_out, in_ptr.ctypes.data, in_st.ctypes.data,
+               out_ptr.ctypes.data, out_st.ctypes.data, arg.ctypes.data, res.ctypes.data, iw.ctypes.data,
+               w.ctypes.data, mem, n)
+    if flag:
+        raise RuntimeError(f"{name}: the compiled kernel returned {flag}")
+    return outs

@@ -308,9 +308,13 @@ def numpy_map_rows(f: ca.Function, n: int, *args, chunk: int = 32, trailing_zero
     each argument per evaluation (n × numel_in) or shared (numel_in).  Returns per output a new
     (n × nnz_out) array of the evaluations' nonzeros; ``trailing_zero``: with one more column of zeros (a
     gather index for structural zeros, as :func:`numpy_views` with ``sparse``)."""
+    pad = 1 if trailing_zero else 0
+    from symascent.io.cmap import evaluate_rows
+    res = evaluate_rows(f, n, args, pad)          # a compiled kernel: all n in one C loop, no copies
+    if res is not None:
+        return res
     per = [n > 1 and np.asarray(a, float).size == n * f.numel_in(i) for i, a in enumerate(args)]
     args = [np.asarray(a, float).reshape(n, -1) if p else a for a, p in zip(args, per)]
-    pad = 1 if trailing_zero else 0
     res = [np.zeros((n, f.nnz_out(i) + pad)) for i in range(f.n_out())]
     calls: dict = {}
     for e0 in range(0, n, chunk):

@@ -19,7 +19,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from symascent.io.compile import numpy_views
+from symascent.io.cmap import serial_map
 from symascent.lincov.engine import RowGather
 
 #: operations×directions evaluated per map call: large enough that the per-call Python is small (~2 µs an
@@ -71,9 +71,8 @@ class BatchedKernel:
 
     def _mapped(self, n: int):
         """The serial map of n items (built once per n)."""
-        if n not in self._maps:
-            fm = self.f.map(f"{self.f.name()}_serial{n}", "serial", n, self.shared, [])
-            self._maps[n] = numpy_views(fm, sparse=True)
+        if n not in self._maps:        # the loop in C for a compiled kernel (else CasADi's serial map)
+            self._maps[n] = serial_map(self.f, n, self.shared, sparse=True)
         return self._maps[n]
 
     def __call__(self, varying: dict, shared: dict) -> list:

@@ -61,3 +61,19 @@ def test_serial_map_sparse_outputs_as_numpy_views():
     assert got.shape == want.shape == (f.nnz_out(0) * B + 1,) and np.array_equal(got, want)
     with pytest.raises(ValueError, match="not dense"):
         cmap.serial_map(f, B)
+
+
+@pytest.mark.skipif(compiler() is None, reason="no C compiler")
+def test_evaluate_rows_equals_casadi_map_with_padding():
+    (f,) = compile_many([_kernel()])
+    n = 9
+    rng = np.random.default_rng(8)
+    X, U, K = rng.standard_normal((n, 3)), rng.standard_normal((n, 2)), rng.standard_normal(4)
+    got = cmap.evaluate_rows(f, n, (X, U, K), pad=1)
+    want = numpy_views(f.map("m", "serial", n, [2], []))(X.T, U.T, K)
+    assert got[0].shape == (n, 4) and got[1].shape == (n, 2)
+    assert np.array_equal(got[0][:, :3].ravel(), want[0]) and np.array_equal(got[1][:, :1].ravel(), want[1])
+    assert not got[0][:, 3].any() and not got[1][:, 1].any()           # the padding stays zero
+    assert cmap.evaluate_rows(_kernel(), n, (X, U, K)) is None          # not compiled: the caller's fallback
+    with pytest.raises(ValueError, match="input 2"):
+        cmap.evaluate_rows(f, n, (X, U, K[:3]))
