@@ -140,6 +140,8 @@ def filter_step_terms(f: ca.Function, fl, k: np.ndarray, q: np.ndarray):
     js = [j for j, op in enumerate(fl.ops) if op.kind == "step"]
     Z, T, Hs = fl.z[js], np.array([fl.ops[j].t for j in js]), np.array([fl.ops[j].h for j in js])
     (rp, cp), (rg, cg) = f.size_out(0), f.size_out(1)
+    # CasADi's map into buffers reused by every chunk (the C driver, with fresh output arrays a chunk, was
+    # measured no faster: 0.19–0.20 s against 0.17–0.19 s for the unaided history)
     calls: dict = {}
     for e0 in range(0, len(js), FILTER_CHUNK):
         m = min(FILTER_CHUNK, len(js) - e0)
@@ -177,7 +179,7 @@ def nominal_filter_covariances(cl: ClosedLoop, fl) -> FilterCovariances:
     for j, op in enumerate(fl.ops):
         if op.kind == "step":
             sig.append(np.sqrt(np.maximum(np.diag(P)[:9], 0)))
-            js, Phi, GQG = next(terms)
+            _, Phi, GQG = next(terms)
             P = Phi @ P @ Phi.T + GQG
             P = 0.5 * (P + P.T)
         elif op.role == "update":

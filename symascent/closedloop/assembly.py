@@ -316,10 +316,6 @@ class ClosedLoop:
                                        ["r", "valid", "H"])
         return memo[sensor]
 
-    def measurement_jacobian(self, z: np.ndarray, t: float, sensor: str) -> np.ndarray:
-        """H of a sensor at the navigated state of the numeric state z (the filter's tangent coordinates)."""
-        return self.measurement_jacobians(np.asarray(z, float)[None], [t], sensor)[0]
-
     def measurement_jacobians(self, Z: np.ndarray, ts, sensor: str) -> np.ndarray:
         """H (N, m, n) of a sensor at the navigated states of the numeric states Z (N, n) at times ts: one
         mapped evaluation (the same Function per column, so the same numbers as one call each)."""

@@ -105,12 +105,10 @@ class Walker:
         self._mon_levels = [float(tr.params[0]) for tr in fl]
         self.cross = {}
         # per phase: its time-triggered exits, and whether a trigger without a closed form leaves it
-        self.timed = {i: [tr for tr in plan.leaving(ph.name) if not tr.state_triggered]
-                      for i, ph in enumerate(plan.phases)}
-        self.timed = {i: trs for i, trs in self.timed.items() if trs}      # the phases that have any
-        # time-triggered transitions into another phase, by source phase (those _grid_transitions applies)
-        self.grid = {i: [tr for tr in trs if tr.target is not None] for i, trs in self.timed.items()}
-        self.grid = {i: trs for i, trs in self.grid.items() if trs}
+        # (only the phases that have any); those into another phase are what _grid_transitions applies
+        self.timed = {i: trs for i, ph in enumerate(plan.phases)
+                      if (trs := [tr for tr in plan.leaving(ph.name) if not tr.state_triggered])}
+        self.grid = {i: g for i, trs in self.timed.items() if (g := [tr for tr in trs if tr.target is not None])}
         self.generic = np.array([any(tr.state_triggered and tr.crossing is None for tr in plan.leaving(ph.name))
                                  for ph in plan.phases])
         end = plan.end.name
@@ -313,7 +311,7 @@ class Walker:
                 self._rec(Op(me.map, t, k=k, role="update", sensor=me.name, used=bool(use[0])), Z[0])
             if self.ekf is not None:                 # the sample's own P̂: propagate it to now, update it
                 tr = self.ekf.transition.get((me.name, k))
-                if tr is not None and act.all():        # (no fancy-indexed copies of the B P̂s: same numbers)
+                if tr is not None and act.all():       # (no fancy-indexed copies of the B P̂s: same numbers)
                     self.P = tr[0] @ self.P @ tr[0].T + tr[1]
                 elif tr is not None:
                     self.P[act] = tr[0] @ self.P[act] @ tr[0].T + tr[1]

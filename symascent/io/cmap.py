@@ -82,56 +82,81 @@ def _driver():
         return fn
 
 
+class _Kernel:
+    """A compiled kernel's generated C function with the work buffers its calls need, run by the driver over
+    B evaluations: input i at ``in_ptr[i] + b · in_stride[i]`` (stride 0: shared), output i likewise."""
+
+    def __init__(self, f: ca.Function, so, drv):
+        self.f, self.drv, self.name = f, drv, f.name()
+        self.lib = ctypes.CDLL(str(so))
+        sz = [ctypes.c_longlong() for _ in range(4)]
+        if self.lib[self.name + "_work"](*(ctypes.byref(x) for x in sz)) != 0:
+            raise RuntimeError(f"cmap: {self.name}_work failed")
+        sz_arg, sz_res, sz_iw, sz_w = (x.value for x in sz)
+        self.arg = np.zeros(max(sz_arg, f.n_in()), np.uintp)
+        self.res = np.zeros(max(sz_res, f.n_out()), np.uintp)
+        self.iw = np.zeros(max(sz_iw, 1), np.int64)
+        self.w = np.zeros(max(sz_w, 1))
+        self.kernel = ctypes.cast(self.lib[self.name], ctypes.c_void_p).value
+        checkout = getattr(self.lib, self.name + "_checkout", None)
+        self.mem = int(checkout()) if checkout is not None else 0
+
+    def bind(self, ins: list, in_stride, outs: list, out_stride, B: int):
+        """A call ``() -> None`` of the driver on these arrays (kept alive by it)."""
+        in_ptr = np.array([a.ctypes.data for a in ins], np.uintp)
+        out_ptr = np.array([a.ctypes.data for a in outs], np.uintp)
+        in_st, out_st = np.asarray(in_stride, np.int64), np.asarray(out_stride, np.int64)
+        cargs = (self.kernel, self.f.n_in(), self.f.n_out(), in_ptr.ctypes.data, in_st.ctypes.data,
+                 out_ptr.ctypes.data, out_st.ctypes.data, self.arg.ctypes.data, self.res.ctypes.data,
+                 self.iw.ctypes.data, self.w.ctypes.data, self.mem, B)
+
+        def run():
+            flag = self.drv(*cargs)
+            if flag:
+                raise RuntimeError(f"{self.name}: the compiled kernel returned {flag}")
+
+        run.keepalive = (self, ins, outs, in_ptr, out_ptr, in_st, out_st)
+        return run
+
+
+def _kernel(f: ca.Function) -> _Kernel | None:
+    """The driver's view of ``f``, or None: not a compiled kernel of the cache, sparse inputs, or no driver."""
+    so = _compile.library_of(f)
+    if so is None or not all(f.nnz_in(i) == f.numel_in(i) for i in range(f.n_in())):
+        return None
+    drv = _driver()
+    return _Kernel(f, so, drv) if drv is not None else None
+
+
 def serial_map(f: ca.Function, B: int, shared=(), sparse: bool = False):
     """``call(*args) -> list of flat output buffers`` of ``f`` mapped over B samples, the interface of
     :func:`symascent.io.compile.numpy_views` on ``f.map(name, "serial", B, shared, [])``: a mapped input is
     (n_i × B) (or anything whose column-major ravel is), a ``shared`` input is f's own shape; output i is
     the (nnz_i · B) buffer, sample b's nonzeros at b·nnz_i (column-major for a dense output), valid until
     the next call.  ``sparse`` as for numpy_views: outputs may be sparse, each buffer ends in one zero."""
-    so = _compile.library_of(f)
-    dense_in = all(f.nnz_in(i) == f.numel_in(i) for i in range(f.n_in()))
-    drv = _driver() if so is not None and dense_in else None
-    if drv is None:
+    kern = _kernel(f)
+    if kern is None:
         return _compile.numpy_views(f.map(f.name() + "_map", "serial", B, list(shared), []), sparse=sparse)
     if not sparse:
         for i in range(f.n_out()):
             if f.nnz_out(i) != f.numel_out(i):
                 raise ValueError(f"serial_map: output {i} of {f.name()} is not dense")
-    lib = ctypes.CDLL(str(so))
-    name = f.name()
-    sz = [ctypes.c_longlong() for _ in range(4)]
-    if lib[name + "_work"](*(ctypes.byref(s) for s in sz)) != 0:
-        raise RuntimeError(f"serial_map: {name}_work failed")
-    sz_arg, sz_res, sz_iw, sz_w = (s.value for s in sz)
     shared = set(int(i) for i in shared)
-    n_in, n_out = f.n_in(), f.n_out()
+    n_in, n_out, name = f.n_in(), f.n_out(), f.name()
     ins = [np.zeros(f.numel_in(i) * (1 if i in shared else B)) for i in range(n_in)]
     outs = [np.zeros(f.nnz_out(i) * B + (1 if sparse else 0)) for i in range(n_out)]
-    in_stride = np.array([0 if i in shared else f.numel_in(i) for i in range(n_in)], np.int64)
-    out_stride = np.array([f.nnz_out(i) for i in range(n_out)], np.int64)
-    in_ptr = np.array([a.ctypes.data for a in ins], np.uintp)
-    out_ptr = np.array([a.ctypes.data for a in outs], np.uintp)
-    arg = np.zeros(max(sz_arg, n_in), np.uintp)
-    res = np.zeros(max(sz_res, n_out), np.uintp)
-    iw = np.zeros(max(sz_iw, 1), np.int64)
-    w = np.zeros(max(sz_w, 1))
-    kernel = ctypes.cast(lib[name], ctypes.c_void_p).value
-    checkout = getattr(lib, name + "_checkout", None)
-    mem = int(checkout()) if checkout is not None else 0
-    cargs = (kernel, n_in, n_out, in_ptr.ctypes.data, in_stride.ctypes.data, out_ptr.ctypes.data,
-             out_stride.ctypes.data, arg.ctypes.data, res.ctypes.data, iw.ctypes.data, w.ctypes.data, mem, B)
+    run = kern.bind(ins, [0 if i in shared else f.numel_in(i) for i in range(n_in)],
+                    outs, [f.nnz_out(i) for i in range(n_out)], B)
 
     def call(*args):
         if len(args) != n_in:
             raise TypeError(f"{name}: {len(args)} arguments given, {n_in} expected")
         for a, x in zip(ins, args):
             a[:] = np.asarray(x, dtype=float).ravel(order="F")   # CasADi is column-major
-        flag = drv(*cargs)
-        if flag:
-            raise RuntimeError(f"{name}: the compiled kernel returned {flag}")
+        run()
         return outs
 
-    call.keepalive = (f, lib, ins, outs, in_stride, out_stride, in_ptr, out_ptr, arg, res, iw, w)
+    call.keepalive = (f, run)
     return call
 
 
@@ -142,21 +167,12 @@ def evaluate_rows(f: ca.Function, n: int, args, pad: int = 0) -> list | None:
     nonzeros (the ``pad`` trailing columns zero), or None when ``f`` is not a compiled kernel of the cache
     (or has sparse inputs, or no driver): the caller evaluates it another way.  The same compiled call per
     evaluation as CasADi's map, so the same numbers; no chunking and no copies of the inputs or outputs."""
-    so = _compile.library_of(f)
-    if so is None or not all(f.nnz_in(i) == f.numel_in(i) for i in range(f.n_in())):
+    kern = _kernel(f)
+    if kern is None:
         return None
-    drv = _driver()
-    if drv is None:
-        return None
-    lib = ctypes.CDLL(str(so))
     name = f.name()
-    sz = [ctypes.c_longlong() for _ in range(4)]
-    if lib[name + "_work"](*(ctypes.byref(s) for s in sz)) != 0:
-        raise RuntimeError(f"evaluate_rows: {name}_work failed")
-    sz_arg, sz_res, sz_iw, sz_w = (s.value for s in sz)
-    n_in, n_out = f.n_in(), f.n_out()
-    if len(args) != n_in:
-        raise TypeError(f"{name}: {len(args)} arguments given, {n_in} expected")
+    if len(args) != f.n_in():
+        raise TypeError(f"{name}: {len(args)} arguments given, {f.n_in()} expected")
     ins, in_stride = [], []
     for i, a in enumerate(args):
         x = np.asarray(a, dtype=float)
@@ -169,20 +185,6 @@ def evaluate_rows(f: ca.Function, n: int, args, pad: int = 0) -> list | None:
             raise ValueError(f"{name}: input {i} has {x.size} entries, not {f.numel_in(i)} or {n} × that")
         ins.append(x)
         in_stride.append(f.numel_in(i) if per else 0)
-    outs = [np.zeros((n, f.nnz_out(i) + pad)) for i in range(n_out)]
-    in_ptr = np.array([a.ctypes.data for a in ins], np.uintp)
-    out_ptr = np.array([a.ctypes.data for a in outs], np.uintp)
-    in_st = np.array(in_stride, np.int64)
-    out_st = np.array([f.nnz_out(i) + pad for i in range(n_out)], np.int64)
-    arg = np.zeros(max(sz_arg, n_in), np.uintp)
-    res = np.zeros(max(sz_res, n_out), np.uintp)
-    iw = np.zeros(max(sz_iw, 1), np.int64)
-    w = np.zeros(max(sz_w, 1))
-    checkout = getattr(lib, name + "_checkout", None)
-    mem = int(checkout()) if checkout is not None else 0
-    flag = drv(ctypes.cast(lib[name], ctypes.c_void_p).value, n_in, n_out, in_ptr.ctypes.data, in_st.ctypes.data,
-               out_ptr.ctypes.data, out_st.ctypes.data, arg.ctypes.data, res.ctypes.data, iw.ctypes.data,
-               w.ctypes.data, mem, n)
-    if flag:
-        raise RuntimeError(f"{name}: the compiled kernel returned {flag}")
+    outs = [np.zeros((n, f.nnz_out(i) + pad)) for i in range(f.n_out())]
+    kern.bind(ins, in_stride, outs, [f.nnz_out(i) + pad for i in range(f.n_out())], n)()
     return outs

@@ -303,8 +303,9 @@ def numpy_map(f: ca.Function, n: int):
 
 
 def numpy_map_rows(f: ca.Function, n: int, *args, chunk: int = 32, trailing_zero: bool = False) -> list:
-    """f evaluated n times by :func:`numpy_map`, ``chunk`` evaluations a call (its buffers stay in cache, and
-    building the map costs ~0.1 ms an evaluation for a step Jacobian, once a process: 30 ms at 256):
+    """f evaluated n times: a compiled kernel by the C driver in one call (:func:`symascent.io.cmap.evaluate_rows`),
+    another Function by :func:`numpy_map`, ``chunk`` evaluations a call (its buffers stay in cache, and
+    building the map costs ~0.1 ms an evaluation for a step Jacobian, once a process: 30 ms at 256);
     each argument per evaluation (n × numel_in) or shared (numel_in).  Returns per output a new
     (n × nnz_out) array of the evaluations' nonzeros; ``trailing_zero``: with one more column of zeros (a
     gather index for structural zeros, as :func:`numpy_views` with ``sparse``)."""

@@ -64,15 +64,6 @@ class LinOp:
         self._set(lam, rows, A[rows], B)
         self.event, self.dpsi, self.psidot = event, dpsi, psidot
 
-    @classmethod
-    def compact(cls, lam: np.ndarray, rows: np.ndarray, AR: np.ndarray, B: np.ndarray | None = None) -> LinOp:
-        """From the compact form itself (``rows`` may be a superset of the rows with an off-diagonal entry:
-        a diagonal row among them gives the same products exactly)."""
-        op = cls.__new__(cls)
-        op._set(lam, rows, AR, B)
-        op.event, op.dpsi, op.psidot = "", None, 0.0
-        return op
-
     def _set(self, lam, rows, AR, B) -> None:
         self.lam, self.rows, self._AR, self._B, self.group = lam, rows, AR, B, None
         self.lam_off = lam.copy()                       # the diagonal of the rows outside ``rows``

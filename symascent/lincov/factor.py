@@ -119,11 +119,6 @@ class Factor:
             Lx = np.asfortranarray(Lx)
         return (Lc * Lc).sum(axis=1) + (Lx * Lx).sum(axis=1)
 
-    def left(self, M: np.ndarray) -> tuple:
-        """M L as its two column blocks (M (r × n_a)): (M_c diag(s) + M_x L_c, M_x L_x)."""
-        Mx = M[:, self.x]
-        return M[:, self.c] * self.s + Mx @ self.Lc, Mx @ self.Lx
-
     def variances_of(self, M: np.ndarray) -> np.ndarray:
         """diag(M C Mᵀ) as row sums of squares of M L."""
         return self.variances_split(M[:, self.c], M[:, self.x])
