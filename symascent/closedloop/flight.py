@@ -21,6 +21,7 @@ from symascent.closedloop.assembly import MEM_BLOCKS, NOISE, STATE, ClosedLoop
 from symascent.closedloop.flightplan import EPS_S, FlightPlan, ascent_plan
 from symascent.closedloop.kernels import NumericMaps, SingleKernels, wrap
 from symascent.closedloop.oplist import Flight, FlightFailed, Op
+from symascent.closedloop.span import SpanRunner
 from symascent.fsw.ekf import count_rejections, recovery_force
 from symascent.math import orbit
 
@@ -65,7 +66,7 @@ class Walker:
     """One forward walk of a flight plan over a batch of states (see the module docstring)."""
 
     def __init__(self, plan: FlightPlan, kern, noise, record: bool = False, observer=None,
-                 max_steps: int | None = None, gains=None, ekf=None):
+                 max_steps: int | None = None, gains=None, ekf=None, const_noise: np.ndarray | None = None):
         """``kern``: how maps are evaluated (:class:`SingleKernels` or a batch); ``noise(k)`` → (B, nw);
         ``observer``: an object with ``before(k, t, Z, act, ws)`` and ``after(k, t, t_end, Z, Znew, act, ws)``
         called around every step (Monte Carlo histories); ``gains(sensor, k)``: the nominal's (P̂⁻, H) of the
@@ -73,8 +74,11 @@ class Walker:
         ``nominal_gain_`` map; default: the update with a zero P̂⁻, a gain of zero: the nominal, whose residuals
         are zero, is the same for any gain); ``ekf``: instead, every sample carries its own filter covariance
         (a :class:`~symascent.closedloop.aiding.FilterCovariances` of the nominal: P̂(t0) and the transitions
-        between updates), updated by its own measurements."""
+        between updates), updated by its own measurements.  ``const_noise``: the one noise sample (B, nw) that
+        ``noise`` returns at every step (the nominal's zeros): runs of plain steps may then go in one compiled
+        call (:mod:`symascent.closedloop.span`)."""
         self.plan, self.kern, self.noise, self.record, self.observer = plan, kern, noise, record, observer
+        self.const_noise = const_noise
         self.max_steps = max_steps
         self.gains, self.ekf = gains, ekf
         self.ops, self.zs = [], []
@@ -101,8 +105,8 @@ class Walker:
         if any(tr.state_index is None for tr in plan.failures):
             self._healthy = lambda Znew, act: False         # a general failure trigger: always look
         fl = [tr for tr in plan.failures if tr.state_index is not None]
-        self._mon_cols = np.r_[np.arange(_OMEGA.start, _OMEGA.stop), _TGO, [tr.state_index for tr in fl]].astype(int)
-        self._mon_levels = [float(tr.params[0]) for tr in fl]
+        self.mon_cols = np.r_[np.arange(_OMEGA.start, _OMEGA.stop), _TGO, [tr.state_index for tr in fl]].astype(int)
+        self.mon_levels = [float(tr.params[0]) for tr in fl]
         self.cross = {}
         # per phase: its time-triggered exits, and whether a trigger without a closed form leaves it
         # (only the phases that have any); those into another phase are what _grid_transitions applies
@@ -112,6 +116,9 @@ class Walker:
         self.generic = np.array([any(tr.state_triggered and tr.crossing is None for tr in plan.leaving(ph.name))
                                  for ph in plan.phases])
         end = plan.end.name
+        span = None
+        if self.const_noise is not None and SpanRunner.applies(self, self.kern, B):
+            span = SpanRunner(self, self.kern, self.const_noise[0])
         k = 0
         while not ws.done.all():
             t = k * plan.dt_s
@@ -123,6 +130,11 @@ class Walker:
                                                     f"sim.t_max_s = {plan.t_max_s} s (still in phase {ph.name}{tgo})")
                     ws.done[b] = True
                 break
+            if span is not None:
+                n = span.run(k, Z)
+                if n:
+                    k += n
+                    continue
             Z = self.step(k, t, Z)
             k += 1
         self.n_steps = k
@@ -191,14 +203,14 @@ class Walker:
         if len(Znew) == 1:
             if not act[0]:
                 return True
-            w0, w1, w2, tgo, *lev = Znew[0, self._mon_cols].tolist()
+            w0, w1, w2, tgo, *lev = Znew[0, self.mon_cols].tolist()
             if w0 * w0 + w1 * w1 + w2 * w2 > lim2 or (self.guided[self.ws.phase[0]] and not tgo > 0):
                 return False
-            return all(v > lv for v, lv in zip(lev, self._mon_levels))
-        V = Znew[:, self._mon_cols]
+            return all(v > lv for v, lv in zip(lev, self.mon_levels))
+        V = Znew[:, self.mon_cols]
         bad = np.einsum("ij,ij->i", V[:, :3], V[:, :3]) > lim2
         bad |= self.guided[self.ws.phase] & ~(V[:, 3] > 0)
-        for j, lv in enumerate(self._mon_levels):
+        for j, lv in enumerate(self.mon_levels):
             bad |= V[:, 4 + j] <= lv
         return not (bad & act).any()
 
@@ -514,7 +526,8 @@ def fly(cl: ClosedLoop, z0: np.ndarray, noise=None, funcs=None, design=None, rec
     d = cl.design0() if design is None else np.asarray(design, float)
     w0 = np.zeros((1, NOISE.n))
     nz = (lambda k: w0) if noise is None else (lambda k: np.asarray(noise(k), float).reshape(1, -1))
-    wk = Walker(plan, SingleKernels(funcs, d, cl.k), nz, record=record, gains=gains, ekf=ekf)
+    wk = Walker(plan, SingleKernels(funcs, d, cl.k), nz, record=record, gains=gains, ekf=ekf,
+                const_noise=w0 if noise is None else None)
     Z = wk.run(np.asarray(z0, float).reshape(1, -1))
     ws = wk.ws
     if ws.reason[0]:
@@ -552,7 +565,11 @@ def numeric_functions(plan_or_cl, compiled: bool = False) -> dict:
     plan = plan_or_cl if isinstance(plan_or_cl, FlightPlan) else ascent_plan(plan_or_cl)
     pre = {}
     if compiled:                      # compiled together: one compiler process per core
-        names = [k for k in plan.maps if k.startswith("step_") or k in ("peg_init", "peg_update", "fc_event")]
+        # the steps, the guidance calls, the jumps and the closed-form crossing times: every map of a step
+        # without a transition (the span runs, :mod:`symascent.closedloop.span`, need all of them compiled)
+        own = ({ph.call for ph in plan.phases} | {tr.jump for tr in plan.transitions}
+               | {tr.crossing for tr in plan.transitions}) - {None}
+        names = [k for k in plan.maps if k.startswith("step_") or k in own]
         pre = dict(zip(names, (wrap(f) for f in compile_many([plan.maps[k] for k in names]))))
     return NumericMaps(plan, pre)
 

@@ -30,6 +30,20 @@ class SingleKernels:
     def map1(self, name, z, t):
         return self.f[name](z, t, self.k)
 
+    def chain(self, stages, nmax: int):
+        """A compiled chain of maps (:func:`symascent.io.cmap.chain`): stages ``(map name, inputs, advances)``,
+        inputs as there, with ``"d"`` and ``"k"`` for the design and parameter vectors; None if a map is not
+        a compiled kernel."""
+        from symascent.io.cmap import chain
+        out = []
+        for name, inputs, adv in stages:
+            f = getattr(self.f[name], "function", None)
+            if f is None:
+                return None
+            sub = {"d": self.d, "k": self.k}
+            out.append((f, [sub.get(x, x) if isinstance(x, str) else x for x in inputs], adv))
+        return chain(out, nmax)
+
     def crossing(self, name, Z, p):
         return np.array([float(self.f[name](Z[0], p, self.k)[0])])
 
@@ -77,6 +91,7 @@ def wrap_all(f):
     def call(*args):
         return tuple(o.ravel(order="F") for o in call1(*args))
     call.P_shape = f.size_in(3)
+    call.function = f
     return call
 
 
@@ -99,6 +114,7 @@ def _wrap(f):
 
     def call(*args):
         return call1(*args)[0].ravel(order="F")
+    call.function = f                     # (the compiled kernel behind it, for a chain of calls)
     return call
 
 

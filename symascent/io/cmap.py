@@ -40,6 +40,30 @@ int symascent_serial_map(kernel_t f, int n_in, int n_out, const casadi_real** in
   }
   return 0;
 }
+
+/* A chain of S kernels run n times in order, each stage's inputs either the current state z (in_z) or a row
+   of its own (in + i in_stride); stage s's outputs at out + i out_stride; an advancing stage's output 0 is
+   the next current state.  Per stage the offsets io/oo into the flat input/output tables, its kernel's own
+   arg/res/iw/w buffers and memory. */
+int symascent_chain(int S, const kernel_t* f, const int* n_in, const int* n_out, const int* io, const int* oo,
+                    const casadi_real** in, const long long* in_stride, const int* in_z,
+                    casadi_real** out, const long long* out_stride, const int* adv,
+                    const casadi_real*** arg, casadi_real*** res, casadi_int** iw, casadi_real** w,
+                    const int* mem, const casadi_real* z0, long long n) {
+  const casadi_real* z = z0;
+  for (long long i = 0; i < n; ++i) {
+    for (int s = 0; s < S; ++s) {
+      const casadi_real** a = arg[s];
+      casadi_real** r = res[s];
+      for (int j = 0; j < n_in[s]; ++j) a[j] = in_z[io[s] + j] ? z : in[io[s] + j] + i * in_stride[io[s] + j];
+      for (int j = 0; j < n_out[s]; ++j) r[j] = out[oo[s] + j] + i * out_stride[oo[s] + j];
+      int flag = f[s](a, r, iw[s], w[s], mem[s]);
+      if (flag) return flag;
+      if (adv[s]) z = r[0];
+    }
+  }
+  return 0;
+}
 """
 
 _lock = threading.Lock()
@@ -74,10 +98,14 @@ def _driver():
                 _DRIVER = False
                 return None
             os.replace(tmp, so)
-        fn = ctypes.CDLL(str(so)).symascent_serial_map
+        lib = ctypes.CDLL(str(so))
+        fn = lib.symascent_serial_map
         fn.restype = ctypes.c_int
         P = ctypes.c_void_p
         fn.argtypes = [P, ctypes.c_int, ctypes.c_int, P, P, P, P, P, P, P, P, ctypes.c_int, ctypes.c_longlong]
+        fn.chain = lib.symascent_chain
+        fn.chain.restype = ctypes.c_int
+        fn.chain.argtypes = [ctypes.c_int] + [P] * 17 + [ctypes.c_longlong]
         _DRIVER = fn
         return fn
 
@@ -188,3 +216,93 @@ def evaluate_rows(f: ca.Function, n: int, args, pad: int = 0) -> list | None:
     outs = [np.zeros((n, f.nnz_out(i) + pad)) for i in range(f.n_out())]
     kern.bind(ins, in_stride, outs, [f.nnz_out(i) + pad for i in range(f.n_out())], n)()
     return outs
+
+
+class Chain:
+    """Kernels run one after the other, n times, in one call of the C driver: stage s is ``(f, inputs,
+    advances)`` with each input ``"z"`` (the current state: the initial ``z0``, then the output 0 of the last
+    advancing stage), ``"row"`` (a row per repetition, set by the call) or an array (shared, fixed here).
+    ``call(z0, n, rows) -> outputs``: ``rows[s][j]`` the (≥ n × numel) per-repetition values of stage s's
+    j-th ``"row"`` input; ``outputs[s][j]`` the (nmax × nnz) buffer of stage s's output j, row i repetition
+    i's, valid until the next call.  The same compiled call per evaluation as one at a time, so the same
+    numbers.  :func:`chain` builds one, or returns None (a kernel not compiled, sparse, or no driver)."""
+
+    def __init__(self, stages: list, kerns: list, nmax: int, drv):
+        self.nmax, self.drv, self.kerns = nmax, drv, kerns
+        self.outs, self.rowbufs = [], []
+        in_ptr, in_st, in_z, out_ptr, out_st = [], [], [], [], []
+        io, oo = [], []
+        self.keep = []
+        for (f, inputs, _), kern in zip(stages, kerns):
+            io.append(len(in_ptr))
+            oo.append(len(out_ptr))
+            rb = []
+            for i, spec in enumerate(inputs):
+                if isinstance(spec, str) and spec == "z":
+                    in_ptr.append(0)
+                    in_st.append(0)
+                    in_z.append(1)
+                    continue
+                if isinstance(spec, str) and spec == "row":
+                    buf = np.zeros((nmax, f.numel_in(i)))
+                    rb.append(buf)
+                    stride = f.numel_in(i)
+                else:
+                    buf = np.ascontiguousarray(np.asarray(spec, float).ravel(order="F"))
+                    if buf.size != f.numel_in(i):
+                        raise ValueError(f"{f.name()}: input {i} has {buf.size} entries, not {f.numel_in(i)}")
+                    stride = 0
+                self.keep.append(buf)
+                in_ptr.append(buf.ctypes.data)
+                in_st.append(stride)
+                in_z.append(0)
+            self.rowbufs.append(rb)
+            ob = [np.zeros((nmax, f.nnz_out(j))) for j in range(f.n_out())]
+            self.outs.append(ob)
+            for o in ob:
+                out_ptr.append(o.ctypes.data)
+                out_st.append(o.shape[1])
+        S = len(stages)
+        arrays = dict(
+            f=np.array([k.kernel for k in kerns], np.uintp), n_in=np.array([s[0].n_in() for s in stages], np.int32),
+            n_out=np.array([s[0].n_out() for s in stages], np.int32), io=np.array(io, np.int32),
+            oo=np.array(oo, np.int32), in_ptr=np.array(in_ptr, np.uintp), in_st=np.array(in_st, np.int64),
+            in_z=np.array(in_z, np.int32), out_ptr=np.array(out_ptr, np.uintp), out_st=np.array(out_st, np.int64),
+            adv=np.array([int(bool(s[2])) for s in stages], np.int32),
+            arg=np.array([k.arg.ctypes.data for k in kerns], np.uintp),
+            res=np.array([k.res.ctypes.data for k in kerns], np.uintp),
+            iw=np.array([k.iw.ctypes.data for k in kerns], np.uintp),
+            w=np.array([k.w.ctypes.data for k in kerns], np.uintp), mem=np.array([k.mem for k in kerns], np.int32))
+        self.arrays = arrays
+        a = arrays
+        self.cargs = (S, a["f"].ctypes.data, a["n_in"].ctypes.data, a["n_out"].ctypes.data, a["io"].ctypes.data,
+                      a["oo"].ctypes.data, a["in_ptr"].ctypes.data, a["in_st"].ctypes.data, a["in_z"].ctypes.data,
+                      a["out_ptr"].ctypes.data, a["out_st"].ctypes.data, a["adv"].ctypes.data, a["arg"].ctypes.data,
+                      a["res"].ctypes.data, a["iw"].ctypes.data, a["w"].ctypes.data, a["mem"].ctypes.data)
+        zin = [(f, i) for f, inputs, _ in stages for i, spec in enumerate(inputs)
+               if isinstance(spec, str) and spec == "z"]
+        if not zin:
+            raise ValueError("chain: no stage reads the state")
+        self.z0 = np.zeros(zin[0][0].numel_in(zin[0][1]))
+
+    def __call__(self, z0, n: int, rows) -> list:
+        if not 0 <= n <= self.nmax:
+            raise ValueError(f"chain: {n} repetitions, at most {self.nmax}")
+        self.z0[:] = np.asarray(z0, float).ravel()
+        for bufs, vals in zip(self.rowbufs, rows):
+            for buf, v in zip(bufs, vals):
+                buf[:n] = np.asarray(v, float).reshape(n, -1)
+        flag = self.drv.chain(*self.cargs, self.z0.ctypes.data, n)
+        if flag:
+            raise RuntimeError(f"chain: a compiled kernel returned {flag}")
+        return self.outs
+
+
+def chain(stages: list, nmax: int) -> Chain | None:
+    """A :class:`Chain` of ``stages`` for up to ``nmax`` repetitions a call, or None when a stage's Function is
+    not a compiled kernel of the cache (or has sparse inputs) or there is no driver: the caller goes one call
+    at a time."""
+    kerns = [_kernel(f) for f, _, _ in stages]
+    if any(k is None for k in kerns):
+        return None
+    return Chain(stages, kerns, nmax, kerns[0].drv)

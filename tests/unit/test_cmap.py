@@ -77,3 +77,29 @@ def test_evaluate_rows_equals_casadi_map_with_padding():
     assert cmap.evaluate_rows(_kernel(), n, (X, U, K)) is None          # not compiled: the caller's fallback
     with pytest.raises(ValueError, match="input 2"):
         cmap.evaluate_rows(f, n, (X, U, K[:3]))
+
+
+@pytest.mark.skipif(compiler() is None, reason="no C compiler")
+def test_chain_equals_one_call_at_a_time_bit_for_bit():
+    z, t, k = ca.SX.sym("z", 3), ca.SX.sym("t"), ca.SX.sym("k", 2)
+    call = ca.Function("cmap_chain_call", [z, t, k], [z + ca.vertcat(ca.sin(t) * k[0], k[1] * z[0], 0)])
+    cross = ca.Function("cmap_chain_cross", [z, k], [z[0] * k[1] - z[2], ca.sum1(z)])
+    step = ca.Function("cmap_chain_step", [z, t, k], [ca.vertcat(z[1], -z[0] * ca.cos(t), z[2] + t * k[0])])
+    fc, fx, fs = compile_many([call, cross, step])
+    K = np.array([0.3, -1.7])
+    stages = [(fc, ["z", "row", K], True), (fx, ["z", K], False), (fs, ["z", "row", K], True)]
+    ch = cmap.chain(stages, 16)
+    assert ch is not None
+    z0, n = np.array([0.2, -0.4, 1.1]), 11
+    ts = 0.1 * np.arange(5, 5 + n)
+    outs = ch(z0, n, [[ts], [], [ts]])
+    zz = z0
+    for i in range(n):                         # one compiled call at a time, as the Walker makes them
+        zc = np.array(fc(zz, ts[i], K)).ravel()
+        x0, x1 = (float(v) for v in fx(zc, K))
+        zz = np.array(fs(zc, ts[i], K)).ravel()
+        assert np.array_equal(outs[0][0][i], zc) and np.array_equal(outs[2][0][i], zz)
+        assert outs[1][0][i, 0] == x0 and outs[1][1][i, 0] == x1
+    assert cmap.chain([(call, ["z", "row", K], True)], 4) is None     # not compiled: the caller's fallback
+    with pytest.raises(ValueError, match="at most 16"):
+        ch(z0, 17, [[ts], [], [ts]])
