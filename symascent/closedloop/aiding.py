@@ -117,14 +117,16 @@ def filter_step_kernel(cl: ClosedLoop, cov_function, modeled: list, name: str):
 
 def filter_step_function(cl: ClosedLoop, cov_function, modeled: list, name: str) -> ca.Function:
     """The compiled Function (z, t, h, k) → (Φ̂, Γ) behind :func:`filter_step_kernel` (for batched evaluation)."""
-    sym = cl.sym
-    f = cov_function(sym.fp.mu_m3ps2, sym.taus, sym.dt, cl.k_sym)
-    zs, ts, hs = ca.SX.sym("z", STATE.n), ca.SX.sym("t"), ca.SX.sym("h")
-    acc, gyr = imu_measurements(cl, zs, ca.DM.zeros(NOISE.n), ts, "peg", cl.design0())
-    u = STATE.unpack(zs)
-    x = ca.vertcat(u["rh_i"], u["vh_i"], u["qh_ib"], *[u["h_" + n] for n in modeled])
-    _, Phi, Gam = f(x, acc, gyr, hs, cl.k_sym)
-    return maybe_compile(ca.Function(name, [zs, ts, hs, cl.k_sym], [Phi, Gam]))
+    def build():
+        sym = cl.sym
+        f = cov_function(sym.fp.mu_m3ps2, sym.taus, sym.dt, cl.k_sym)
+        zs, ts, hs = ca.SX.sym("z", STATE.n), ca.SX.sym("t"), ca.SX.sym("h")
+        acc, gyr = imu_measurements(cl, zs, ca.DM.zeros(NOISE.n), ts, "peg", cl.design0())
+        u = STATE.unpack(zs)
+        x = ca.vertcat(u["rh_i"], u["vh_i"], u["qh_ib"], *[u["h_" + n] for n in modeled])
+        _, Phi, Gam = f(x, acc, gyr, hs, cl.k_sym)
+        return ca.Function(name, [zs, ts, hs, cl.k_sym], [Phi, Gam])
+    return maybe_compile(cl.graph(name, build))
 
 
 #: steps of a batched filter-kernel call: its outputs (~0.6 MB) stay in cache (256: slower than a call a step)

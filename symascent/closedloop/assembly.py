@@ -431,6 +431,18 @@ class ClosedLoop:
                     h=ca.SX.sym("h"), d=ca.SX.sym("d", len(DESIGN)), s=ca.SX.sym("s", SOURCES.n),
                     k=ca.SX.sym("k", self.params.n))
 
+    @cached_property
+    def graph_key(self) -> str | None:
+        """The key of this scenario's graphs in the graph store (:mod:`symascent.io.graphs`)."""
+        from symascent.io.graphs import scenario_key
+        return scenario_key(self.scenario)
+
+    def graph(self, name: str, build) -> ca.Function:
+        """The named Function ``build()`` of this model, built once: this process's, or the graph store's
+        (:func:`symascent.io.graphs.get`), or built now."""
+        from symascent.io import graphs
+        return graphs.get(self.graph_key, name, build)
+
     @property
     def k_sym(self) -> ca.SX:
         """The symbol of the parameter input ``k`` (last input of every map)."""
@@ -442,9 +454,10 @@ class ClosedLoop:
     @cached_property
     def _steps(self) -> dict:
         S = self._sym
-        return {m: ca.Function(f"step_{m}", [S["z"], S["w"], S["t"], S["h"], S["d"], S["k"]],
-                               [self.step_expr(S["z"], S["w"], S["t"], S["h"], S["d"], m)],
-                               ["z", "w", "t", "h", "d", "k"], ["z_next"]) for m in MODES}
+        return {m: self.graph(f"step_{m}", lambda m=m: ca.Function(
+                    f"step_{m}", [S["z"], S["w"], S["t"], S["h"], S["d"], S["k"]],
+                    [self.step_expr(S["z"], S["w"], S["t"], S["h"], S["d"], m)],
+                    ["z", "w", "t", "h", "d", "k"], ["z_next"])) for m in MODES}
 
     @cached_property
     def events(self) -> dict:
@@ -453,14 +466,15 @@ class ClosedLoop:
         S = self._sym
         z, t, k = S["z"], S["t"], S["k"]
         p = ca.SX.sym("p", 1)
-        ev = lambda name, e: ca.Function(name, [z, t, k], [e], ["z", "t", "k"], ["z_next"])
+        ev = lambda name, e: self.graph(name, lambda: ca.Function(name, [z, t, k], [e()], ["z", "t", "k"], ["z_next"]))
         return {
-            "peg_init": ev("peg_init", self.peg_init_expr(z, t)),
-            "peg_update": ev("peg_update", self.peg_update_expr(z, t)),
-            "fc_event": ev("fc_event", self.fc_event_expr(z, t)),
-            "psi": ca.Function("psi", [z, t, p, k], [self.psi_expr(z, t, p)], ["z", "t", "p", "k"], ["psi"]),
-            "crossing_fc": ca.Function("crossing_fc", [z, p, k], [self.crossing_fc_expr(z, p)], ["z", "p", "k"],
-                                       ["t_cross"]),
+            "peg_init": ev("peg_init", lambda: self.peg_init_expr(z, t)),
+            "peg_update": ev("peg_update", lambda: self.peg_update_expr(z, t)),
+            "fc_event": ev("fc_event", lambda: self.fc_event_expr(z, t)),
+            "psi": self.graph("psi", lambda: ca.Function("psi", [z, t, p, k], [self.psi_expr(z, t, p)],
+                                                         ["z", "t", "p", "k"], ["psi"])),
+            "crossing_fc": self.graph("crossing_fc", lambda: ca.Function(
+                "crossing_fc", [z, p, k], [self.crossing_fc_expr(z, p)], ["z", "p", "k"], ["t_cross"])),
         }
 
     def update_function(self, sensor: str) -> ca.Function:
@@ -494,7 +508,7 @@ class ClosedLoop:
     def initial(self) -> ca.Function:
         """initial(s, k) → z0."""
         s, k = self._sym["s"], self._sym["k"]
-        return ca.Function("initial", [s, k], [self.initial_expr(s)], ["s", "k"], ["z0"])
+        return self.graph("initial", lambda: ca.Function("initial", [s, k], [self.initial_expr(s)], ["s", "k"], ["z0"]))
 
     def command_function(self, mode: str) -> ca.Function:
         """(z, w, t, d, k) → (q_cmd, ω_cmd_i, m_cmd_b): the guidance and ACS commands of a mode, for numeric

@@ -303,8 +303,8 @@ def ascent_plan(cl) -> FlightPlan:
              Transition("depletion", "*", None, trigger="psi_depleted", params=(sc.vehicle.dry_mass_kg,),
                         state_index=STATE.slice("m").start, failure="propellant depleted"))
     im = STATE.slice("m").start
-    maps["psi_depleted"] = trigger_function("psi_depleted", ca.SX.sym("z", STATE.n), ca.SX.sym("t"),
-                                            lambda z, t, p_: z[im] - p_[0], cl.k_sym)
+    maps["psi_depleted"] = cl.graph("psi_depleted", lambda: trigger_function(
+        "psi_depleted", ca.SX.sym("z", STATE.n), ca.SX.sym("t"), lambda z, t, p_: z[im] - p_[0], cl.k_sym))
     kp = (("t0", "start"), ("t_po", "pitch_over"), ("t_peg", "peg_engage"), ("t_fc", "fine_count"), ("t_meco", "meco"))
     use = {"beacon": ("use_beacon", (sc.sensors.beacon.min_range_m,))}       # the filter's use conditions
     meas = tuple(Measurement(s, "update_" + s, getattr(sc.sensors, s).period_s, *use.get(s, (None, ())),

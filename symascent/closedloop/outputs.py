@@ -35,6 +35,10 @@ def nav_error_matrix(parameters: bool = True) -> np.ndarray:
 
 def output_function(cl: ClosedLoop) -> ca.Function:
     """Output quantities of the truth state and their tangent Jacobian H (seed §5.5.5)."""
+    return cl.graph("outputs", lambda: _output_function(cl))
+
+
+def _output_function(cl: ClosedLoop) -> ca.Function:
     z = ca.SX.sym("z", STATE.n)
     dz = ca.SX.sym("dz", STATE.nt)
 

@@ -54,18 +54,36 @@ def flags_key(flags: list[str] | None = None) -> str:
     return " ".join(list(flags or CFLAGS))
 
 
+def serial_hash(ser, flags: list[str] | None = None) -> str:
+    """The cache key of a Function from its serialisation, the compiler flags and the CasADi version."""
+    h = hashlib.sha256(ser.encode() if isinstance(ser, str) else ser)
+    h.update(flags_key(flags).encode())
+    h.update(ca.__version__.encode())
+    return h.hexdigest()[:20]
+
+
 def function_hash(f: ca.Function, flags: list[str] | None = None) -> str:
     """Hash of the serialised Function, the compiler flags and the CasADi version (memoised)."""
     flags = list(flags or CFLAGS)
     key = (id(f), tuple(flags))
     if key in _HASHES and _HASHES[key][0] is f:
         return _HASHES[key][1]
-    ser = f.serialize()
-    h = hashlib.sha256(ser.encode() if isinstance(ser, str) else ser)
-    h.update(flags_key(flags).encode())
-    h.update(ca.__version__.encode())
-    _HASHES[key] = (f, h.hexdigest()[:20])
+    _HASHES[key] = (f, serial_hash(f.serialize(), flags))
     return _HASHES[key][1]
+
+
+def serialise(f: ca.Function) -> tuple:
+    """(serialisation, :func:`function_hash`) of f (with the default flags), memoising the hash."""
+    ser = f.serialize()
+    h = serial_hash(ser)
+    _HASHES[(id(f), tuple(CFLAGS))] = (f, h)
+    return ser, h
+
+
+def seed_hash(f: ca.Function, h: str) -> None:
+    """Record ``h`` as f's :func:`function_hash` (default flags): f was deserialised from a serialisation
+    whose hash is h (:mod:`symascent.io.graphs`), so it need not be serialised again."""
+    _HASHES[(id(f), tuple(CFLAGS))] = (f, h)
 
 
 def compile_many(fs: list[ca.Function], flags: list[str] | None = None, jobs: int | None = None) -> list[ca.Function]:
