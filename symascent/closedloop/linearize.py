@@ -100,6 +100,32 @@ class Linearization:
                       for n, E in (call_maps or {}).items()})
         return dict(zip(specs, compile_derived_many(list(specs.values()))))
 
+    def compiled(self, kind: str, name: str = "", f: ca.Function | None = None) -> ca.Function:
+        """A derived Function LinCov evaluates a few times a flight, compiled (at
+        :data:`~symascent.io.compile.ONCE_FLAGS`) and loaded by a link keyed by what it derives from, so that a
+        warm process does not build its graph: ``"map"`` the dense :meth:`map_jacobian` of map ``f`` named
+        ``name`` (a jump, an event's jump), ``"trigger"`` the :meth:`trigger_gradient` of trigger ``f``,
+        ``"rate"`` :attr:`rate`, ``"initial"`` :attr:`initial`.  The same numbers as the virtual machine's."""
+        import sys
+
+        from symascent.io.compile import ONCE_FLAGS, compile_derived_many, function_hash, source_hash
+        from symascent.math import layout, quaternion, smath
+        if kind == "map":
+            spec = (f"jac_{name}", [function_hash(f)], lambda: self.map_jacobian(name, f))
+        elif kind == "trigger":
+            spec = (f"grad_{name}", [function_hash(f)], lambda: self.trigger_gradient(name, f))
+        elif kind == "rate":
+            spec = ("rate", [function_hash(self.cl.step_function(m)) for m in MODES], lambda: self.rate)
+        elif kind == "initial":
+            spec = ("initial_jac", [function_hash(self.cl.initial)], lambda: self.initial)
+        else:
+            raise ValueError(f"Linearization.compiled: unknown kind {kind!r}")
+        key = ("compiled", kind, *spec[1])
+        if key not in _DERIVED:
+            code = source_hash(sys.modules[__name__], layout, quaternion, smath)
+            _DERIVED[key] = compile_derived_many([(spec[0], [kind, *spec[1], code], spec[2])], ONCE_FLAGS)[0]
+        return _DERIVED[key]
+
     @cached_property
     def events(self) -> dict:
         """Jacobians of the seed flight's discrete maps (peg_init, peg_update, fc_event): see :meth:`map_jacobian`."""

@@ -28,6 +28,10 @@ import numpy as np
 # fused multiply-add where the target has one, e.g. aarch64), so a compiled kernel's results are
 # bit-identical to the CasADi virtual machine's.
 CFLAGS = ["-O2", "-ffp-contract=off", "-fPIC", "-shared"]
+# for derived kernels called a few times a flight (a jump's Jacobian, the event rates): -O0 compiles the
+# 100k-instruction PEG cold-start Jacobian in ~7 s (its -O0 call ~2 ms, once a flight) and a warm process then
+# loads it instead of building its graph (0.13 s); the same IEEE operations as written, like CFLAGS
+ONCE_FLAGS = ["-O0", "-ffp-contract=off", "-fPIC", "-shared"]
 _warned = False
 log = logging.getLogger("symascent.compile")
 
@@ -244,18 +248,18 @@ def numpy_views(f: ca.Function, sparse: bool = False):
     return call
 
 
-def compile_derived_many(specs: list) -> list[ca.Function]:
+def compile_derived_many(specs: list, flags: list[str] | None = None) -> list[ca.Function]:
     """Compiled kernels derived deterministically from other graphs (e.g. the Jacobians of step maps), one per
     spec ``(name, key_parts, build)``.  A kernel is loaded without building its graph when a link file of
     the cache maps ``key_parts`` (the hashes of what it is derived from, and of the code deriving it) to the
     compiled library; the missing ones are built (``build()`` makes the Function) and then compiled
-    together, one compiler process per core (:func:`compile_many`), and linked."""
+    together, one compiler process per core (:func:`compile_many`, with ``flags``), and linked."""
     if compiler() is None or os.environ.get("SYMASCENT_NO_COMPILE"):
-        return compile_many([build() for _, _, build in specs])
+        return compile_many([build() for _, _, build in specs], flags)
     out: list = [None] * len(specs)
     links, todo = {}, {}
     for i, (name, key_parts, build) in enumerate(specs):
-        h = hashlib.sha256("\n".join([name, *key_parts, flags_key(), ca.__version__]).encode()).hexdigest()[:20]
+        h = hashlib.sha256("\n".join([name, *key_parts, flags_key(flags), ca.__version__]).encode()).hexdigest()[:20]
         link = links[i] = cache_dir() / f"{name}_{h}.link"
         if link.exists():
             so = cache_dir() / link.read_text().strip()
@@ -263,9 +267,9 @@ def compile_derived_many(specs: list) -> list[ca.Function]:
                 out[i] = _external(name, so)
                 continue
         todo[i] = build()
-    for i, cf in zip(todo, compile_many(list(todo.values()))):
+    for i, cf in zip(todo, compile_many(list(todo.values()), flags)):
         f, link = todo[i], links[i]
-        so = cache_dir() / f"{f.name()}_{function_hash(f)}.so"
+        so = cache_dir() / f"{f.name()}_{function_hash(f, flags)}.so"
         if so.exists():
             tmp = link.with_name(f"{link.name}.{os.getpid()}_{threading.get_ident()}")
             tmp.write_text(so.name)

@@ -304,7 +304,7 @@ class Propagator:
                 out[j] = LinOp(A.take(ia).reshape(na, na), B.take(ib).reshape(na, NOISE.n))
             elif op.role in ("call", "jump"):
                 if op.kind not in maps:
-                    maps[op.kind] = numpy_views(lin.map_jacobian(op.kind, self.plan.maps[op.kind]))
+                    maps[op.kind] = numpy_views(lin.compiled("map", op.kind, self.plan.maps[op.kind]))
                 _, A, _ = maps[op.kind](fl.z[j], op.t, self.k)
                 out[j] = LinOp(A.take(ia).reshape(na, na))
             else:
@@ -319,21 +319,22 @@ class Propagator:
         zm, te = fl.z[j], op.t
         na = len(act)
         if tr.jump is not None:
-            _, G, Gt = (np.asarray(x) for x in lin.map_jacobian(tr.jump, plan.maps[tr.jump])(zm, te, self.k))
+            _, G, Gt = (np.asarray(x) for x in lin.compiled("map", tr.jump, plan.maps[tr.jump])(zm, te, self.k))
             G, Gt = G[np.ix_(act, act)], Gt.ravel()[act]
         else:
             G, Gt = np.eye(na), np.zeros(na)
         src = plan.phase(tr.source).mode
-        f_minus = np.asarray(lin.rate(zm, te, self.d, self.k)[MODES.index(src)]).ravel()[act]
+        rate = lin.compiled("rate")
+        f_minus = np.asarray(rate(zm, te, self.d, self.k)[MODES.index(src)]).ravel()[act]
         p = np.array(tr.params, float)
-        grad = lin.trigger_gradient(tr.trigger, plan.maps[tr.trigger])
+        grad = lin.compiled("trigger", tr.trigger, plan.maps[tr.trigger])
         _, dpsi, dpsi_dt, _ = (np.asarray(x) for x in grad(zm, te, p, self.k))
         dpsi = dpsi.ravel()[act]
         psidot = float(dpsi @ f_minus + dpsi_dt.ravel()[0])
         jump_rate = G @ f_minus + Gt.ravel()
         if not tr.align_clock and tr.target is not None:
             zp = fl.z[j + 1]
-            f_plus = np.asarray(lin.rate(zp, te, self.d, self.k)[MODES.index(plan.phase(tr.target).mode)]).ravel()[act]
+            f_plus = np.asarray(rate(zp, te, self.d, self.k)[MODES.index(plan.phase(tr.target).mode)]).ravel()[act]
             jump_rate = jump_rate - f_plus
         shaping = G + np.outer(jump_rate, -dpsi / psidot)
         return LinOp(shaping, event=tr.name, dpsi=dpsi, psidot=psidot)

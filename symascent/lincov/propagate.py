@@ -92,9 +92,16 @@ class LinCovResult:
 
 
 def output_jacobians(yfun: ca.Function, Z: np.ndarray) -> np.ndarray:
-    """H (K, n_out, nt) of the output function at the states Z (K, n): one zero-copy call a state (building
-    a K-fold map of the function costs ~7x more than these calls)."""
-    from symascent.io.compile import numpy_views
+    """H (K, n_out, nt) of the output function at the states Z (K, n): the compiled function over all K states
+    in one call of the C driver (:func:`symascent.io.cmap.evaluate_rows`; the same numbers as the virtual
+    machine's), else one zero-copy call a state (building a K-fold map of the function costs ~7x more)."""
+    from symascent.io.cmap import evaluate_rows
+    from symascent.io.compile import maybe_compile, numpy_views
+    (r, c) = yfun.size_out(1)
+    if yfun.nnz_out(1) == r * c:
+        res = evaluate_rows(maybe_compile(yfun), len(Z), (Z,))
+        if res is not None:                  # row k: H's entries column-major
+            return res[1].reshape(len(Z), c, r).transpose(0, 2, 1)
     ins = [yfun.sx_in(i) for i in range(yfun.n_in())]
     call = numpy_views(ca.Function(yfun.name() + "_dense", ins, [ca.densify(o) for o in yfun.call(ins)]))
     H = np.empty((Z.shape[0],) + yfun.size_out(1))
@@ -130,7 +137,7 @@ def _run(cl, flight, lin) -> LinCovResult:
     # of E L, H L), so a small variance obtained by cancellation of large correlated terms (the
     # clock-aligned angular velocity at t_fc, the navigation errors δx − δx̂) carries round-off of
     # eps·κ instead of eps·κ² as in C-form (κ: ratio of the contributing to the resulting 1σ)
-    G0 = np.asarray(lin.initial(cl.k)[1])
+    G0 = np.asarray(lin.compiled("initial")(cl.k)[1])
     S0 = source_variances(sc)
     L = G0[act] * np.sqrt(S0)
     L = L[:, np.any(L != 0, axis=0)]
@@ -138,7 +145,7 @@ def _run(cl, flight, lin) -> LinCovResult:
     yfun = output_function(cl)
 
     t2 = time.perf_counter()
-    lin.rate  # build the event-shaping derivatives outside the timed loop
+    lin.compiled("rate")  # load the event-shaping derivatives outside the timed loop
     timing["build_s"] = time.perf_counter() - t2
     t2 = time.perf_counter()
     steps = fl.step_index()
