@@ -62,6 +62,15 @@ class SpanRunner:
         if wk.generic[i]:
             return 0
         ph = plan.phases[i]
+        with_call = False
+        if ph.call is not None:
+            kp = plan.call_steps(ph)
+            with_call = k > ws.k_entry[0] and (k - ws.k_entry[0]) % kp == 0
+            if with_call and kp != 1:
+                return 0
+        ch = self._chain(i, with_call)
+        if ch is None:                            # a map not compiled: step by step
+            return 0
         n = SPAN
         if wk.max_steps is not None:
             n = min(n, wk.max_steps - k)
@@ -79,14 +88,8 @@ class SpanRunner:
             T = tr.at_s if tr.at_s is not None else ws.times[tr.after][0] + tr.delay_s
             inside = (T < t_end + EPS_S) if tr.target is None else ((t + EPS_S < T) & (T < t_end - EPS_S))
             ok &= ~inside
-        with_call = False
         if ph.call is not None:
-            kp = plan.call_steps(ph)
-            need = (kk > ws.k_entry[0]) & ((kk - ws.k_entry[0]) % kp == 0)
-            with_call = bool(need[0])
-            if with_call and kp != 1:
-                return 0
-            ok &= need == with_call
+            ok &= ((kk > ws.k_entry[0]) & ((kk - ws.k_entry[0]) % kp == 0)) == with_call
         if not with_call and self.crossers[i]:
             if wk.stale[0] or any(tr.name not in wk.cross for tr in self.crossers[i]):
                 return 0                          # the walk evaluates the crossing times first
@@ -94,9 +97,6 @@ class SpanRunner:
                 ok &= ~(wk.cross[tr.name][0] < t_end - EPS_S)
         n = int(np.argmin(ok)) if not ok.all() else n
         if n == 0:
-            return 0
-        ch = self._chain(i, with_call)
-        if ch is None:
             return 0
         rows = [[t[:n]]] if with_call else []
         rows += [[] for _ in self.crossers[i]] if with_call else []

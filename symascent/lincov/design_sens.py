@@ -127,7 +127,7 @@ class DesignSensitivity:
         derives it.  The engine's step Jacobians are loaded (or compiled) by its Propagator the same way."""
         import sys
 
-        from symascent.io.compile import compile_derived_many, compile_many, function_hash, numpy_call, source_hash
+        from symascent.io.compile import compile_derived_many, function_hash, numpy_call, source_hash
         from symascent.math import layout, quaternion, smath
         modes = ("vr", "po", "peg", "fc")
         code = source_hash(sys.modules[__name__], sys.modules[Linearization.__module__], layout, quaternion, smath)
@@ -143,8 +143,7 @@ class DesignSensitivity:
         # the tangents' outputs are sparse (A's structure: ~12 % of its entries); they run for every step and
         # periodic call: mapped over chunks of them (tangent_batch)
         out = {"tan": {m: BatchedKernel(f, shared=("d", "k"), b_out=1) for m, f in zip(modes, derived[:k])},
-               "jvp": {m: numpy_call(f) for m, f in zip(modes, derived[k:2 * k])},
-               "step": dict(zip(modes, compile_many(list(steps.values()))))}
+               "jvp": {m: numpy_call(f) for m, f in zip(modes, derived[k:2 * k])}}
         out["ev_tan"] = {"peg_init": RowGather(self._tangent_event("peg_init")),
                          "peg_update": BatchedKernel(derived[-1], shared=("k",))}
         out["ev_jvp"] = {n: numpy_call(self._jvp_event(n)) for n in ("peg_init", "peg_update")}
@@ -255,7 +254,7 @@ class DesignSensitivity:
         vals = self.design0() if values is None else np.asarray(values, float).ravel()
         if vals.shape != (len(self.design),):
             raise ValueError(f"design values: expected {len(self.design)} numbers for {self.design}")
-        K = self._kernels
+        self._kernels                         # (loaded, or compiled, before the timed parts)
         timing["kernels_s"] = time.perf_counter() - t_wall
         sc = self.sc
         d, t_fc, dD, dTfc, nd, P = self._directions(vals, derivatives)
@@ -265,7 +264,7 @@ class DesignSensitivity:
         plan = ascent_plan(self.cl)
         if t_fc != sc.profile.fine_count_s:
             plan = plan.replace_transition("fine_count", params=(t_fc,)).replace_transition("meco", delay_s=t_fc)
-        funcs = {"step_" + m: simulate.wrap(f) for m, f in K["step"].items()}
+        funcs = simulate.numeric_functions(plan, compiled=True)
         z0 = self.cl.initial_state()
         fl = simulate.fly(self.cl, z0, funcs=funcs, design=d, plan=plan)
         timing["nominal_s"] = time.perf_counter() - t1
