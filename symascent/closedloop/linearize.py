@@ -101,30 +101,41 @@ class Linearization:
         return dict(zip(specs, compile_derived_many(list(specs.values()))))
 
     def compiled(self, kind: str, name: str = "", f: ca.Function | None = None) -> ca.Function:
+        """One of :meth:`compiled_many`."""
+        return self.compiled_many([(kind, name, f)])[0]
+
+    def compiled_many(self, requests: list) -> list:
         """A derived Function LinCov evaluates a few times a flight, compiled (at
         :data:`~symascent.io.compile.ONCE_FLAGS`) and loaded by a link keyed by what it derives from, so that a
         warm process does not build its graph: ``"map"`` the dense :meth:`map_jacobian` of map ``f`` named
         ``name`` (a jump, an event's jump), ``"trigger"`` the :meth:`trigger_gradient` of trigger ``f``,
-        ``"rate"`` :attr:`rate`, ``"initial"`` :attr:`initial`.  The same numbers as the virtual machine's."""
+        ``"rate"`` :attr:`rate`, ``"initial"`` :attr:`initial`; ``requests`` lists ``(kind, name, f)``, the
+        missing ones are compiled together.  The same numbers as the virtual machine's."""
         import sys
 
         from symascent.io.compile import ONCE_FLAGS, compile_derived_many, function_hash, source_hash
         from symascent.math import layout, quaternion, smath
-        if kind == "map":
-            spec = (f"jac_{name}", [function_hash(f)], lambda: self.map_jacobian(name, f))
-        elif kind == "trigger":
-            spec = (f"grad_{name}", [function_hash(f)], lambda: self.trigger_gradient(name, f))
-        elif kind == "rate":
-            spec = ("rate", [function_hash(self.cl.step_function(m)) for m in MODES], lambda: self.rate)
-        elif kind == "initial":
-            spec = ("initial_jac", [function_hash(self.cl.initial)], lambda: self.initial)
-        else:
-            raise ValueError(f"Linearization.compiled: unknown kind {kind!r}")
-        key = ("compiled", kind, *spec[1])
-        if key not in _DERIVED:
+        keys, specs = [], {}
+        for kind, name, f in requests:
+            if kind == "map":
+                spec = (f"jac_{name}", [function_hash(f)], lambda name=name, f=f: self.map_jacobian(name, f))
+            elif kind == "trigger":
+                spec = (f"grad_{name}", [function_hash(f)], lambda name=name, f=f: self.trigger_gradient(name, f))
+            elif kind == "rate":
+                spec = ("rate", [function_hash(self.cl.step_function(m)) for m in MODES], lambda: self.rate)
+            elif kind == "initial":
+                spec = ("initial_jac", [function_hash(self.cl.initial)], lambda: self.initial)
+            else:
+                raise ValueError(f"Linearization.compiled: unknown kind {kind!r}")
+            key = ("compiled", kind, *spec[1])
+            keys.append(key)
+            if key not in _DERIVED:
+                specs[key] = (spec[0], [kind, *spec[1]], spec[2])
+        if specs:
             code = source_hash(sys.modules[__name__], layout, quaternion, smath)
-            _DERIVED[key] = compile_derived_many([(spec[0], [kind, *spec[1], code], spec[2])], ONCE_FLAGS)[0]
-        return _DERIVED[key]
+            got = compile_derived_many([(n, [*parts, code], b) for n, parts, b in specs.values()], ONCE_FLAGS)
+            _DERIVED.update(zip(specs, got))
+        return [_DERIVED[k] for k in keys]
 
     @cached_property
     def events(self) -> dict:

@@ -291,6 +291,16 @@ class Propagator:
                 args = (fl.z[js], w0, ts, [fl.ops[j].h for j in js], self.d, self.k)
             for j, lop in zip(js, gathers[key].batch(len(js), *args).linops()):
                 out[j] = lop
+        # the once-a-flight derived maps (jumps' and events' Jacobians, rates, trigger gradients), compiled together
+        once = [("initial", "", None)]
+        for j, op in enumerate(fl.ops):
+            if out[j] is None and op.role in ("call", "jump"):
+                once.append(("map", op.kind, self.plan.maps[op.kind]))
+            elif out[j] is None and op.role == "event":
+                tr = self.plan.transition(op.transition)
+                once += [("rate", "", None), ("trigger", tr.trigger, self.plan.maps[tr.trigger])]
+                once += [("map", tr.jump, self.plan.maps[tr.jump])] if tr.jump is not None else []
+        lin.compiled_many(once)
         maps = {}
         for j, op in enumerate(fl.ops):
             if out[j] is not None:
