@@ -2,12 +2,15 @@
 
     python3 studies/benchmarks/run.py [--mc-samples 500] [--skip-design]
 
-Measured, warm (every case is run once untimed first, so kernels come from the compile cache):
+Measured, warm (the baseline LinCov and each Monte Carlo and sizing run once untimed first, so kernels come
+from the compile cache):
 
 * ``symascent lincov --case baseline --json`` — the wall it prints, and the split of LinCov's time; the
-  same in three fresh processes (as from a shell: the graphs a warm process holds are built again);
+  same in three fresh processes (as from a shell: graphs read from the graph store, kernel libraries
+  loaded, which a warm process already holds);
 * LinCov on high_cost, low_cost and a changed-value scenario (site, azimuth, vehicle, target, profile,
-  gains, slosh frequency), with the number of kernels compiled for it (0: values are kernel inputs);
+  gains, slosh frequency), each on its first run in the process, with the number of kernels compiled for
+  it (0: values are kernel inputs; a value set never seen on the machine builds its graphs once, ~0.25 s);
 * a serial Monte Carlo of ``--mc-samples`` baseline samples: wall, samples per second, and LinCov's
   time over one MC sample's time;
 * the grades-only sizing of ``studies/sizing/requirements.toml`` including its verification LinCov (no
@@ -86,8 +89,8 @@ def _lincov_split() -> dict:
 
 def _lincov_fresh(runs: int = 3) -> dict:
     """``symascent lincov --case baseline --json`` in fresh processes (warm cache), as from a shell: the wall
-    it prints (which then also builds the graphs a warm process already holds) and the process's wall
-    (with Python start-up and imports)."""
+    it prints (which then also reads the graphs from the graph store and loads every kernel library, which a
+    warm process already holds) and the process's wall (with Python start-up and imports)."""
     import subprocess
     printed, proc = [], []
     for _ in range(runs):
