@@ -123,6 +123,11 @@ class SpanRunner:
         """The rows the walk's failure monitor would look at (its quick health test for a batch of one, by row)."""
         wk = self.wk
         V = Zs[:, wk.mon_cols]
+        with np.errstate(over="ignore", invalid="ignore"):   # (rows past a failure: discarded, not warned about)
+            return self._unhealthy_rows(Zs, V, i)
+
+    def _unhealthy_rows(self, Zs, V, i) -> np.ndarray:
+        wk = self.wk
         bad = ~np.isfinite(Zs).all(axis=1)
         bad |= V[:, 0] * V[:, 0] + V[:, 1] * V[:, 1] + V[:, 2] * V[:, 2] > self.lim2
         if wk.guided[i]:
