@@ -144,6 +144,7 @@ class _Kernel:
                 raise RuntimeError(f"{self.name}: the compiled kernel returned {flag}")
 
         run.keepalive = (self, ins, outs, in_ptr, out_ptr, in_st, out_st)
+        run.in_ptr = in_ptr                 # (re-pointable: an input read in place, :func:`serial_map`)
         return run
 
 
@@ -176,11 +177,20 @@ def serial_map(f: ca.Function, B: int, shared=(), sparse: bool = False):
     run = kern.bind(ins, [0 if i in shared else f.numel_in(i) for i in range(n_in)],
                     outs, [f.nnz_out(i) for i in range(n_out)], B)
 
+    in_ptr, own = run.in_ptr, [a.ctypes.data for a in ins]
+
     def call(*args):
         if len(args) != n_in:
             raise TypeError(f"{name}: {len(args)} arguments given, {n_in} expected")
-        for a, x in zip(ins, args):
-            a[:] = np.asarray(x, dtype=float).ravel(order="F")   # CasADi is column-major
+        held = []
+        for i, (a, x) in enumerate(zip(ins, args)):
+            x = np.asarray(x, dtype=float)
+            if x.size == a.size and x.flags.f_contiguous and x.flags.aligned:
+                in_ptr[i] = x.ctypes.data          # already column-major: read in place (the same numbers)
+                held.append(x)
+            else:
+                a[:] = x.ravel(order="F")          # CasADi is column-major
+                in_ptr[i] = own[i]
         run()
         return outs
 

@@ -35,6 +35,14 @@ def test_serial_map_equals_casadi_map_bit_for_bit():
     # a second call with other inputs overwrites the buffers (no stale column)
     X2 = rng.standard_normal((3, B))
     assert np.array_equal(ref(X2, U, K)[0], ours(X2, U, K)[0])
+    # a column-major input is read in place (the Walker's Z.T), a row-major one copied: the same numbers,
+    # and a copied input after an in-place one is read from the copy
+    Zrows = rng.standard_normal((B, 3))
+    want = ref(Zrows.T, U, K)[0].copy()
+    assert np.array_equal(ours(Zrows.T, U, K)[0], want)
+    assert np.array_equal(ours(np.ascontiguousarray(Zrows.T), U, K)[0], want)
+    assert np.array_equal(ours(np.asfortranarray(X2), U, K)[0], ref(X2, U, K)[0])
+    assert np.array_equal(ours(X2, U, K)[0], ref(X2, U, K)[0])
     with pytest.raises(TypeError, match="3 expected"):
         ours(X, U)
 
