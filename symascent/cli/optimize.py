@@ -6,7 +6,6 @@ from pathlib import Path
 from symascent.config.scenario import Scenario
 from symascent.design.optimize_nominal import NominalOptimisation, optimize_nominal
 from symascent.io import results
-from symascent.plotting.trajectory import flight_history, optimal_history, optimize_figures
 
 #: layout of the optimal ascent's state x
 X_LAYOUT = ["r_i"] * 3 + ["v_i"] * 3 + ["m"] + ["u_i"] * 3 + ["omega_i"] * 3
@@ -26,6 +25,7 @@ def write_outputs(res: NominalOptimisation, out, plots: bool = True, say=lambda 
     paths = results.save(out, "optimize_nominal", arrays, meta)
     say(f"results: {paths[0]} {paths[1]}")
     if plots:
+        from symascent.plotting.trajectory import flight_history, optimal_history, optimize_figures
         H = {"optimal": optimal_history(sc, rs), "closed_loop_optimised": flight_history(*res.optimised),
              "seed_profile": flight_history(*res.seed)}
         figs = optimize_figures(H, Path(out) / "figures", f" ({sc.meta.name})")

@@ -15,7 +15,6 @@ from symascent.design.sizing import pareto_front
 from symascent.design.sizing_aided import cheapest, size_subsets, subset_table
 from symascent.design.sizing_result import SizingResult, size
 from symascent.design.verification import sized_scenario, verify_lincov, verify_montecarlo
-from symascent.plotting.sizing import pareto_figure
 
 
 def add_size_arguments(q) -> None:
@@ -69,6 +68,7 @@ def write_pareto(say, d: Path, model, bud, sol) -> None:
     j = max(act, key=lambda i: sol.duals[i] * sol.limits[i])
     name = sol.names[j]
     front = pareto_front(model, name)
+    from symascent.plotting.sizing import pareto_figure  # (matplotlib only when figures are drawn)
     p = pareto_figure(front, d / "figures" / f"pareto_{name.replace('.', '_')}.png",
                       mark=(sol.limits[j], sol.cost), baseline=bud.three_sigma()[name])
     (d / f"pareto_{name.replace('.', '_')}.json").write_text(json.dumps(jsonable(front), indent=1))
