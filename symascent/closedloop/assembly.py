@@ -286,7 +286,8 @@ class ClosedLoop:
         the same update with the gain (and the gate's S) of the nominal's P̂⁻ and measurement Jacobian H
         (:func:`symascent.fsw.filtercov.nominal_gain_update_function`): the Monte Carlo's nominal gains."""
         memo = self.__dict__.setdefault("_gain_maps", {})
-        if sensor not in memo:
+
+        def build():
             S = self._sym
             P = ca.SX.sym("P", AIDED_FILTER.nt, AIDED_FILTER.nt)
             H = ca.SX.sym("H", self._meas_jac[sensor].size1_out(1), AIDED_FILTER.nt)
@@ -295,10 +296,12 @@ class ClosedLoop:
             y, valid = self.measurement(z, NOISE.unpack(S["w"]), S["t"], sensor)
             x_plus, acc, used, passed = nominal_gain_update_function(sensor, self.ap)(filter_state(z), P, H, y,
                                                                                       valid, S["t"], f)
-            memo[sensor] = ca.Function(f"nominal_gain_update_{sensor}", [S["z"], S["w"], S["t"], P, H, f, S["k"]],
-                                       [STATE.pack(with_filter_state(z, x_plus)), acc, valid, used, passed],
-                                       ["z", "w", "t", "P", "H", "force", "k"],
-                                       ["z_next", "accepted", "valid", "used", "passed"])
+            return ca.Function(f"nominal_gain_update_{sensor}", [S["z"], S["w"], S["t"], P, H, f, S["k"]],
+                               [STATE.pack(with_filter_state(z, x_plus)), acc, valid, used, passed],
+                               ["z", "w", "t", "P", "H", "force", "k"],
+                               ["z_next", "accepted", "valid", "used", "passed"])
+        if sensor not in memo:
+            memo[sensor] = self.graph(f"nominal_gain_update_{sensor}", build)
         return memo[sensor]
 
     def residual_function(self, sensor: str) -> ca.Function:
@@ -328,18 +331,19 @@ class ClosedLoop:
 
     @cached_property
     def _meas_jac(self) -> "_PerSensor":
-        return _PerSensor(lambda s: measurement_function(s, self.ap))
+        return _PerSensor(lambda s: self.graph(f"measurement_{s}", lambda: measurement_function(s, self.ap)))
 
     def use_function(self, sensor: str) -> ca.Function:
         """``use_<sensor>``: (z, t, p, k) → margin, the flight software's condition for using the sensor's
         measurement (:func:`symascent.fsw.aiding.use_margin`, from the navigated state: ≥ 0, use it)."""
         memo = self.__dict__.setdefault("_use_maps", {})
-        if sensor not in memo:
+        def build():
             S = self._sym
             z, p = STATE.unpack(S["z"]), ca.SX.sym("p", 1)
             m = use_margin(sensor, {"r_i": z["rh_i"], "v_i": z["vh_i"]}, S["t"], self.ap, p)
-            memo[sensor] = ca.Function(f"use_{sensor}", [S["z"], S["t"], p, S["k"]], [m], ["z", "t", "p", "k"],
-                                       ["margin"])
+            return ca.Function(f"use_{sensor}", [S["z"], S["t"], p, S["k"]], [m], ["z", "t", "p", "k"], ["margin"])
+        if sensor not in memo:
+            memo[sensor] = self.graph(f"use_{sensor}", build)
         return memo[sensor]
 
     def residual_expr(self, zv, wv, t, sensor: str):
@@ -494,7 +498,8 @@ class ClosedLoop:
 
     def _build_update_maps(self, s: str) -> tuple:
         """(update_<s>, filter_update_<s>) of one sensor (the Joseph form's graph is most of an aided plan's
-        building: only the sensors a plan flies build theirs)."""
+        building: only the sensors a plan flies build theirs; not in the graph store: reading the dense Joseph
+        form's 13–18 MB back, 0.20 s a sensor, is slower than building it, 0.15–0.18 s)."""
         S = self._sym
         P = ca.SX.sym("P", AIDED_FILTER.nt, AIDED_FILTER.nt)
         f = ca.SX.sym("force", self._meas_jac[s].size1_out(1))
