@@ -9,8 +9,9 @@ step.  :class:`SpanRunner` runs up to :data:`SPAN` such steps in one call of the
 inside it, or whose state the failure monitor would look at, and every step after it, are discarded and
 walked one at a time by :class:`~symascent.closedloop.flight.Walker`.  The kernels are the ones the walk
 calls, on the same inputs, so the recorded operations and states are the same, bit for bit.  It runs only
-where that holds by construction: a batch of one, noise-free (the nominal), compiled kernels, no observer,
-no filter covariance carried, every failure trigger on a state component.
+where that holds by construction: a closed-loop plan (its failure monitor's state layout), a batch of one,
+noise-free (the nominal), compiled kernels, no observer, no filter covariance carried, every failure trigger
+on a state component.
 """
 from __future__ import annotations
 
@@ -37,8 +38,8 @@ class SpanRunner:
 
     @staticmethod
     def applies(walker, kern, B: int) -> bool:
-        return (B == 1 and walker.observer is None and walker.ekf is None and hasattr(kern, "chain")
-                and all(tr.state_index is not None for tr in walker.plan.failures))
+        return (B == 1 and walker.plan.closed_loop and walker.observer is None and walker.ekf is None
+                and hasattr(kern, "chain") and all(tr.state_index is not None for tr in walker.plan.failures))
 
     def _chain(self, i: int, with_call: bool):
         key = (i, with_call)
