@@ -76,3 +76,27 @@ def test_the_closed_loop_maps_come_back_the_same(store, monkeypatch):
         == built
     c = ClosedLoop(config.load("baseline", {"vehicle.thrust_n": 27000.0}))        # another value: its own entry
     assert c.graph_key != a.graph_key
+
+
+def test_a_warm_process_builds_no_graph_for_lincov(lincov_case, monkeypatch):
+    """After one LinCov of the baseline (graphs stored, kernels compiled and linked), a process that holds
+    nothing — every in-process memo emptied — runs it again without building a single graph: every
+    expression builder of the closed loop and every derivation of the linearisation is made to fail."""
+    from symascent import lincov
+    from symascent.closedloop import assembly, linearize, outputs
+    monkeypatch.setattr(graphs, "_MEMO", {})
+    monkeypatch.setattr(graphs, "_INDEX", {})
+    monkeypatch.setattr(linearize, "_DERIVED", {})
+
+    def no_build(*a, **k):
+        raise AssertionError("a graph was built")
+    for name in ("step_expr", "peg_init_expr", "peg_update_expr", "fc_event_expr", "psi_expr", "crossing_fc_expr",
+                 "initial_expr"):
+        monkeypatch.setattr(assembly.ClosedLoop, name, no_build)
+    for name in ("_build_step_jacobian", "_build_map_jacobian", "_build_rate", "_build_initial",
+                 "_build_trigger_gradient"):
+        monkeypatch.setattr(linearize.Linearization, name, no_build)
+    monkeypatch.setattr(outputs, "_output_function", no_build)
+    _, ref, _ = lincov_case("baseline")
+    res = lincov.run(ClosedLoop(config.load("baseline")))
+    np.testing.assert_array_equal(res.C_meco, ref.C_meco)
