@@ -26,9 +26,17 @@ def gain(P, H, S):
 
 def joseph(P, K, H, R):
     """P⁺ = (I − K H) P (I − K H)ᵀ + K R Kᵀ: symmetric and positive semi-definite for any gain, and
-    equal to (I − K H) P for the optimal one."""
-    IKH = sm.eye(P.shape[0]) - sm.mtimes(K, H)
-    return sm.mtimes(IKH, P, sm.T(IKH)) + sm.mtimes(K, R, sm.T(K))
+    equal to (I − K H) P for the optimal one.
+
+    Evaluated in its low-rank form (the same expression, only regrouped): with P_a = (I − K H) P =
+    P − K (H P), (I − K H) P (I − K H)ᵀ = P_a − (P_a Hᵀ) Kᵀ, so P⁺ = P_a + (K R − P_a Hᵀ) Kᵀ — products
+    with the m measurement rows, O(m n²) instead of the two n × n products' O(n³) (m = 1–3, n = 57 in
+    the aided filter: 44 028 symbolic instructions instead of 200 739 for the star tracker, 27 046
+    instead of 152 618 for the beacon).  Only the lower triangle is formed and mirrored
+    (:func:`~symascent.math.smath.symm_lower`), so P⁺ is symmetric exactly, for any P."""
+    Pa = P - sm.mtimes(K, sm.mtimes(H, P))
+    G = sm.mtimes(K, R) - sm.mtimes(Pa, sm.T(H))
+    return sm.symm_lower(Pa + sm.mtimes(G, sm.T(K)))
 
 
 def gain_tangent(P, H, R, K, dP, dR):

@@ -131,6 +131,15 @@ def inv(a):
     return np.linalg.inv(np.asarray(a, dtype=float))
 
 
+def symm_lower(a):
+    """The symmetric matrix of a square matrix's lower triangle (diagonal included): entry (i, j) and (j, i)
+    are both a[max(i, j), min(i, j)] (for CasADi the same expression, so it is computed once)."""
+    if is_casadi(a):
+        return ca.densify(ca.tril2symm(ca.tril(a)))
+    a = np.asarray(a, dtype=float)
+    return np.tril(a) + np.tril(a, -1).T
+
+
 def eye(n):
     return np.eye(n)
 

@@ -242,6 +242,35 @@ def test_gate_per_component():
 
 # -- Joseph form ------------------------------------------------------------------------------------
 
+def test_joseph_low_rank_form_is_the_textbook_product_and_exactly_symmetric():
+    """ekf.joseph regroups (I − K H) P (I − K H)ᵀ + K R Kᵀ into rank-m products (O(m n²)): the same matrix as
+    the two n × n products to round-off, for optimal and other gains, numpy and CasADi alike, and symmetric
+    bit for bit (one triangle mirrored), with under a quarter of the symbolic instructions."""
+    rng = np.random.default_rng(11)
+    n, m = AIDED_FILTER.nt, 3
+    P = covariance(rng, n, filter_scales())
+    H = np.zeros((m, n))
+    H[:, 6:15] = rng.standard_normal((m, 9)) / filter_scales()[6:15]
+    R = np.diag([1e-2, 1.0, 3.0]) * 1e-10
+    K0 = ekf.gain(P, H, ekf.innovation_covariance(P, H, R))
+    d = np.sqrt(np.diag(P))
+    for K in (K0, 0.5 * K0, np.zeros_like(K0)):
+        IKH = np.eye(n) - K @ H
+        want = IKH @ P @ IKH.T + K @ R @ K.T
+        got = ekf.joseph(P, K, H, R)
+        assert np.array_equal(got, got.T)
+        assert np.max(np.abs(got - want) / np.outer(d, d)) < 1e-13
+    np.testing.assert_array_equal(ekf.joseph(P, np.zeros_like(K0), H, R), P)      # K = 0: P unchanged
+    Ps, Ks = ca.SX.sym("P", n, n), ca.SX.sym("K", n, m)
+    f = ca.Function("j", [Ps, Ks], [ekf.joseph(Ps, Ks, ca.DM(H), ca.DM(R))])
+    Pj = np.asarray(f(P, K0))
+    assert np.array_equal(Pj, Pj.T)
+    np.testing.assert_allclose(Pj, ekf.joseph(P, K0, H, R), rtol=0, atol=1e-13 * np.max(np.abs(P)))
+    IKH = ca.DM.eye(n) - ca.mtimes(Ks, ca.DM(H))
+    dense = ca.Function("jd", [Ps, Ks], [ca.mtimes([IKH, Ps, IKH.T]) + ca.mtimes([Ks, ca.DM(R), Ks.T])])
+    assert f.n_instructions() < 0.25 * dense.n_instructions()
+
+
 def test_joseph_form_symmetric_psd_and_optimal():
     rng = np.random.default_rng(7)
     n, m = 12, 3
