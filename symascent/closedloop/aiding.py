@@ -42,8 +42,9 @@ class FilterCovariances:
 
     @cached_property
     def transition(self) -> dict | None:
-        """(sensor, k) → (Φ, Q): P̂ from the previous update (or t0) to this one (what a Monte Carlo sample's
-        own P̂ propagates with).  Computed on first use: only the own-P̂ Monte Carlo needs it."""
+        """(sensor, k) → :class:`Transition`: P̂ from the previous update (or t0) to this one (what a Monte Carlo
+        sample's own P̂ propagates with; none where no step lies between, as for the second sensor of a step:
+        Φ = I, Q = 0).  Computed on first use: only the own-P̂ Monte Carlo needs it."""
         return self.transitions_from() if self.transitions_from is not None else None
 
     def at(self, sensor: str, k: int):
@@ -62,6 +63,34 @@ class FilterCovariances:
             ks = [kk for s, kk in self.jacobian if s == sensor]
             key = (sensor, max(ks) if ks and k > max(ks) else min(ks))
         return self.by_step[key], self.jacobian[key]
+
+
+class Transition:
+    """P̂ ↦ Φ P̂ Φᵀ + Q of the filter's design model from one update to the next, for a batch of symmetric
+    P̂ (B, n, n).  Only Φ's first rows (the navigation errors r, v, θ: 9 of 57) have off-diagonal entries;
+    every error parameter maps onto itself.  So Φ P̂ Φᵀ needs the product of those rows alone and a scaling
+    of the rest (Φ_ii P̂_ij Φ_jj), a third of the time of the two batched n × n products.  The result is the
+    same matrix to round-off (1e-15 in correlation scale) and symmetric bit for bit (one triangle of the
+    coupled block mirrored, the other blocks by construction), so P̂ stays exactly symmetric in the walk."""
+
+    def __init__(self, Phi: np.ndarray, Q: np.ndarray):
+        self.Phi, self.Q = Phi, Q
+        off = np.any(Phi - np.diag(np.diag(Phi)) != 0, axis=1)
+        self.nc = int(np.max(np.where(off)[0]) + 1) if off.any() else 0     # rows [0, nc) coupled
+        d = np.diag(Phi)
+        self.Phi_c, self.dv, self.dd = np.ascontiguousarray(Phi[:self.nc]), d[self.nc:], np.outer(d, d)
+
+    def __call__(self, P: np.ndarray) -> np.ndarray:
+        c = self.nc
+        Y = np.matmul(self.Phi_c, P)                   # (B, c, n): the coupled rows of Φ P̂
+        out = P * self.dd                              # Φ_ii P̂_ij Φ_jj (the coupled rows and columns overwritten)
+        Pcc = np.matmul(Y, self.Phi_c.T)
+        out[:, :c, :c] = np.tril(Pcc) + np.swapaxes(np.tril(Pcc, -1), 1, 2)
+        Pcd = Y[:, :, c:] * self.dv                    # (Φ P̂)_rj Φ_jj
+        out[:, :c, c:] = Pcd
+        out[:, c:, :c] = np.swapaxes(Pcd, 1, 2)
+        out += self.Q
+        return out
 
 
 def aided_nav_error_matrix() -> np.ndarray:
@@ -197,18 +226,20 @@ def nominal_filter_covariances(cl: ClosedLoop, fl) -> FilterCovariances:
 
 
 def _filter_transitions(fl, step: ca.Function, k: np.ndarray, q, n: int) -> dict:
-    """(sensor, k) → (Φ, Q) of the filter's design model from the previous update op (or t0) to each update
-    op of the nominal ``fl`` (the same step kernel and noise as :func:`nominal_filter_covariances`)."""
+    """(sensor, k) → :class:`Transition` of the filter's design model from the previous update op (or t0) to
+    each update op of the nominal ``fl`` that has steps before it (the same step kernel and noise as
+    :func:`nominal_filter_covariances`)."""
     trans = {}
-    Phi_i, Q_i = np.eye(n), np.zeros((n, n))
+    Phi_i, Q_i, steps = np.eye(n), np.zeros((n, n)), 0
     terms = filter_step_terms(step, fl, k, q)
     for j, op in enumerate(fl.ops):
         if op.kind == "step":
             _, Phi, GQG = next(terms)
-            Phi_i, Q_i = Phi @ Phi_i, Phi @ Q_i @ Phi.T + GQG
+            Phi_i, Q_i, steps = Phi @ Phi_i, Phi @ Q_i @ Phi.T + GQG, steps + 1
         elif op.role == "update":
-            trans[(op.sensor, op.k)] = (Phi_i, 0.5 * (Q_i + Q_i.T))
-            Phi_i, Q_i = np.eye(n), np.zeros((n, n))
+            if steps:                 # after another update of the same step: Φ = I, Q = 0, nothing to do
+                trans[(op.sensor, op.k)] = Transition(Phi_i, 0.5 * (Q_i + Q_i.T))
+            Phi_i, Q_i, steps = np.eye(n), np.zeros((n, n)), 0
     return trans
 
 

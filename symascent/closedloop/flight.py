@@ -312,9 +312,9 @@ class Walker:
             if self.ekf is not None:                 # the sample's own P̂: propagate it to now, update it
                 tr = self.ekf.transition.get((me.name, k))
                 if tr is not None and act.all():       # (no fancy-indexed copies of the B P̂s: same numbers)
-                    self.P = tr[0] @ self.P @ tr[0].T + tr[1]
+                    self.P = tr(self.P)
                 elif tr is not None:
-                    self.P[act] = tr[0] @ self.P[act] @ tr[0].T + tr[1]
+                    self.P[act] = tr(self.P[act])
             if not use.any():
                 ws.measured[me.name][act, 0] += 1
                 if self.record:

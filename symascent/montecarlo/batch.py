@@ -132,18 +132,19 @@ class BatchKernels:
         return zn.reshape(B, -1), acc, valid, used.reshape(B, -1), passed.reshape(B, -1)
 
     def update_own(self, name, Z, W, t, P, F):
-        """The update with every sample's own filter covariance P (B, n, n): (Z⁺, accepted, valid, used, passed,
+        """The update with every sample's own filter covariance P (B, n, n), each exactly symmetric (as the walk
+        keeps them: the Joseph form's and the transitions' outputs are): (Z⁺, accepted, valid, used, passed,
         P̂⁺)."""
-        B, n = P.shape[0], P.shape[1]
-        Pm = P.transpose(1, 0, 2).reshape(n, B * n)            # [P_1 P_2 … P_B], CasADi's mapped layout
+        B = P.shape[0]
+        # CasADi's mapped layout [P_1 P_2 … P_B] is column-major: P_b[i, j] at b n² + j n + i, which is P's own
+        # row-major buffer for symmetric P_b (no transposed copies: 2 ms of the 5 MB at B = 200); so is P̂⁺'s
+        Pm = P.reshape(-1)
         tt = np.full((1, B), t)
         if not self.own:
             raise ValueError("BatchKernels: built without the per-sample filter's kernels (own=False)")
         zn, acc, valid, used, passed = self.batch_own[name](Z.T, W.T, tt, Pm, F.T, self.k)
         (Pp,) = self.batch_own["filter_" + name](Z.T, W.T, tt, Pm, F.T, self.k)
-        # column-major n × (B n) flat: P_b[i, j] at (b n + j) n + i
-        return (zn.reshape(B, -1), acc, valid, used.reshape(B, -1), passed.reshape(B, -1),
-                Pp.reshape(B, n, n).transpose(0, 2, 1))
+        return (zn.reshape(B, -1), acc, valid, used.reshape(B, -1), passed.reshape(B, -1), Pp.reshape(P.shape))
 
     def step1(self, mode, z, w, t, h):
         return self.single["step_" + mode](z, w, t, h, self.d, self.k)[0].ravel()

@@ -318,3 +318,5 @@ def test_own_covariance_of_an_undispersed_sample_is_the_nominal(aided):
                                                            0, cl.k)[0]
     want = want.reshape(AIDED_FILTER.nt, AIDED_FILTER.nt, order="F")
     np.testing.assert_allclose(wk.P[0], want, rtol=0, atol=1e-9 * np.max(np.abs(want)))
+    # exactly symmetric through the walk (the batch kernels read each P̂ in either layout: BatchKernels.update_own)
+    assert np.array_equal(wk.P[0], wk.P[0].T)
