@@ -432,3 +432,23 @@ def test_catalogue_sigmas_are_the_keys_over_three(sc):
     np.testing.assert_allclose(nz["nu_st"].sigma / ARCSEC, [5.0, 5.0, 70.0])
     assert [e.name for e in truth_errors.sensor_error_states(sc)] == list(truth_errors.SENSOR_ERROR_SIZES)
     assert all(e.size == truth_errors.SENSOR_ERROR_SIZES[e.name] for e in truth_errors.sensor_error_states(sc))
+
+
+def test_structured_transition_is_the_dense_propagation():
+    """closedloop.aiding.Transition (the own-P̂ Monte Carlo's P̂ ↦ Φ P̂ Φᵀ + Q, only Φ's coupled rows multiplied)
+    equals the dense products to round-off and is symmetric bit for bit, also for a coupled row deep in Φ and
+    a diagonal Φ."""
+    from symascent.closedloop.aiding import Transition
+    rng = np.random.default_rng(12)
+    n, B = AIDED_FILTER.nt, 4
+    P = np.array([covariance(rng, n, filter_scales()) for _ in range(B)])
+    Q = covariance(rng, n, 1e-3 * filter_scales())
+    for coupled in (range(9), [0, 1, 30], []):
+        Phi = np.diag(np.exp(-rng.uniform(0, 1e-2, n)))
+        for r in coupled:
+            Phi[r] += 1e-2 * rng.standard_normal(n) * filter_scales()[r] / filter_scales()
+        got = Transition(Phi, Q)(P)
+        want = Phi @ P @ Phi.T + Q
+        d = np.sqrt(np.diagonal(want, axis1=1, axis2=2))
+        assert np.max(np.abs(got - want) / (d[:, :, None] * d[:, None, :])) < 1e-14
+        assert np.array_equal(got, np.swapaxes(got, 1, 2))
