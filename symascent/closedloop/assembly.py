@@ -498,8 +498,8 @@ class ClosedLoop:
 
     def _build_update_maps(self, s: str) -> tuple:
         """(update_<s>, filter_update_<s>) of one sensor (the Joseph form's graph is most of an aided plan's
-        building: only the sensors a plan flies build theirs; not in the graph store: reading the dense Joseph
-        form's 13–18 MB back, 0.20 s a sensor, is slower than building it, 0.15–0.18 s)."""
+        building: only the sensors a plan flies build theirs; not in the graph store: reading their 4.7 / 2.8 MB
+        back takes as long as building them, 0.05 / 0.03 s)."""
         S = self._sym
         P = ca.SX.sym("P", AIDED_FILTER.nt, AIDED_FILTER.nt)
         f = ca.SX.sym("force", self._meas_jac[s].size1_out(1))
