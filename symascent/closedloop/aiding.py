@@ -145,7 +145,8 @@ def filter_step_kernel(cl: ClosedLoop, cov_function, modeled: list, name: str):
 
 
 def filter_step_function(cl: ClosedLoop, cov_function, modeled: list, name: str) -> ca.Function:
-    """The compiled Function (z, t, h, k) → (Φ̂, Γ) behind :func:`filter_step_kernel` (for batched evaluation)."""
+    """The compiled Function (z, t, h, k) → (Φ̂, Γ) behind :func:`filter_step_kernel` (for batched evaluation).
+    ``name`` names the design model (``cov_function``, ``modeled``): the graph store finds it by that name."""
     def build():
         sym = cl.sym
         f = cov_function(sym.fp.mu_m3ps2, sym.taus, sym.dt, cl.k_sym)

@@ -437,13 +437,15 @@ class ClosedLoop:
 
     @cached_property
     def graph_key(self) -> str | None:
-        """The key of this scenario's graphs in the graph store (:mod:`symascent.io.graphs`)."""
+        """The key of this scenario's graphs in the graph store (:mod:`symascent.io.graphs`); None (no store)
+        for a subclass, whose overrides and own fields the scenario does not describe."""
         from symascent.io.graphs import scenario_key
-        return scenario_key(self.scenario)
+        return scenario_key(self.scenario) if type(self) is ClosedLoop else None
 
     def graph(self, name: str, build) -> ca.Function:
         """The named Function ``build()`` of this model, built once: this process's, or the graph store's
-        (:func:`symascent.io.graphs.get`), or built now."""
+        (:func:`symascent.io.graphs.get`), or built now.  ``name`` must determine what ``build`` builds for
+        this model (one builder per name)."""
         from symascent.io import graphs
         return graphs.get(self.graph_key, name, build)
 

@@ -141,6 +141,7 @@ class Walker:
         return Z
 
     def step(self, k: int, t: float, Z: np.ndarray) -> np.ndarray:
+        # (what makes a step plain is decided again, for runs of them, by span.SpanRunner: keep the two in step)
         plan, kern, ws = self.plan, self.kern, self.ws
         t_end = (k + 1) * plan.dt_s
         act = ~ws.done

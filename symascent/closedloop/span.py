@@ -114,8 +114,8 @@ class SpanRunner:
                 return 0
         self._record(k, n, t, Z[0], outs, with_call, ph)
         if with_call:
-            for s, tr in enumerate(self.crossers[i]):
-                wk.cross[tr.name][0] = outs[1 + s][0][n - 1, 0]
+            for s, tr in enumerate(self.crossers[i]):      # (the walk creates an entry on its first evaluation)
+                wk.cross.setdefault(tr.name, np.full(1, np.nan))[0] = outs[1 + s][0][n - 1, 0]
             wk.stale[:] = False
         Z[0] = Zs[n - 1]
         return n

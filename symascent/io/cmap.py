@@ -182,12 +182,11 @@ def serial_map(f: ca.Function, B: int, shared=(), sparse: bool = False):
     def call(*args):
         if len(args) != n_in:
             raise TypeError(f"{name}: {len(args)} arguments given, {n_in} expected")
-        held = []
         for i, (a, x) in enumerate(zip(ins, args)):
             x = np.asarray(x, dtype=float)
-            if x.size == a.size and x.flags.f_contiguous and x.flags.aligned:
+            if (x.size == a.size and x.flags.f_contiguous and x.flags.aligned
+                    and not any(np.may_share_memory(x, o) for o in outs)):
                 in_ptr[i] = x.ctypes.data          # already column-major: read in place (the same numbers)
-                held.append(x)
             else:
                 a[:] = x.ravel(order="F")          # CasADi is column-major
                 in_ptr[i] = own[i]
@@ -232,7 +231,7 @@ class Chain:
     """Kernels run one after the other, n times, in one call of the C driver: stage s is ``(f, inputs,
     advances)`` with each input ``"z"`` (the current state: the initial ``z0``, then the output 0 of the last
     advancing stage), ``"row"`` (a row per repetition, set by the call) or an array (shared, fixed here).
-    ``call(z0, n, rows) -> outputs``: ``rows[s][j]`` the (≥ n × numel) per-repetition values of stage s's
+    ``call(z0, n, rows) -> outputs``: ``rows[s][j]`` the n per-repetition values (n × numel) of stage s's
     j-th ``"row"`` input; ``outputs[s][j]`` the (nmax × nnz) buffer of stage s's output j, row i repetition
     i's, valid until the next call.  The same compiled call per evaluation as one at a time, so the same
     numbers.  :func:`chain` builds one, or returns None (a kernel not compiled, sparse, or no driver)."""
@@ -299,6 +298,8 @@ class Chain:
         if not 0 <= n <= self.nmax:
             raise ValueError(f"chain: {n} repetitions, at most {self.nmax}")
         self.z0[:] = np.asarray(z0, float).ravel()
+        if len(rows) != len(self.rowbufs) or any(len(v) != len(b) for b, v in zip(self.rowbufs, rows)):
+            raise ValueError("chain: one list of row values per stage, one per 'row' input")
         for bufs, vals in zip(self.rowbufs, rows):
             for buf, v in zip(bufs, vals):
                 buf[:n] = np.asarray(v, float).reshape(n, -1)
@@ -315,4 +316,8 @@ def chain(stages: list, nmax: int) -> Chain | None:
     kerns = [_kernel(f) for f, _, _ in stages]
     if any(k is None for k in kerns):
         return None
+    for f, inputs, adv in stages:                 # an advancing stage's output 0 is the next state, dense
+        zi = [i for i, spec in enumerate(inputs) if isinstance(spec, str) and spec == "z"]
+        if adv and (f.nnz_out(0) != f.numel_out(0) or (zi and f.numel_out(0) != f.numel_in(zi[0]))):
+            return None
     return Chain(stages, kerns, nmax, kerns[0].drv)

@@ -6,12 +6,13 @@ their Jacobians' graphs) costs ~0.25–0.45 s of Python expression building a pr
 the CasADi/NumPy/Python versions and the scenario, so it is stored content-addressed — file
 ``graphs/<name>_<hash>.casadi`` holds its serialisation, ``<hash>`` the compile cache's
 :func:`~symascent.io.compile.function_hash` of it (so a loaded graph finds its compiled kernel without being
-serialised again) — and found through an index by a key of everything it derives from: for a scenario's maps
-(:func:`scenario_key`) the code and the whole scenario (every value, not only the structure: a graph may fold a
-value, and one structure's graphs are shared anyway, the index is a few hundred bytes); for a derived graph
-(a Jacobian of a map) the code and the hashes of the graphs it derives from.  A file whose content does not hash
-to its name is ignored and rebuilt.  The results are the same: a deserialised Function is the same algorithm
-(tests/unit/test_graph_store.py).  Off with ``SYMASCENT_NO_GRAPH_CACHE``.
+serialised again) — and found through an index by a key of everything it derives from (:func:`scenario_key`):
+the code and the whole scenario (every value, not only the structure: a graph may fold a value, and one
+structure's graphs are shared anyway, the index is a few hundred bytes).  So a graph's ``name`` under a key must
+determine how it is built (the caller's contract: :meth:`~symascent.closedloop.assembly.ClosedLoop.graph`).  A
+file whose content does not hash to its name is deleted and rebuilt.  A process holds one object per distinct
+graph, whatever the number of scenarios that use it (a sweep).  The results are the same: a deserialised
+Function is the same algorithm (tests/unit/test_graph_store.py).  Off with ``SYMASCENT_NO_GRAPH_CACHE``.
 """
 from __future__ import annotations
 
@@ -28,7 +29,8 @@ import numpy as np
 from symascent.io import compile as _compile
 
 _CODE: list = []
-_MEMO: dict = {}          # (key, name) → Function: a process holds one object per graph
+_MEMO: dict = {}          # (key, name) → Function
+_BY_HASH: dict = {}       # hash → Function: one object per distinct graph in a process
 _INDEX: dict = {}         # key → {name: hash} as read from disk
 
 
@@ -54,11 +56,6 @@ def scenario_key(sc) -> str | None:
     return hashlib.sha256((code_hash() + "\n" + text).encode()).hexdigest()[:20]
 
 
-def derived_key(*parts) -> str:
-    """The index key of a graph derived from others: the code and ``parts`` (names, hashes of the graphs)."""
-    return hashlib.sha256("\n".join([code_hash(), *map(str, parts)]).encode()).hexdigest()[:20]
-
-
 def _dir() -> Path:
     d = _compile.cache_dir() / "graphs"
     d.mkdir(exist_ok=True)
@@ -73,26 +70,32 @@ def _index(key: str) -> dict:
     if key not in _INDEX:
         p = _dir() / f"index_{key}.json"
         try:
-            _INDEX[key] = json.loads(p.read_text()) if p.exists() else {}
-        except ValueError:
-            _INDEX[key] = {}
+            idx = json.loads(p.read_text()) if p.exists() else {}
+        except (OSError, ValueError):
+            idx = {}
+        _INDEX[key] = idx if isinstance(idx, dict) else {}
     return _INDEX[key]
 
 
 def _load(name: str, h: str) -> ca.Function | None:
+    if h in _BY_HASH:
+        return _BY_HASH[h]
     p = _dir() / f"{name}_{h}.casadi"
     try:
         ser = p.read_text()
-    except OSError:
-        return None
-    if _compile.serial_hash(ser) != h:            # truncated or foreign: rebuild
+    except (OSError, ValueError):                 # (missing, or not text)
+        ser = None
+    if ser is None or _compile.serial_hash(ser) != h:     # truncated or foreign: rebuilt, then written again
+        p.unlink(missing_ok=True)
         return None
     f = ca.Function.deserialize(ser)
     _compile.seed_hash(f, h)
+    _BY_HASH[h] = f
     return f
 
 
-def _save(key: str, name: str, f: ca.Function) -> None:
+def _save(key: str, name: str, f: ca.Function) -> ca.Function:
+    """Store a built graph; returns the process's object for its content (f, or an equal one held already)."""
     ser, h = _compile.serialise(f)
     d = _dir()
     tag = f"{os.getpid()}_{threading.get_ident()}"
@@ -112,6 +115,7 @@ def _save(key: str, name: str, f: ca.Function) -> None:
     tmp.write_text(json.dumps(idx, sort_keys=True))
     os.replace(tmp, ip)
     _INDEX[key] = idx
+    return _BY_HASH.setdefault(h, f)
 
 
 def get(key: str | None, name: str, build) -> ca.Function:
@@ -126,7 +130,6 @@ def get(key: str | None, name: str, build) -> ca.Function:
     if h is not None:
         f = _load(name, h)
     if f is None:
-        f = build()
-        _save(key, name, f)
+        f = _save(key, name, build())
     _MEMO[(key, name)] = f
     return f

@@ -98,7 +98,7 @@ def output_jacobians(yfun: ca.Function, Z: np.ndarray) -> np.ndarray:
     from symascent.io.cmap import evaluate_rows
     from symascent.io.compile import maybe_compile, numpy_views
     (r, c) = yfun.size_out(1)
-    if yfun.nnz_out(1) == r * c:
+    if len(Z) and yfun.nnz_out(1) == r * c:
         res = evaluate_rows(maybe_compile(yfun), len(Z), (Z,))
         if res is not None:                  # row k: H's entries column-major
             return res[1].reshape(len(Z), c, r).transpose(0, 2, 1)

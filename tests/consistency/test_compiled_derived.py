@@ -10,7 +10,7 @@ from symascent.closedloop.assembly import ClosedLoop
 from symascent.closedloop.linearize import Linearization
 from symascent.closedloop.outputs import output_function
 from symascent.config import scenario as config
-from symascent.io.compile import compiler, library_of, numpy_views
+from symascent.io.compile import compiler, library_of, maybe_compile, numpy_views
 from symascent.lincov.propagate import output_jacobians
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
@@ -44,6 +44,7 @@ def test_once_kernels_equal_the_virtual_machine(baseline_flight):
 def test_output_jacobians_in_one_driver_call_equal_one_call_a_state(baseline_flight):
     cl = ClosedLoop(config.load("baseline"))
     yfun = output_function(cl)
+    assert library_of(maybe_compile(yfun)) is not None       # the driver path, not the fallback
     Z = baseline_flight.z[::97]
     H = output_jacobians(yfun, Z)
     call = numpy_views(yfun)

@@ -8,6 +8,7 @@ import pytest
 from symascent.closedloop import flight as simulate
 from symascent.closedloop import span
 from symascent.closedloop.assembly import NOISE, ClosedLoop
+from symascent.closedloop.flightplan import Phase, Transition
 from symascent.closedloop.oplist import FlightFailed
 from symascent.config import scenario as config
 from symascent.io.compile import compiler
@@ -15,10 +16,12 @@ from symascent.io.compile import compiler
 pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler: no chain")
 
 
-def _both(sc):
-    """(span walk, step walk) of a scenario with the compiled kernels: a flight or the failure message."""
+def _both(sc, declare=None):
+    """(span walk, step walk) of a scenario with the compiled kernels: a flight or the failure message.
+    ``declare(cl, plan)``: a plan with more transitions."""
     cl = ClosedLoop(sc)
     plan = simulate.ascent_plan(cl)
+    plan = declare(cl, plan) if declare is not None else plan
     funcs = simulate.numeric_functions(plan, compiled=True)
     w0 = np.zeros((1, NOISE.n))
     out = []
@@ -55,6 +58,23 @@ def test_span_walk_is_the_step_walk_on_the_baseline(monkeypatch):
 def test_span_walk_fails_where_the_step_walk_fails(overrides):
     a, b = _both(config.load("baseline", overrides))
     assert isinstance(a, str) and a == b, (a, b)
+
+
+def test_span_walk_is_the_step_walk_with_a_call_every_fifth_step():
+    """Spans between the calls, the fine-count crossing time read from the walk's cache."""
+    a, b = _both(config.load("baseline", {"guidance.period_s": 0.5}))
+    _same(a, b)
+
+
+def test_span_walk_is_the_step_walk_into_a_guided_phase_entered_inside_a_step():
+    """A declared split at 150.05 s (inside a step) into a guided phase that the fine count then leaves: the
+    phase's crossing time is first evaluated by a span's chain, not by the walk."""
+    def declare(cl, plan):
+        return plan.with_transition(Transition("split", "peg", "peg_late", at_s=150.05),
+                                    split=Phase("peg_late", "peg", call="peg_update", call_period_s=cl.dt))
+    a, b = _both(config.load("baseline"), declare)
+    _same(a, b)
+    assert any(op.transition == "split" for op in a.ops) and a.ops[-1].t > 150.05
 
 
 def test_span_walk_stops_at_the_measurements_of_an_aided_plan():

@@ -17,12 +17,14 @@ def store(tmp_path, monkeypatch):
     monkeypatch.delenv("SYMASCENT_NO_GRAPH_CACHE", raising=False)
     monkeypatch.setattr(graphs, "_MEMO", {})
     monkeypatch.setattr(graphs, "_INDEX", {})
+    monkeypatch.setattr(graphs, "_BY_HASH", {})
     return tmp_path / "graphs"
 
 
 def _fresh_process(monkeypatch):
     monkeypatch.setattr(graphs, "_MEMO", {})
     monkeypatch.setattr(graphs, "_INDEX", {})
+    monkeypatch.setattr(graphs, "_BY_HASH", {})
 
 
 def _build(calls):
@@ -42,8 +44,9 @@ def test_a_stored_graph_is_read_back_not_built(store, monkeypatch):
     assert cc.function_hash(g) == cc.serial_hash(f.serialize())        # seeded, and right
     x = np.array([0.3, -1.2, 2.0])
     assert np.array_equal(np.asarray(g(x)), np.asarray(f(x)))
-    graphs.get("key2", "store_test", lambda: _build(calls))             # another key: built, same file
+    h = graphs.get("key2", "store_test", lambda: _build(calls))         # another key: built, same file,
     assert calls == [1, 1] and len(list(store.glob("store_test_*.casadi"))) == 1
+    assert h is g                                                       # and the process's one object for it
 
 
 def test_a_corrupt_graph_file_is_rebuilt(store, monkeypatch):
@@ -54,6 +57,14 @@ def test_a_corrupt_graph_file_is_rebuilt(store, monkeypatch):
     _fresh_process(monkeypatch)
     graphs.get("key1", "store_test", lambda: _build(calls))
     assert calls == [1, 1]
+    _fresh_process(monkeypatch)                        # written again: the next process reads it
+    graphs.get("key1", "store_test", lambda: _build(calls))
+    assert calls == [1, 1]
+    (p,) = store.glob("store_test_*.casadi")
+    p.write_bytes(b"\xff\xfe not text")                 # not even text: the same
+    _fresh_process(monkeypatch)
+    graphs.get("key1", "store_test", lambda: _build(calls))
+    assert calls == [1, 1, 1]
 
 
 def test_no_store_when_switched_off(store, monkeypatch):
@@ -86,6 +97,7 @@ def test_a_warm_process_builds_no_graph_for_lincov(lincov_case, monkeypatch):
     from symascent.closedloop import assembly, linearize, outputs
     monkeypatch.setattr(graphs, "_MEMO", {})
     monkeypatch.setattr(graphs, "_INDEX", {})
+    monkeypatch.setattr(graphs, "_BY_HASH", {})
     monkeypatch.setattr(linearize, "_DERIVED", {})
 
     def no_build(*a, **k):
@@ -100,3 +112,10 @@ def test_a_warm_process_builds_no_graph_for_lincov(lincov_case, monkeypatch):
     _, ref, _ = lincov_case("baseline")
     res = lincov.run(ClosedLoop(config.load("baseline")))
     np.testing.assert_array_equal(res.C_meco, ref.C_meco)
+
+
+def test_a_subclass_of_the_closed_loop_is_not_stored():
+    class Other(ClosedLoop):
+        pass
+    sc = config.load("baseline")
+    assert Other(sc).graph_key is None and ClosedLoop(sc).graph_key is not None
