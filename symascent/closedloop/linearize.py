@@ -32,6 +32,16 @@ def _shared(key: tuple, build):
     return _DERIVED[key]
 
 
+def _deriving_code() -> str:
+    """Hash of the code a derived kernel's graph comes from (this module, the layout's retraction, the
+    quaternions, smath): part of its cache link's key (a change of this code relinks them, no compile)."""
+    import sys
+
+    from symascent.io.compile import source_hash
+    from symascent.math import layout, quaternion, smath
+    return source_hash(sys.modules[__name__], layout, quaternion, smath)
+
+
 class Linearization:
     """Jacobian Functions of one closed-loop model.  Construction stores; properties build lazily."""
 
@@ -88,11 +98,8 @@ class Linearization:
         graph: it is keyed by the hash of the map it derives from and the source of the code that derives it
         (this module, the layout's retraction, the quaternions), :func:`symascent.io.compile.compile_derived_many`;
         missing ones are compiled together."""
-        import sys
-
-        from symascent.io.compile import compile_derived_many, function_hash, source_hash
-        from symascent.math import layout, quaternion, smath
-        code = source_hash(sys.modules[__name__], layout, quaternion, smath)
+        from symascent.io.compile import compile_derived_many, function_hash
+        code = _deriving_code()
         specs = {m: (f"jacs_step_{m}", [function_hash(self.cl.step_function(m)), code],
                      lambda m=m: self.sparse_step_jacobian(m)) for m in MODES}
         specs.update({f"call:{n}": (f"jacs_{n}", [function_hash(E), code],
@@ -111,10 +118,7 @@ class Linearization:
         ``name`` (a jump, an event's jump), ``"trigger"`` the :meth:`trigger_gradient` of trigger ``f``,
         ``"rate"`` :attr:`rate`, ``"initial"`` :attr:`initial`; ``requests`` lists ``(kind, name, f)``, the
         missing ones are compiled together.  The same numbers as the virtual machine's."""
-        import sys
-
-        from symascent.io.compile import ONCE_FLAGS, compile_derived_many, function_hash, source_hash
-        from symascent.math import layout, quaternion, smath
+        from symascent.io.compile import ONCE_FLAGS, compile_derived_many, function_hash
         keys, specs = [], {}
         for kind, name, f in requests:
             if kind == "map":
@@ -132,7 +136,7 @@ class Linearization:
             if key not in _DERIVED:
                 specs[key] = (spec[0], [kind, *spec[1]], spec[2])
         if specs:
-            code = source_hash(sys.modules[__name__], layout, quaternion, smath)
+            code = _deriving_code()
             got = compile_derived_many([(n, [*parts, code], b) for n, parts, b in specs.values()], ONCE_FLAGS)
             _DERIVED.update(zip(specs, got))
         return [_DERIVED[k] for k in keys]

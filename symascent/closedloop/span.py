@@ -99,9 +99,8 @@ class SpanRunner:
         n = int(np.argmin(ok)) if not ok.all() else n
         if n == 0:
             return 0
-        rows = [[t[:n]]] if with_call else []
-        rows += [[] for _ in self.crossers[i]] if with_call else []
-        rows.append([t[:n]])
+        # the "row" inputs: the call's and the step's time (the crossings have none)
+        rows = ([[t[:n]]] + [[] for _ in self.crossers[i]] if with_call else []) + [[t[:n]]]
         outs = ch(Z[0], n, rows)
         Zs = outs[-1][0][:n]
         bad = self._unhealthy(Zs, i)
@@ -125,16 +124,12 @@ class SpanRunner:
         wk = self.wk
         V = Zs[:, wk.mon_cols]
         with np.errstate(over="ignore", invalid="ignore"):   # (rows past a failure: discarded, not warned about)
-            return self._unhealthy_rows(Zs, V, i)
-
-    def _unhealthy_rows(self, Zs, V, i) -> np.ndarray:
-        wk = self.wk
-        bad = ~np.isfinite(Zs).all(axis=1)
-        bad |= V[:, 0] * V[:, 0] + V[:, 1] * V[:, 1] + V[:, 2] * V[:, 2] > self.lim2
-        if wk.guided[i]:
-            bad |= ~(V[:, 3] > 0)
-        for j, lv in enumerate(wk.mon_levels):
-            bad |= ~(V[:, 4 + j] > lv)
+            bad = ~np.isfinite(Zs).all(axis=1)
+            bad |= V[:, 0] * V[:, 0] + V[:, 1] * V[:, 1] + V[:, 2] * V[:, 2] > self.lim2
+            if wk.guided[i]:
+                bad |= ~(V[:, 3] > 0)
+            for j, lv in enumerate(wk.mon_levels):
+                bad |= ~(V[:, 4 + j] > lv)
         return bad
 
     def _record(self, k, n, t, z0, outs, with_call, ph):
@@ -144,14 +139,10 @@ class SpanRunner:
         ts = t[:n].tolist()
         after = outs[-1][0][:n].copy()
         before = np.vstack([z0[None], after[:n - 1]])
-        if with_call:
-            mid = outs[0][0][:n].copy()
-            for m in range(n):
+        mid = outs[0][0][:n].copy() if with_call else before      # the state the step starts from
+        for m in range(n):
+            if with_call:
                 wk.ops.append(Op(ph.call, ts[m], k=k + m, role="call"))
-                wk.ops.append(Op("step", ts[m], self.dt, ph.mode, k + m))
                 wk.zs.append(before[m])
-                wk.zs.append(mid[m])
-        else:
-            for m in range(n):
-                wk.ops.append(Op("step", ts[m], self.dt, ph.mode, k + m))
-                wk.zs.append(before[m])
+            wk.ops.append(Op("step", ts[m], self.dt, ph.mode, k + m))
+            wk.zs.append(mid[m])

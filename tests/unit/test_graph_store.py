@@ -95,6 +95,7 @@ def test_a_warm_process_builds_no_graph_for_lincov(lincov_case, monkeypatch):
     expression builder of the closed loop and every derivation of the linearisation is made to fail."""
     from symascent import lincov
     from symascent.closedloop import assembly, linearize, outputs
+    _, ref, _ = lincov_case("baseline")          # (first: it may build and link what a code change invalidated)
     monkeypatch.setattr(graphs, "_MEMO", {})
     monkeypatch.setattr(graphs, "_INDEX", {})
     monkeypatch.setattr(graphs, "_BY_HASH", {})
@@ -109,7 +110,6 @@ def test_a_warm_process_builds_no_graph_for_lincov(lincov_case, monkeypatch):
                  "_build_trigger_gradient"):
         monkeypatch.setattr(linearize.Linearization, name, no_build)
     monkeypatch.setattr(outputs, "_output_function", no_build)
-    _, ref, _ = lincov_case("baseline")
     res = lincov.run(ClosedLoop(config.load("baseline")))
     np.testing.assert_array_equal(res.C_meco, ref.C_meco)
 
